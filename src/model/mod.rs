@@ -1,0 +1,270 @@
+//! The statistical face model: types, evaluation and the binary file format. A leaf: it imports
+//! nothing else from the crate.
+//!
+//! A face instance is `vertex = mean + sum_k w_id[k] * identity[k] + sum_j w_expr[j] * expression[j]`,
+//! followed by a rigid rotation of each eyeball about its centre (the gaze). Units are centimetres in
+//! ICT's model axes (x to the subject's left, y up, z out of the face); see [`params`].
+//! The colour of a face is the texture map `mean + sum_k w_tex[k] * sigma[k] * mode[k]` on the
+//! [`Material::Face`] triangles, and painted per-vertex albedo on eyes and mouth interior.
+
+pub mod format;
+pub mod params;
+
+use glam::{Mat3, Vec2, Vec3};
+pub use params::{Euler, FaceParams, Gaze, Light, Pose, FRONTAL};
+
+/// The number of vertices of the reduced tracking model.
+pub const N_VERTICES: usize = 735;
+/// The number of iBUG-68 landmarks.
+pub const N_LANDMARKS: usize = 68;
+
+/// How a triangle gets its albedo.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Material {
+    /// Skin: sampled from the texture map at the interpolated UV.
+    Face = 0,
+    /// Eyeball white: painted per-vertex albedo.
+    Sclera = 1,
+    /// Iris and pupil: painted per-vertex albedo.
+    Iris = 2,
+    /// Mouth interior: painted per-vertex albedo.
+    Mouth = 3,
+}
+
+impl Material {
+    pub fn from_u8(v: u8) -> Option<Material> {
+        match v {
+            0 => Some(Material::Face),
+            1 => Some(Material::Sclera),
+            2 => Some(Material::Iris),
+            3 => Some(Material::Mouth),
+            _ => None,
+        }
+    }
+}
+
+/// A point on the mesh: a triangle and barycentric weights of its three corners.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SurfacePoint {
+    pub triangle: u32,
+    pub bary: [f32; 3],
+}
+
+/// One eyeball: a contiguous vertex range rotated about a centre that follows the shape modes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Eye {
+    pub first: u32,
+    pub count: u32,
+    /// Centre of the mean face's eyeball, model cm.
+    pub centre_mean: Vec3,
+    /// How the centre moves per identity mode.
+    pub centre_identity: Vec<Vec3>,
+    /// How the centre moves per expression mode.
+    pub centre_expression: Vec<Vec3>,
+}
+
+/// An RGB texture map (linear values in [0, 1]) covering the rectangle `uv_min..uv_max` of UV space.
+/// Texel `(x, y)` has its centre at `u = uv_min.x + x * du`, `v = uv_max.y - y * dv` (rows go down in v),
+/// with `du = (uv_max.x - uv_min.x) / (width - 1)`, likewise `dv`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Texture {
+    pub width: usize,
+    pub height: usize,
+    pub uv_min: Vec2,
+    pub uv_max: Vec2,
+    pub texels: Vec<Vec3>,
+}
+
+impl Texture {
+    pub fn new(width: usize, height: usize, uv_min: Vec2, uv_max: Vec2) -> Texture {
+        Texture {
+            width,
+            height,
+            uv_min,
+            uv_max,
+            texels: vec![Vec3::ZERO; width * height],
+        }
+    }
+
+    /// Continuous texel coordinates of a UV point.
+    #[inline]
+    pub fn texel_coords(&self, uv: Vec2) -> Vec2 {
+        let sx = (self.width - 1) as f32 / (self.uv_max.x - self.uv_min.x);
+        let sy = (self.height - 1) as f32 / (self.uv_max.y - self.uv_min.y);
+        Vec2::new((uv.x - self.uv_min.x) * sx, (self.uv_max.y - uv.y) * sy)
+    }
+
+    /// UV of the centre of texel `(x, y)`.
+    #[inline]
+    pub fn texel_uv(&self, x: usize, y: usize) -> Vec2 {
+        let du = (self.uv_max.x - self.uv_min.x) / (self.width - 1) as f32;
+        let dv = (self.uv_max.y - self.uv_min.y) / (self.height - 1) as f32;
+        Vec2::new(self.uv_min.x + x as f32 * du, self.uv_max.y - y as f32 * dv)
+    }
+
+    /// Bilinear sample at a UV point (clamped to the map), with the gradient with respect to
+    /// texel coordinates `(d/dx, d/dy)`.
+    #[inline]
+    pub fn sample(&self, uv: Vec2) -> (Vec3, Vec3, Vec3) {
+        let p = self.texel_coords(uv);
+        let maxx = (self.width - 1) as f32;
+        let maxy = (self.height - 1) as f32;
+        let x = p.x.clamp(0.0, maxx - 1e-3);
+        let y = p.y.clamp(0.0, maxy - 1e-3);
+        let x0 = x as usize;
+        let y0 = y as usize;
+        let fx = x - x0 as f32;
+        let fy = y - y0 as f32;
+        let i = y0 * self.width + x0;
+        let a = self.texels[i];
+        let b = self.texels[i + 1];
+        let c = self.texels[i + self.width];
+        let d = self.texels[i + self.width + 1];
+        let top = a + (b - a) * fx;
+        let bot = c + (d - c) * fx;
+        let val = top + (bot - top) * fy;
+        let ddx = (b - a) * (1.0 - fy) + (d - c) * fy;
+        let ddy = bot - top;
+        (val, ddx, ddy)
+    }
+}
+
+/// The PCA texture model: `texels = mean + sum_k w[k] * sigma[k] * modes[k]`, weights unit variance.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TextureModel {
+    pub mean: Texture,
+    /// Standard deviation of each mode's coefficient in the training set.
+    pub sigma: Vec<f32>,
+    /// Unit-norm modes, `modes[k]` has `width * height` texels.
+    pub modes: Vec<Vec<Vec3>>,
+    /// Fraction of the training variance each mode explains.
+    pub explained: Vec<f32>,
+}
+
+impl TextureModel {
+    /// Writes the texture of weights `w` (missing weights count as zero) into `out`, which must have
+    /// the mean's size.
+    pub fn instance(&self, w: &[f32], out: &mut Texture) {
+        out.width = self.mean.width;
+        out.height = self.mean.height;
+        out.uv_min = self.mean.uv_min;
+        out.uv_max = self.mean.uv_max;
+        out.texels.clear();
+        out.texels.extend_from_slice(&self.mean.texels);
+        for (k, mode) in self.modes.iter().enumerate() {
+            let s = w.get(k).copied().unwrap_or(0.0) * self.sigma[k];
+            if s == 0.0 {
+                continue;
+            }
+            for (o, m) in out.texels.iter_mut().zip(mode) {
+                *o += *m * s;
+            }
+        }
+        for o in out.texels.iter_mut() {
+            *o = o.clamp(Vec3::ZERO, Vec3::ONE);
+        }
+    }
+}
+
+/// The reduced statistical face model.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FaceModel {
+    /// Mean (neutral) vertex positions, cm.
+    pub mean: Vec<Vec3>,
+    /// Identity modes, `identity[k][v]`; weights unit variance.
+    pub identity: Vec<Vec<Vec3>>,
+    /// Expression blendshapes, `expression[j][v]`; weights in [0, 1].
+    pub expression: Vec<Vec<Vec3>>,
+    /// ICT/ARKit names of the expression blendshapes (`_L`/`_R` = the subject's left/right).
+    pub expression_names: Vec<String>,
+    /// Triangles, counter-clockwise seen from outside.
+    pub triangles: Vec<[u16; 3]>,
+    pub tri_material: Vec<Material>,
+    /// Texture coordinates per vertex (used on `Material::Face` triangles).
+    pub uv: Vec<Vec2>,
+    /// Painted albedo per vertex (used on the other materials).
+    pub albedo: Vec<Vec3>,
+    /// `[left, right]` eyeballs (the subject's left first).
+    pub eyes: [Eye; 2],
+    /// The 68 iBUG landmarks as surface points.
+    pub landmarks: Vec<SurfacePoint>,
+    pub texture: TextureModel,
+    /// For each vertex, its index in the ICT-FaceKit source mesh (provenance).
+    pub source_index: Vec<u32>,
+    /// Attribution of the data the model was built from.
+    pub credits: String,
+}
+
+impl FaceModel {
+    pub fn n_vertices(&self) -> usize {
+        self.mean.len()
+    }
+
+    /// Index of an expression by its ICT name.
+    pub fn expression_index(&self, name: &str) -> Option<usize> {
+        self.expression_names.iter().position(|n| n == name)
+    }
+
+    /// Vertex positions (model cm) for the given weights, written into `out` (resized to the
+    /// vertex count; no allocation once it has that size). Missing weights count as zero.
+    pub fn shape(&self, identity: &[f32], expression: &[f32], gaze_deg: &Gaze, out: &mut Vec<Vec3>) {
+        out.clear();
+        out.extend_from_slice(&self.mean);
+        add_modes(&self.identity, identity, out);
+        add_modes(&self.expression, expression, out);
+        for (e, eye) in self.eyes.iter().enumerate() {
+            let centre = self.eye_centre(e, identity, expression);
+            let r: Mat3 = params::gaze_rotation(gaze_deg[e][0], gaze_deg[e][1]);
+            let range = eye.first as usize..(eye.first + eye.count) as usize;
+            for p in &mut out[range] {
+                *p = centre + r * (*p - centre);
+            }
+        }
+    }
+
+    /// Centre of eyeball `e` (0: the subject's left) for the given weights.
+    pub fn eye_centre(&self, e: usize, identity: &[f32], expression: &[f32]) -> Vec3 {
+        let eye = &self.eyes[e];
+        let mut c = eye.centre_mean;
+        for (w, d) in identity.iter().zip(&eye.centre_identity) {
+            c += *d * *w;
+        }
+        for (w, d) in expression.iter().zip(&eye.centre_expression) {
+            c += *d * *w;
+        }
+        c
+    }
+
+    /// Shape of a full parameter set.
+    pub fn shape_of(&self, p: &FaceParams, out: &mut Vec<Vec3>) {
+        self.shape(&p.identity, &p.expression, &p.gaze_deg, out);
+    }
+
+    /// A landmark's position given the vertex positions.
+    pub fn surface_point(&self, sp: &SurfacePoint, positions: &[Vec3]) -> Vec3 {
+        let t = self.triangles[sp.triangle as usize];
+        positions[t[0] as usize] * sp.bary[0]
+            + positions[t[1] as usize] * sp.bary[1]
+            + positions[t[2] as usize] * sp.bary[2]
+    }
+}
+
+fn add_modes(modes: &[Vec<Vec3>], weights: &[f32], out: &mut [Vec3]) {
+    for (mode, &w) in modes.iter().zip(weights) {
+        if w == 0.0 {
+            continue;
+        }
+        for (o, d) in out.iter_mut().zip(mode) {
+            *o += *d * w;
+        }
+    }
+}
+
+/// The model shipped inside the binary (built by `facetrack model build`).
+pub static EMBEDDED_MODEL: &[u8] = include_bytes!("facetrack.ftm");
+
+/// Decodes the embedded model.
+pub fn embedded() -> Result<FaceModel, format::FormatError> {
+    format::decode(EMBEDDED_MODEL, "<embedded model>")
+}
