@@ -11,4 +11,8 @@
 pub mod capture;
 pub mod model;
 pub mod output;
+
+pub mod render;
+pub mod fit;
 pub mod builder;
+pub mod synth;

@@ -1,0 +1,290 @@
+//! Our software renderer: f32, single-threaded, no allocation per frame once the buffers are sized.
+//!
+//! Conventions:
+//! - Model positions are centimetres; [`Pose`] maps them to camera space (`cam_from_model`).
+//! - The camera is a pinhole with OpenCV axes (x right, y down, z forward); pixel centres sit at
+//!   integer coordinates and every pixel is sampled once, at its centre. See [`Camera`].
+//! - Triangles are counter-clockwise seen from outside. A triangle is back-facing, and not drawn,
+//!   when its face normal `(b - a) x (c - a)` in camera space points away from the camera
+//!   (`n . centroid >= 0`). A triangle with a vertex nearer than [`NEAR_CM`] is skipped whole
+//!   (no clipping), as is one with a vertex projecting more than 16384 px outside the image.
+//! - Coverage uses edge functions on screen coordinates snapped to 1/256 px with the top-left
+//!   fill rule: triangles sharing an edge cover each pixel centre on it exactly once, no gaps.
+//! - Depth is camera z with `1/z` interpolated perspective-correctly; the nearest surface wins.
+//! - Shading is deferred (only the final surface of each pixel is shaded) with the thesis's
+//!   single-component Phong model and one directional light:
+//!   `I = albedo * (ambient + diffuse * max(L.N, 0)) + specular * max(R.V, 0)^shininess`, where
+//!   `N` is the normalised barycentric interpolation of the angle-weighted vertex normals, `L` is
+//!   `light.direction_cam` (taken as given, expected unit), `V` the unit vector from the surface
+//!   point to the camera centre and `R = 2 (N.L) N - L`. The specular term is grey (added to R, G
+//!   and B alike). The albedo is the texture sampled at the interpolated UV on
+//!   [`Material::Face`](crate::model::Material::Face) triangles and the interpolated per-vertex
+//!   albedo on the others. Colours are linear RGB and are not clamped.
+//! - Interpolation weights are the perspective-correct barycentrics of the pixel centre, stored in
+//!   [`Target::bary`] for the Jacobian; coverage uses the snapped vertices, so the stored weights
+//!   put the surface point within about 1/512 px of the pixel centre's ray.
+
+mod camera;
+mod raster;
+mod target;
+
+pub use camera::Camera;
+pub use raster::vertex_normals;
+pub use target::{NO_TRIANGLE, Target, composite_rgb8, to_rgb8};
+
+use glam::{Vec2, Vec3};
+use thiserror::Error;
+
+use crate::model::{Light, Material, Pose, Texture};
+use raster::{RowScratch, Sampler, ScreenVertex, ShadeInput};
+
+/// Triangles with a vertex nearer than this camera z (cm) are not drawn.
+pub const NEAR_CM: f32 = 1.0;
+
+/// [`Renderer::triangle_flags`] bit: the triangle faces the camera and lies beyond the near plane.
+pub const TRI_FRONT: u8 = 1;
+/// [`Renderer::triangle_flags`] bit: the triangle was rasterised (front-facing, non-degenerate on
+/// screen, and its box overlaps the image); it may still be hidden behind others.
+pub const TRI_RASTERISED: u8 = 2;
+
+/// A mesh to draw, borrowed from its owner. `positions`, `uv` and `albedo` are per vertex,
+/// `triangles` and `tri_material` per triangle.
+#[derive(Clone, Copy, Debug)]
+pub struct MeshRef<'a> {
+    /// Vertex positions, model cm.
+    pub positions: &'a [Vec3],
+    /// Vertex indices, counter-clockwise seen from outside.
+    pub triangles: &'a [[u16; 3]],
+    pub tri_material: &'a [Material],
+    /// Texture coordinates per vertex (used on `Material::Face` triangles).
+    pub uv: &'a [Vec2],
+    /// Linear RGB albedo per vertex (used on the other materials).
+    pub albedo: &'a [Vec3],
+}
+
+/// Why a render was refused (nothing is drawn then).
+#[derive(Debug, Error, Clone, PartialEq, Eq)]
+pub enum RenderError {
+    #[error("target is {got_width}x{got_height} pixels but the camera is {expected_width}x{expected_height}")]
+    TargetSize {
+        expected_width: u32,
+        expected_height: u32,
+        got_width: u32,
+        got_height: u32,
+    },
+    #[error("target buffer `{buffer}` has {got} entries, expected {expected} (width x height)")]
+    TargetBuffer {
+        buffer: &'static str,
+        expected: usize,
+        got: usize,
+    },
+    #[error("mesh slice `{slice}` has {got} entries, expected {expected} (one per {per})")]
+    MeshLength {
+        slice: &'static str,
+        per: &'static str,
+        expected: usize,
+        got: usize,
+    },
+    #[error(
+        "texture is {width}x{height} with {texels} texels, expected at least 2x2 and width x height texels"
+    )]
+    Texture {
+        width: usize,
+        height: usize,
+        texels: usize,
+    },
+    #[error("triangle {triangle} uses vertex {vertex}, expected an index below {n_vertices}")]
+    IndexOutOfRange {
+        triangle: usize,
+        vertex: u16,
+        n_vertices: usize,
+    },
+}
+
+/// The renderer and its per-vertex and per-triangle scratch, reused across frames.
+///
+/// After [`render`](Renderer::render) the scratch describes the last frame: camera-space
+/// positions, projections and normals per vertex, flags per triangle.
+#[derive(Clone, Debug, Default)]
+pub struct Renderer {
+    vcam: Vec<Vec3>,
+    proj: Vec<Vec2>,
+    normals: Vec<Vec3>,
+    screen: Vec<ScreenVertex>,
+    flags: Vec<u8>,
+    rows: RowScratch,
+}
+
+impl Renderer {
+    pub fn new() -> Renderer {
+        Renderer::default()
+    }
+
+    /// Renders `mesh` seen through `cam` at pose `cam_from_model` under `light` into `out`
+    /// (whose size must match the camera). Uncovered pixels get `background`. See the module doc
+    /// for the conventions and [`Target`] for what each buffer holds afterwards.
+    #[allow(clippy::too_many_arguments)]
+    pub fn render(
+        &mut self,
+        mesh: &MeshRef,
+        texture: &Texture,
+        cam: &Camera,
+        cam_from_model: &Pose,
+        light: &Light,
+        background: Vec3,
+        out: &mut Target,
+    ) -> Result<(), RenderError> {
+        validate(mesh, texture, cam, out)?;
+        let n = mesh.positions.len();
+        self.vcam.resize(n, Vec3::ZERO);
+        self.proj.resize(n, Vec2::ZERO);
+        self.normals.resize(n, Vec3::ZERO);
+        self.screen.resize(n, ScreenVertex::default());
+        self.flags.resize(mesh.triangles.len(), 0);
+
+        raster::transform(
+            mesh.positions,
+            cam,
+            cam_from_model,
+            &mut self.vcam,
+            &mut self.proj,
+            &mut self.screen,
+        );
+        vertex_normals(&self.vcam, mesh.triangles, &mut self.normals);
+
+        let old_box = out.begin(background);
+        let width = out.width as usize;
+        let height = out.height as usize;
+        let region = raster::rasterise(
+            mesh,
+            &self.vcam,
+            &self.screen,
+            &mut self.flags,
+            width,
+            height,
+            &mut out.depth,
+            &mut out.tri_id,
+            &mut out.bary,
+        );
+        let inp = ShadeInput {
+            mesh,
+            sampler: Sampler::new(texture),
+            cam,
+            light,
+            normals: &self.normals,
+            background,
+        };
+        let covered = raster::shade(
+            &inp,
+            region,
+            width,
+            &mut self.rows,
+            &mut out.color,
+            &mut out.depth,
+            &out.tri_id,
+            &mut out.bary,
+        );
+        out.finish(old_box, region, covered);
+        Ok(())
+    }
+
+    /// Camera-space vertex positions (cm) of the last render.
+    pub fn vertices_cam(&self) -> &[Vec3] {
+        &self.vcam
+    }
+
+    /// Unit angle-weighted vertex normals in camera space of the last render (zero for a vertex
+    /// without a non-degenerate triangle).
+    pub fn normals_cam(&self) -> &[Vec3] {
+        &self.normals
+    }
+
+    /// Projected pixel coordinates of the vertices of the last render (meaningless for vertices
+    /// with camera z below [`NEAR_CM`]).
+    pub fn projected(&self) -> &[Vec2] {
+        &self.proj
+    }
+
+    /// Per-triangle bits [`TRI_FRONT`] and [`TRI_RASTERISED`] of the last render.
+    pub fn triangle_flags(&self) -> &[u8] {
+        &self.flags
+    }
+}
+
+fn validate(
+    mesh: &MeshRef,
+    texture: &Texture,
+    cam: &Camera,
+    out: &Target,
+) -> Result<(), RenderError> {
+    if out.width != cam.width || out.height != cam.height {
+        return Err(RenderError::TargetSize {
+            expected_width: cam.width,
+            expected_height: cam.height,
+            got_width: out.width,
+            got_height: out.height,
+        });
+    }
+    let np = out.len();
+    for (buffer, got) in [
+        ("color", out.color.len()),
+        ("depth", out.depth.len()),
+        ("tri_id", out.tri_id.len()),
+        ("bary", out.bary.len()),
+    ] {
+        if got != np {
+            return Err(RenderError::TargetBuffer {
+                buffer,
+                expected: np,
+                got,
+            });
+        }
+    }
+    let nv = mesh.positions.len();
+    let nt = mesh.triangles.len();
+    for (slice, per, expected, got) in [
+        ("uv", "vertex", nv, mesh.uv.len()),
+        ("albedo", "vertex", nv, mesh.albedo.len()),
+        ("tri_material", "triangle", nt, mesh.tri_material.len()),
+    ] {
+        if got != expected {
+            return Err(RenderError::MeshLength {
+                slice,
+                per,
+                expected,
+                got,
+            });
+        }
+    }
+    // Find the largest index first (fast, vectorisable); locate the culprit only on failure.
+    let max = mesh
+        .triangles
+        .iter()
+        .map(|t| t[0].max(t[1]).max(t[2]))
+        .max()
+        .unwrap_or(0);
+    if nt > 0 && max as usize >= nv {
+        for (triangle, t) in mesh.triangles.iter().enumerate() {
+            if let Some(&vertex) = t.iter().find(|&&i| i as usize >= nv) {
+                return Err(RenderError::IndexOutOfRange {
+                    triangle,
+                    vertex,
+                    n_vertices: nv,
+                });
+            }
+        }
+    }
+    let textured = mesh.tri_material.contains(&Material::Face);
+    if textured
+        && (texture.width < 2
+            || texture.height < 2
+            || texture.texels.len() != texture.width * texture.height)
+    {
+        return Err(RenderError::Texture {
+            width: texture.width,
+            height: texture.height,
+            texels: texture.texels.len(),
+        });
+    }
+    Ok(())
+}
