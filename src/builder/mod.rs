@@ -5,7 +5,9 @@
 //! The build is deterministic: single-threaded, fixed iteration order, no randomness.
 
 pub mod ict;
+pub mod london;
 pub mod reduce;
+pub mod texture;
 
 use crate::model::{FaceModel, Texture, TextureModel};
 use glam::{Vec2, Vec3};
@@ -81,4 +83,34 @@ fn face_uv_rect(reduced: &reduce::Reduced) -> (Vec2, Vec2) {
     }
     let pad = (hi - lo) * (2.0 / TEXTURE_SIZE as f32);
     (lo - pad, hi + pad)
+}
+
+/// What a build measured (printed by `facetrack model build`, quoted in README).
+#[derive(Clone, Debug)]
+pub struct BuildReport {
+    pub vertices: usize,
+    pub triangles: usize,
+    pub texture: texture::TextureReport,
+}
+
+/// Builds the complete model from the ICT-FaceKit folder and the London set folder.
+pub fn build(ict_dir: &std::path::Path, faces_dir: &std::path::Path) -> Result<(FaceModel, BuildReport), BuildError> {
+    if !faces_dir.is_dir() {
+        return Err(BuildError::MissingFolder {
+            path: faces_dir.to_path_buf(),
+            what: "the London set folder (neutral/ID.jpg, neutral/ID.pts, smiling/ID.jpg)",
+        });
+    }
+    let ict = ict::Ict::load(ict_dir)?;
+    let reduced = reduce::reduce(&ict)?;
+    let mut model = shape_model(&ict, &reduced);
+    let people = london::people(faces_dir)?;
+    let extra = texture::frl_extra_points(&model, &ict.positions);
+    let tex = texture::build_texture_model(&mut model, &people, &extra)?;
+    let report = BuildReport {
+        vertices: model.n_vertices(),
+        triangles: model.triangles.len(),
+        texture: tex,
+    };
+    Ok((model, report))
 }

@@ -1,8 +1,10 @@
 //! Reducing the ICT light model to the 735-vertex tracking model.
 //!
 //! Kept: the narrow frontal face (ICT vertices 0-6705, forehead to chin, cheek to cheek, material
-//! `M_Face`); the front of the mouth socket (z > [`MOUTH_MIN_Z`] cm); the front of both eyeballs
-//! (sclera within [`EYE_FRONT_DEG`] of the eye axis, and the whole iris). Each part is decimated by
+//! `M_Face`); the mouth socket; the front of both eyeballs: ICT's sclera mesh between
+//! [`SCLERA_MIN_DEG`] (inside that it is the transparent cornea dome, which would hide the iris) and
+//! [`EYE_FRONT_DEG`] from the eye axis, and ICT's iris mesh within [`IRIS_MAX_DEG`] (its front disc;
+//! the rest is a tube inside the eyeball). Each part is decimated by
 //! meshoptimizer's edge-collapse simplifier; the 68 ICT landmark vertices are locked so that they
 //! survive, and the displacements of the strongest expressions are attributes of the collapse cost so
 //! that the lips, lids and brows keep their vertices. Reduced vertices are a subset of the source
@@ -17,10 +19,14 @@ use std::collections::BTreeMap;
 
 /// Target vertex count.
 pub const N_REDUCED: usize = crate::model::N_VERTICES;
-/// Mouth-socket vertices further back than this (model z, cm) are never seen and are dropped.
-pub const MOUTH_MIN_Z: f32 = 6.0;
 /// Sclera vertices further than this from the eye axis (degrees) stay hidden behind the lids.
 pub const EYE_FRONT_DEG: f32 = 70.0;
+/// Sclera vertices nearer than this to the eye axis form the cornea dome (degrees).
+pub const SCLERA_MIN_DEG: f32 = 18.0;
+/// The iris disc: iris vertices within this angle of the eye axis (degrees); overlaps the sclera.
+pub const IRIS_MAX_DEG: f32 = 26.0;
+/// The pupil: painted dark within this angle of the eye axis (degrees).
+pub const PUPIL_DEG: f32 = 8.0;
 /// Vertex budget of each eyeball's sclera and iris, and of the mouth socket.
 const SCLERA_VERTICES: usize = 22;
 const IRIS_VERTICES: usize = 11;
@@ -172,7 +178,9 @@ pub fn reduce(ict: &Ict) -> Result<Reduced, BuildError> {
 
     let full_face_triangles =
         ict.triangles_where(|p, v| p.material == "M_Face" && in_range(&ict::NARROW_FACE, v));
-    let mouth_tris = ict.triangles_where(|_, v| in_range(&ict::MOUTH_SOCKET, v) && pos[v as usize].z > MOUTH_MIN_Z);
+    let mouth_tris = ict.triangles_where(|_, v| in_range(&ict::MOUTH_SOCKET, v));
+    let z_mouth = ict::MOUTH_SOCKET.map(|v| pos[v as usize].z);
+    let (z_lo, z_hi) = z_mouth.fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), z| (a.min(z), b.max(z)));
 
     let mut eye_parts = Vec::new();
     for (sclera, iris) in [(ict::LEFT_SCLERA, ict::LEFT_IRIS), (ict::RIGHT_SCLERA, ict::RIGHT_IRIS)] {
@@ -180,11 +188,11 @@ pub fn reduce(ict: &Ict) -> Result<Reduced, BuildError> {
         let centre = sphere_centre(&sclera_pts);
         let iris_mean = iris.clone().map(|v| pos[v as usize]).sum::<Vec3>() / iris.len() as f32;
         let axis = (iris_mean - centre).normalize();
-        let cos_front = EYE_FRONT_DEG.to_radians().cos();
+        let angle = |v: u32| (pos[v as usize] - centre).normalize().dot(axis).clamp(-1.0, 1.0).acos().to_degrees();
         let sclera_tris = ict.triangles_where(|_, v| {
-            in_range(&sclera, v) && (pos[v as usize] - centre).normalize().dot(axis) > cos_front
+            in_range(&sclera, v) && (SCLERA_MIN_DEG..=EYE_FRONT_DEG).contains(&angle(v))
         });
-        let iris_tris = ict.triangles_where(|_, v| in_range(&iris, v));
+        let iris_tris = ict.triangles_where(|_, v| in_range(&iris, v) && angle(v) <= IRIS_MAX_DEG);
         let s = simp.to_vertex_count(&sclera_tris, SCLERA_VERTICES, "sclera")?;
         let i = simp.to_vertex_count(&iris_tris, IRIS_VERTICES, "iris")?;
         eye_parts.push((centre, axis, sclera.clone(), s, i));
@@ -241,8 +249,8 @@ pub fn reduce(ict: &Ict) -> Result<Reduced, BuildError> {
     let mouth_range = (left.0 as usize - MOUTH_VERTICES)..left.0 as usize;
     for i in mouth_range {
         // Dark red, darker deeper into the mouth.
-        let depth = ((pos[source[i] as usize].z - MOUTH_MIN_Z) / 4.0).clamp(0.0, 1.0);
-        albedo[i] = Vec3::new(0.28, 0.09, 0.09) * (0.35 + 0.65 * depth);
+        let front = ((pos[source[i] as usize].z - z_lo) / (z_hi - z_lo)).clamp(0.0, 1.0);
+        albedo[i] = Vec3::new(0.30, 0.10, 0.10) * (0.3 + 0.7 * front);
     }
     let nid = ict.n_identity();
     let nex = ict.expression_names.len();
@@ -254,8 +262,8 @@ pub fn reduce(ict: &Ict) -> Result<Reduced, BuildError> {
             let angle = (p - *centre).normalize().dot(*axis).clamp(-1.0, 1.0).acos().to_degrees();
             albedo[i] = if sclera.contains(&v) {
                 // Sclera: off-white, a little darker toward the corners.
-                Vec3::new(0.86, 0.82, 0.78) * (1.0 - 0.25 * (angle / EYE_FRONT_DEG))
-            } else if angle < 9.0 {
+                Vec3::new(0.86, 0.82, 0.78) * (1.0 - 0.3 * ((angle - SCLERA_MIN_DEG) / (EYE_FRONT_DEG - SCLERA_MIN_DEG)))
+            } else if angle < PUPIL_DEG {
                 Vec3::splat(0.04) // pupil
             } else {
                 Vec3::new(0.33, 0.22, 0.14) // iris

@@ -1,0 +1,144 @@
+//! The fitter's parameter vector: which groups are free, where they sit, and how a step is applied.
+//!
+//! Units of the vector: identity and texture weights (unit variance), expression weights ([0, 1]),
+//! gaze in degrees (left yaw, left pitch, right yaw, right pitch), rotation as a left increment
+//! `R <- exp([w]x) R` in radians about the camera axes, translation in cm, light as azimuth and
+//! elevation (radians; see [`light_direction`]), ambient, diffuse, specular, shininess.
+
+use crate::model::{FaceModel, FaceParams};
+use glam::{Mat3, Vec3};
+use std::ops::Range;
+
+/// Which parameter groups a fit or a phase of it moves.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParamSet {
+    /// Number of leading identity modes left free.
+    pub identity: usize,
+    /// Expression weights free.
+    pub expression: bool,
+    /// Gaze (both eyes) free.
+    pub gaze: bool,
+    /// Rotation and translation free.
+    pub pose: bool,
+    /// Light direction and the four Phong scalars free.
+    pub light: bool,
+    /// Number of leading texture modes left free.
+    pub texture: usize,
+}
+
+impl ParamSet {
+    /// The per-frame tracking set: pose, all expressions, gaze and light (identity, texture held).
+    pub fn tracking() -> ParamSet {
+        ParamSet {
+            identity: 0,
+            expression: true,
+            gaze: true,
+            pose: true,
+            light: true,
+            texture: 0,
+        }
+    }
+}
+
+/// Positions of the groups in the parameter vector.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Layout {
+    pub identity: Range<usize>,
+    pub expression: Range<usize>,
+    pub gaze: Range<usize>,
+    pub rotation: Range<usize>,
+    pub translation: Range<usize>,
+    pub light: Range<usize>,
+    pub texture: Range<usize>,
+    pub n: usize,
+}
+
+impl Layout {
+    pub fn new(model: &FaceModel, set: &ParamSet) -> Layout {
+        let mut at = 0;
+        let mut take = |k: usize| {
+            let r = at..at + k;
+            at += k;
+            r
+        };
+        let identity = take(set.identity.min(model.identity.len()));
+        let expression = take(if set.expression { model.expression.len() } else { 0 });
+        let gaze = take(if set.gaze { 4 } else { 0 });
+        let rotation = take(if set.pose { 3 } else { 0 });
+        let translation = take(if set.pose { 3 } else { 0 });
+        let light = take(if set.light { 6 } else { 0 });
+        let texture = take(set.texture.min(model.texture.modes.len()));
+        Layout {
+            identity,
+            expression,
+            gaze,
+            rotation,
+            translation,
+            light,
+            texture,
+            n: at,
+        }
+    }
+}
+
+/// Unit vector toward the light from azimuth and elevation (radians), camera coordinates:
+/// `(sin az cos el, -sin el, -cos az cos el)`; (0, 0) is a light at the camera, +el is above.
+pub fn light_direction(az: f32, el: f32) -> Vec3 {
+    Vec3::new(az.sin() * el.cos(), -el.sin(), -az.cos() * el.cos())
+}
+
+/// Inverse of [`light_direction`].
+pub fn light_angles(d: Vec3) -> (f32, f32) {
+    let d = d.normalize_or(Vec3::NEG_Z);
+    ((d.x).atan2(-d.z), (-d.y).clamp(-1.0, 1.0).asin())
+}
+
+/// Shininess is kept in this range.
+pub const SHININESS_RANGE: (f32, f32) = (1.0, 200.0);
+
+/// `p` moved by `delta` (laid out by `layout`), with the bounds applied: expressions in [0, 1],
+/// light scalars non-negative, shininess in [`SHININESS_RANGE`].
+pub fn apply_step(p: &FaceParams, layout: &Layout, delta: &[f32], out: &mut FaceParams) {
+    out.clone_from(p);
+    for (k, i) in layout.identity.clone().enumerate() {
+        out.identity[k] += delta[i];
+    }
+    for (k, i) in layout.expression.clone().enumerate() {
+        out.expression[k] = (out.expression[k] + delta[i]).clamp(0.0, 1.0);
+    }
+    if !layout.gaze.is_empty() {
+        let g = layout.gaze.start;
+        for e in 0..2 {
+            out.gaze_deg[e][0] = (out.gaze_deg[e][0] + delta[g + 2 * e]).clamp(-45.0, 45.0);
+            out.gaze_deg[e][1] = (out.gaze_deg[e][1] + delta[g + 2 * e + 1]).clamp(-40.0, 40.0);
+        }
+    }
+    if !layout.rotation.is_empty() {
+        let r = layout.rotation.start;
+        let w = Vec3::new(delta[r], delta[r + 1], delta[r + 2]);
+        if w.length() > 0.0 {
+            out.pose.rotation = orthonormal(Mat3::from_axis_angle(w.normalize(), w.length()) * out.pose.rotation);
+        }
+        let t = layout.translation.start;
+        out.pose.t_cm += Vec3::new(delta[t], delta[t + 1], delta[t + 2]);
+    }
+    if !layout.light.is_empty() {
+        let l = layout.light.start;
+        let (az, el) = light_angles(p.light.direction_cam);
+        out.light.direction_cam = light_direction(az + delta[l], (el + delta[l + 1]).clamp(-1.4, 1.4));
+        out.light.ambient = (out.light.ambient + delta[l + 2]).max(0.0);
+        out.light.diffuse = (out.light.diffuse + delta[l + 3]).max(0.0);
+        out.light.specular = (out.light.specular + delta[l + 4]).max(0.0);
+        out.light.shininess = (out.light.shininess + delta[l + 5]).clamp(SHININESS_RANGE.0, SHININESS_RANGE.1);
+    }
+    for (k, i) in layout.texture.clone().enumerate() {
+        out.texture[k] += delta[i];
+    }
+}
+
+/// Nearest rotation by Gram-Schmidt (keeps accumulated increments orthonormal).
+pub fn orthonormal(r: Mat3) -> Mat3 {
+    let x = r.x_axis.normalize();
+    let y = (r.y_axis - x * x.dot(r.y_axis)).normalize();
+    Mat3::from_cols(x, y, x.cross(y))
+}
