@@ -107,6 +107,26 @@ pub struct FrameRecord {
     pub texture: Option<Vec<f32>>,
     pub landmarks68_px: Option<Vec<[f32; 2]>>,
     pub landmarks68_visible: Option<Vec<bool>>,
+    /// Fitting and tracking fields (absent from ground truth).
+    #[serde(flatten, default, skip_serializing_if = "Option::is_none")]
+    pub fit: Option<FitFields>,
+}
+
+/// What a fit or the tracker adds to a record.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct FitFields {
+    /// `acquiring`, `tracking` or `lost` (tracker only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub state: Option<String>,
+    /// In [0, 1]; see README "Confidence".
+    pub confidence: f32,
+    /// Mean squared colour error per active pixel and channel, colours in [0, 1].
+    pub residual: Option<f32>,
+    pub iterations: usize,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub over_budget: Option<bool>,
+    /// Stage timings in milliseconds.
+    pub timings_ms: BTreeMap<String, f64>,
 }
 
 impl FrameRecord {
@@ -148,6 +168,7 @@ impl FrameRecord {
             texture: Some(p.texture.clone()),
             landmarks68_px: Some(landmarks_px.iter().map(|v| v.to_array()).collect()),
             landmarks68_visible: Some(visible.to_vec()),
+            fit: None,
         }
     }
 }

@@ -19,7 +19,13 @@
 //!   point to the camera centre and `R = 2 (N.L) N - L`. The specular term is grey (added to R, G
 //!   and B alike). The albedo is the texture sampled at the interpolated UV on
 //!   [`Material::Face`](crate::model::Material::Face) triangles and the interpolated per-vertex
-//!   albedo on the others. Colours are linear RGB and are not clamped.
+//!   albedo on the others. Colours are linear RGB and are not clamped. The power is [`pow_pos`]
+//!   (relative error ~1e-6 against `powf`; values below 1e-26 become 0), so a caller that wants
+//!   the renderer's exact numbers (say, a Jacobian) can use the same function.
+//! - Performance: clears only the last covered box, rasterises each triangle row as one exact run
+//!   (no per-pixel inside test), shades row by row in structure-of-arrays passes that the
+//!   compiler vectorises (and compiles for AVX2 too, picked at run time; the results are the
+//!   same). About 0.8-1 ms for a 640x480 frame of a 1472-triangle face-sized mesh on one core.
 //! - Interpolation weights are the perspective-correct barycentrics of the pixel centre, stored in
 //!   [`Target::bary`] for the Jacobian; coverage uses the snapped vertices, so the stored weights
 //!   put the surface point within about 1/512 px of the pixel centre's ray.
@@ -29,7 +35,7 @@ mod raster;
 mod target;
 
 pub use camera::Camera;
-pub use raster::vertex_normals;
+pub use raster::{pow_pos, vertex_normals};
 pub use target::{NO_TRIANGLE, Target, composite_rgb8, to_rgb8};
 
 use glam::{Vec2, Vec3};
@@ -65,7 +71,9 @@ pub struct MeshRef<'a> {
 /// Why a render was refused (nothing is drawn then).
 #[derive(Debug, Error, Clone, PartialEq, Eq)]
 pub enum RenderError {
-    #[error("target is {got_width}x{got_height} pixels but the camera is {expected_width}x{expected_height}")]
+    #[error(
+        "target is {got_width}x{got_height} pixels but the camera is {expected_width}x{expected_height}"
+    )]
     TargetSize {
         expected_width: u32,
         expected_height: u32,
@@ -287,4 +295,30 @@ fn validate(
         });
     }
     Ok(())
+}
+
+/// Projected landmarks of `model` (shape `shape`, pose `pose`) and their visibility in the render
+/// `target` of that state: inside the image, on a triangle facing the camera, and not behind
+/// another surface (depth within 0.5 cm of the rendered depth at the nearest pixel).
+pub fn landmarks(
+    model: &crate::model::FaceModel,
+    shape: &[Vec3],
+    pose: &Pose,
+    cam: &Camera,
+    target: &Target,
+    px: &mut [Vec2],
+    visible: &mut [bool],
+) {
+    for (k, l) in model.landmarks.iter().enumerate().take(px.len().min(visible.len())) {
+        let x = pose.apply(model.surface_point(l, shape));
+        let p = cam.project(x);
+        px[k] = p;
+        let t = model.triangles[l.triangle as usize].map(|v| pose.apply(shape[v as usize]));
+        let n = (t[1] - t[0]).cross(t[2] - t[0]);
+        let (ix, iy) = (p.x.round(), p.y.round());
+        let inside = ix >= 0.0 && iy >= 0.0 && ix < cam.width as f32 && iy < cam.height as f32;
+        visible[k] = inside
+            && n.dot(x) < 0.0
+            && target.depth[iy as usize * cam.width as usize + ix as usize] >= x.z - 0.5;
+    }
 }

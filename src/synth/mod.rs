@@ -235,34 +235,9 @@ pub fn generate(
                 *v = (*v as f32 + s * noise_rng.normal()).round().clamp(0.0, 255.0) as u8;
             }
         }
-        landmarks(model, &shape, &p.pose, &cam, &target, &mut lm_px, &mut lm_vis);
+        crate::render::landmarks(model, &shape, &p.pose, &cam, &target, &mut lm_px, &mut lm_vis);
         let rec = FrameRecord::from_params(f as u64, f as f64 / FPS as f64, &cam, model, &p, &lm_px, &lm_vis);
         sink(&rgb, &rec)?;
     }
     Ok(())
-}
-
-/// Projected landmarks and their visibility: inside the image, on a triangle facing the camera,
-/// and not behind another surface (depth within 0.5 cm of the rendered depth).
-pub fn landmarks(
-    model: &FaceModel,
-    shape: &[Vec3],
-    pose: &Pose,
-    cam: &Camera,
-    target: &Target,
-    px: &mut [Vec2],
-    visible: &mut [bool],
-) {
-    for (k, l) in model.landmarks.iter().enumerate() {
-        let x = pose.apply(model.surface_point(l, shape));
-        let p = cam.project(x);
-        px[k] = p;
-        let t = model.triangles[l.triangle as usize].map(|v| pose.apply(shape[v as usize]));
-        let n = (t[1] - t[0]).cross(t[2] - t[0]);
-        let (ix, iy) = (p.x.round(), p.y.round());
-        let inside = ix >= 0.0 && iy >= 0.0 && ix < cam.width as f32 && iy < cam.height as f32;
-        visible[k] = inside
-            && n.dot(x) < 0.0
-            && target.depth[iy as usize * cam.width as usize + ix as usize] >= x.z - 0.5;
-    }
 }

@@ -1,0 +1,183 @@
+//! Fitting one image with no clicks: detect the face, place the model in the box, then fit
+//! coarse to fine in sub-spaces (pose and light first, then shape, expression and texture), as
+//! the thesis's "segmentation" does.
+
+use super::detect::{DetectError, Detector, DetectorConfig, FaceBox};
+use super::params::ParamSet;
+use super::pyramid::{Phase, PyramidFitter};
+use super::solve::{FitOptions, FitResult};
+use crate::model::{Euler, FaceModel, FaceParams, Pose};
+use crate::render::{Camera, RenderError};
+use glam::Vec3;
+use std::time::Instant;
+use thiserror::Error;
+
+/// Box width times origin depth over focal length, cm: how wide the detector's box is in model
+/// units. Calibrated on synthetic frames (`facetrack synth --preset easy`, 48 detections,
+/// standard deviation 0.9 cm).
+pub const BOX_WIDTH_CM: f32 = 17.6;
+/// Where the nose tip (iBUG 30) sits relative to the box centre, in box widths (same calibration).
+pub const NOSE_FROM_BOX_CENTRE: (f32, f32) = (0.014, 0.092);
+/// Yaw angles (degrees) tried as starts at the coarsest level; the lowest energy wins.
+pub const START_YAWS: [f32; 3] = [-15.0, 0.0, 15.0];
+
+#[derive(Debug, Error)]
+pub enum FitError {
+    #[error(transparent)]
+    Detect(#[from] DetectError),
+    #[error("render: {0}")]
+    Render(#[from] RenderError),
+    #[error("image is {got} bytes, expected {expected} ({width}x{height} RGB)")]
+    ImageSize {
+        width: u32,
+        height: u32,
+        expected: usize,
+        got: usize,
+    },
+}
+
+/// Settings of a single-image fit. Defaults are documented on each field.
+#[derive(Clone, Debug)]
+pub struct ImageFitConfig {
+    /// Pyramid levels (default 3: full, half, quarter resolution).
+    pub levels: usize,
+    /// Identity modes fitted (default 30).
+    pub identity: usize,
+    /// Texture modes fitted (default 20).
+    pub texture: usize,
+    /// The solver's options (sample count, robust threshold, priors).
+    pub solver: FitOptions,
+    pub detector: DetectorConfig,
+}
+
+impl Default for ImageFitConfig {
+    fn default() -> Self {
+        ImageFitConfig {
+            levels: 3,
+            identity: 30,
+            texture: 20,
+            solver: FitOptions::default(),
+            detector: DetectorConfig::default(),
+        }
+    }
+}
+
+/// The result of fitting one image.
+#[derive(Clone, Debug)]
+pub struct ImageFit {
+    pub face_box: FaceBox,
+    pub fit: FitResult,
+    /// In [0, 1]: see [`confidence`].
+    pub confidence: f32,
+    pub timings_ms: Vec<(&'static str, f64)>,
+}
+
+/// Confidence from the residual (mean squared colour error): 1 at or under 0.002 (rms 0.045),
+/// falling linearly to 0 at 0.02 (rms 0.14).
+pub fn confidence(residual: f32) -> f32 {
+    (1.0 - (residual - 0.002) / 0.018).clamp(0.0, 1.0)
+}
+
+/// A start state from a detector box: frontal at `yaw_deg`, placed so that the nose tip falls
+/// where the calibration puts it and the box width matches [`BOX_WIDTH_CM`].
+pub fn start_from_box(model: &FaceModel, cam: &Camera, b: &FaceBox, yaw_deg: f32) -> FaceParams {
+    let mut p = FaceParams::neutral(model.identity.len(), model.expression.len(), model.texture.modes.len(), 50.0);
+    let z = cam.fx * BOX_WIDTH_CM / b.width.max(1.0);
+    let (cx, cy) = b.center();
+    let nose_px = glam::Vec2::new(cx + NOSE_FROM_BOX_CENTRE.0 * b.width, cy + NOSE_FROM_BOX_CENTRE.1 * b.width);
+    let mut shape = Vec::new();
+    model.shape_of(&p, &mut shape);
+    let nose = model.surface_point(&model.landmarks[30], &shape);
+    p.pose = Pose::from_euler(Euler { yaw: yaw_deg, ..Default::default() }, Vec3::ZERO);
+    let rn = p.pose.rotation * nose;
+    let ray = cam.pixel_ray(nose_px);
+    p.pose.t_cm = ray * (z + rn.z) - rn;
+    p
+}
+
+/// Reusable state of single-image fits at one image size.
+pub struct ImageFitter {
+    pub config: ImageFitConfig,
+    detector: Detector,
+    pyramid: PyramidFitter,
+    cam: Camera,
+}
+
+impl ImageFitter {
+    pub fn new(model: &FaceModel, cam: &Camera, config: ImageFitConfig) -> Result<ImageFitter, FitError> {
+        Ok(ImageFitter {
+            detector: Detector::new(config.detector.clone())?,
+            pyramid: PyramidFitter::new(model, cam, config.levels),
+            cam: *cam,
+            config,
+        })
+    }
+
+    pub fn camera(&self) -> &Camera {
+        &self.cam
+    }
+
+    /// The pyramid (its finest level holds the render of the last fit).
+    pub fn pyramid(&self) -> &PyramidFitter {
+        &self.pyramid
+    }
+
+    /// The phases of a fit from a box: pose and light at the coarsest level, then shape and
+    /// appearance joining level by level.
+    pub fn phases(&self) -> Vec<Phase> {
+        let top = self.pyramid.n_levels() - 1;
+        let pose_light = ParamSet { identity: 0, expression: false, gaze: false, pose: true, light: true, texture: 0 };
+        let all = |id: usize, tex: usize| ParamSet { identity: id, expression: true, gaze: true, pose: true, light: true, texture: tex };
+        let mut v = vec![Phase { level: top, set: pose_light.clone(), iterations: 15 }];
+        for level in (0..top).rev() {
+            v.push(Phase { level, set: pose_light.clone(), iterations: 10 });
+        }
+        v.push(Phase { level: top.min(1), set: all(self.config.identity / 2, self.config.texture / 2), iterations: 12 });
+        v.push(Phase { level: 0, set: all(self.config.identity, self.config.texture), iterations: 12 });
+        v
+    }
+
+    /// Detects the face in `rgb` and fits the model to it. `Ok(None)`: no face found.
+    pub fn fit(&mut self, model: &FaceModel, rgb: &[u8]) -> Result<Option<ImageFit>, FitError> {
+        let (w, h) = (self.cam.width, self.cam.height);
+        let expected = w as usize * h as usize * 3;
+        if rgb.len() != expected {
+            return Err(FitError::ImageSize { width: w, height: h, expected, got: rgb.len() });
+        }
+        let t0 = Instant::now();
+        let Some(face_box) = self.detector.best(rgb, w, h)? else { return Ok(None) };
+        let t_detect = t0.elapsed().as_secs_f64() * 1e3;
+        let t1 = Instant::now();
+        self.pyramid.set_image(rgb);
+        let phases = self.phases();
+        let (first, rest) = phases.split_at(1);
+        let mut best: Option<FitResult> = None;
+        for yaw in START_YAWS {
+            let start = start_from_box(model, &self.cam, &face_box, yaw);
+            if let Some(r) = self.pyramid.fit(model, &start, first, &self.config.solver, 0.25)? {
+                if best.as_ref().is_none_or(|b| r.energy < b.energy) {
+                    best = Some(r);
+                }
+            }
+        }
+        let t_coarse = t1.elapsed().as_secs_f64() * 1e3;
+        let Some(coarse) = best else { return Ok(None) };
+        let t2 = Instant::now();
+        let Some(mut fit) = self.pyramid.fit(model, &coarse.params, rest, &self.config.solver, 0.15)? else {
+            return Ok(None);
+        };
+        fit.iterations += coarse.iterations;
+        let t_refine = t2.elapsed().as_secs_f64() * 1e3;
+        Ok(Some(ImageFit {
+            face_box,
+            confidence: confidence(fit.residual),
+            fit,
+            timings_ms: vec![
+                ("detect", t_detect),
+                ("coarse", t_coarse),
+                ("refine", t_refine),
+                ("total", t0.elapsed().as_secs_f64() * 1e3),
+            ],
+        }))
+    }
+}

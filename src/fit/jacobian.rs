@@ -1,0 +1,432 @@
+//! The analytic Jacobian of the rendered image with respect to the fit parameters, after the
+//! thesis's chain (section 4.3.2): light, normals, view and reflection vectors, barycentrics,
+//! texture coordinates, vertices.
+//!
+//! A pixel keeps its position; the surface moves under it. With the pixel ray `d` fixed, the
+//! intersection with the triangle `P0 P1 P2` (camera space) satisfies
+//! `sum_c b_c P_c = s d`, so a motion `dQ` of the surface point at fixed barycentrics changes the
+//! barycentrics by `[db1, db2, ds] = -[P1 - P0, P2 - P0, -d]^-1 dQ`. Those move the texture
+//! coordinate (and so the albedo, through the bilinear texture gradient) and the interpolated
+//! normal. The view vector does not change (the point stays on the pixel's ray). Rotation also
+//! turns the vertex normals; shape modes change them through the face normals of the adjacent
+//! triangles (with the angle weights held). Approximations, checked against the finite-difference
+//! reference [`numeric_pixel_jacobian`] by `tests/jacobian.rs`: shape-mode motion of the eyeballs
+//! ignores the gaze rotation, texture clamping to [0, 1] is ignored, and visibility changes
+//! (edges, occlusion) are not modelled.
+
+use super::params::{apply_step, light_angles, light_direction, Layout};
+use crate::model::{FaceModel, FaceParams, Material, Texture};
+use crate::render::{Camera, MeshRef, RenderError, Renderer, Target, NO_TRIANGLE};
+use glam::{Mat3, Vec2, Vec3};
+
+/// A threshold (cm) under which a blendshape is taken not to move a vertex.
+pub const MODE_EPS_CM: f32 = 1e-3;
+
+/// Per-model and per-frame precomputation of the Jacobian.
+pub struct JacobianScratch {
+    /// Expression modes that move any vertex of each triangle.
+    tri_expr: Vec<Vec<u16>>,
+    /// For each vertex: 0 = not an eyeball, 1 = the left eye, 2 = the right eye.
+    eye_of: Vec<u8>,
+    /// Camera-space derivative of each eyeball vertex by gaze yaw and pitch (per degree).
+    gaze_dp: Vec<[Vec3; 2]>,
+    /// `cam_from_model` rotation of the frame.
+    rot: Mat3,
+    t_cam: Vec3,
+    /// Camera-space derivatives of the unit vertex normals by each free shape mode,
+    /// `[slot * n_vertices + v]`; slots are the free identity modes, then the expressions.
+    dnormal: Vec<Vec3>,
+    n_identity_slots: usize,
+    with_expression: bool,
+}
+
+impl JacobianScratch {
+    pub fn new(model: &FaceModel) -> JacobianScratch {
+        let tri_expr = model
+            .triangles
+            .iter()
+            .map(|t| {
+                (0..model.expression.len() as u16)
+                    .filter(|&j| t.iter().any(|&v| model.expression[j as usize][v as usize].length() > MODE_EPS_CM))
+                    .collect()
+            })
+            .collect();
+        let mut eye_of = vec![0u8; model.n_vertices()];
+        for (e, eye) in model.eyes.iter().enumerate() {
+            for v in eye.first..eye.first + eye.count {
+                eye_of[v as usize] = e as u8 + 1;
+            }
+        }
+        JacobianScratch {
+            tri_expr,
+            gaze_dp: vec![[Vec3::ZERO; 2]; model.n_vertices()],
+            eye_of,
+            rot: Mat3::IDENTITY,
+            t_cam: Vec3::ZERO,
+            dnormal: Vec::new(),
+            n_identity_slots: 0,
+            with_expression: false,
+        }
+    }
+
+    /// Prepares the per-frame parts (gaze and normal derivatives) from the render of `p`, for the
+    /// shape modes that `layout` frees.
+    pub fn prepare(&mut self, model: &FaceModel, p: &FaceParams, vertices_cam: &[Vec3], layout: &Layout) {
+        self.rot = p.pose.rotation;
+        self.t_cam = p.pose.t_cm;
+        self.prepare_normals(model, vertices_cam, layout);
+        let deg = std::f32::consts::PI / 180.0;
+        for (e, eye) in model.eyes.iter().enumerate() {
+            let c_cam = p.pose.apply(model.eye_centre(e, &p.identity, &p.expression));
+            let yaw_axis = self.rot * Vec3::Y;
+            let ry = Mat3::from_rotation_y(p.gaze_deg[e][0].to_radians());
+            let pitch_axis = self.rot * (ry * Vec3::X);
+            for v in eye.first..eye.first + eye.count {
+                let r = vertices_cam[v as usize] - c_cam;
+                self.gaze_dp[v as usize] = [yaw_axis.cross(r) * deg, pitch_axis.cross(r) * deg];
+            }
+        }
+    }
+}
+
+impl JacobianScratch {
+    fn prepare_normals(&mut self, model: &FaceModel, vc: &[Vec3], layout: &Layout) {
+        let nv = model.n_vertices();
+        self.n_identity_slots = layout.identity.len();
+        self.with_expression = !layout.expression.is_empty();
+        let slots = self.n_identity_slots + if self.with_expression { model.expression.len() } else { 0 };
+        self.dnormal.clear();
+        self.dnormal.resize(slots * nv, Vec3::ZERO);
+        if slots == 0 {
+            return;
+        }
+        // Unnormalised angle-weighted vertex normals, as the renderer builds them.
+        let mut sum = vec![Vec3::ZERO; nv];
+        let mut tris = Vec::with_capacity(model.triangles.len());
+        for t in &model.triangles {
+            let [a, b, c] = t.map(|v| vc[v as usize]);
+            let cr = (b - a).cross(c - a);
+            let l = cr.length();
+            if l < 1e-12 {
+                tris.push(None);
+                continue;
+            }
+            let n = cr / l;
+            let ang = |p: Vec3, q: Vec3, r: Vec3| (q - p).normalize_or_zero().dot((r - p).normalize_or_zero()).clamp(-1.0, 1.0).acos();
+            let th = [ang(a, b, c), ang(b, c, a), ang(c, a, b)];
+            for (k, &v) in t.iter().enumerate() {
+                sum[v as usize] += n * th[k];
+            }
+            tris.push(Some((n, l, th)));
+        }
+        let rot = self.rot;
+        let add_mode = |slot: usize, mode: &[Vec3], only: Option<u16>, dn: &mut [Vec3]| {
+            for (ti, t) in model.triangles.iter().enumerate() {
+                let Some((n, l, th)) = tris[ti] else { continue };
+                if let Some(j) = only {
+                    if !self.tri_expr[ti].contains(&j) {
+                        continue;
+                    }
+                }
+                let [a, b, c] = t.map(|v| vc[v as usize]);
+                let [da, db, dc] = t.map(|v| rot * mode[v as usize]);
+                let dcr = (db - da).cross(c - a) + (b - a).cross(dc - da);
+                let dnf = (dcr - n * n.dot(dcr)) / l;
+                for (k, &v) in t.iter().enumerate() {
+                    dn[slot * nv + v as usize] += dnf * th[k];
+                }
+            }
+        };
+        let mut dn = std::mem::take(&mut self.dnormal);
+        for k in 0..self.n_identity_slots {
+            add_mode(k, &model.identity[k], None, &mut dn);
+        }
+        if self.with_expression {
+            for j in 0..model.expression.len() {
+                add_mode(self.n_identity_slots + j, &model.expression[j], Some(j as u16), &mut dn);
+            }
+        }
+        for slot in 0..slots {
+            for v in 0..nv {
+                let s = sum[v];
+                let len = s.length();
+                let d = &mut dn[slot * nv + v];
+                if len > 1e-12 {
+                    let n = s / len;
+                    *d = (*d - n * n.dot(*d)) / len;
+                } else {
+                    *d = Vec3::ZERO;
+                }
+            }
+        }
+        self.dnormal = dn;
+    }
+}
+
+/// What the Jacobian of a frame reads: the model, the parameters and the render of them.
+pub struct Frame<'a> {
+    pub model: &'a FaceModel,
+    pub params: &'a FaceParams,
+    pub cam: &'a Camera,
+    /// The texture instance the render used.
+    pub texture: &'a Texture,
+    pub renderer: &'a Renderer,
+    pub target: &'a Target,
+}
+
+/// Bilinear sample of a texel array laid out like `like` at texel coordinates `p`.
+#[inline]
+fn sample_texels(texels: &[Vec3], like: &Texture, p: Vec2) -> Vec3 {
+    let x = p.x.clamp(0.0, (like.width - 1) as f32 - 1e-3);
+    let y = p.y.clamp(0.0, (like.height - 1) as f32 - 1e-3);
+    let (x0, y0) = (x as usize, y as usize);
+    let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+    let i = y0 * like.width + x0;
+    let top = texels[i].lerp(texels[i + 1], fx);
+    let bot = texels[i + like.width].lerp(texels[i + like.width + 1], fx);
+    top.lerp(bot, fy)
+}
+
+/// The three rows (R, G, B) of the Jacobian at pixel `(x, y)`, written channel-major into `rows`
+/// (`3 * layout.n`, only the columns listed in `nz` are written; the caller zeroes them after
+/// use). Returns false (writing nothing) where no triangle covers the pixel.
+pub fn pixel_jacobian(
+    f: &Frame,
+    layout: &Layout,
+    s: &JacobianScratch,
+    x: u32,
+    y: u32,
+    rows: &mut [f32],
+    nz: &mut Vec<u16>,
+) -> bool {
+    nz.clear();
+    let n = layout.n;
+    let pix = y as usize * f.target.width as usize + x as usize;
+    let ti = f.target.tri_id[pix];
+    if ti == NO_TRIANGLE {
+        return false;
+    }
+    let model = f.model;
+    let tri = model.triangles[ti as usize];
+    let vc = f.renderer.vertices_cam();
+    let nc = f.renderer.normals_cam();
+    let [i0, i1, i2] = tri.map(|v| v as usize);
+    let (p0, p1, p2) = (vc[i0], vc[i1], vc[i2]);
+    let b = f.target.bary[pix];
+    let cam = f.cam;
+    let d = Vec3::new((x as f32 - cam.cx) / cam.fx, (y as f32 - cam.cy) / cam.fy, 1.0);
+    let m = Mat3::from_cols(p1 - p0, p2 - p0, -d);
+    if m.determinant().abs() < 1e-12 {
+        return false;
+    }
+    let minv = m.inverse();
+    let g1 = -minv.row(0);
+    let g2 = -minv.row(1);
+    let q = p0 * b[0] + p1 * b[1] + p2 * b[2];
+    let n_un = nc[i0] * b[0] + nc[i1] * b[1] + nc[i2] * b[2];
+    let len = n_un.length().max(1e-12);
+    let nrm = n_un / len;
+    let proj = |v: Vec3| (v - nrm * nrm.dot(v)) / len;
+    let view = -q.normalize();
+    let light = &f.params.light;
+    let l = light.direction_cam;
+    let ndl = nrm.dot(l);
+    let ndv = nrm.dot(view);
+    let rdv = 2.0 * ndl * ndv - l.dot(view);
+    let lit = if ndl > 0.0 { 1.0 } else { 0.0 };
+    let shade = light.ambient + light.diffuse * ndl.max(0.0);
+    let sb = rdv.max(0.0);
+    let spec_pow = if sb > 0.0 { sb.powf(light.shininess) } else { 0.0 };
+    // d spec / d rdv
+    let spec_d = if sb > 0.0 { light.specular * light.shininess * sb.powf(light.shininess - 1.0) } else { 0.0 };
+
+    // Albedo and its barycentric derivatives.
+    let textured = model.tri_material[ti as usize] == Material::Face;
+    let (albedo, da1, da2, tex_xy) = if textured {
+        let uv = [i0, i1, i2].map(|v| model.uv[v]);
+        let uvp = uv[0] * b[0] + uv[1] * b[1] + uv[2] * b[2];
+        let (a, ddx, ddy) = f.texture.sample(uvp);
+        let t = f.texture;
+        let sx = (t.width - 1) as f32 / (t.uv_max.x - t.uv_min.x);
+        let sy = -((t.height - 1) as f32) / (t.uv_max.y - t.uv_min.y);
+        let (du, dv) = (ddx * sx, ddy * sy);
+        let e1 = uv[1] - uv[0];
+        let e2 = uv[2] - uv[0];
+        (a, du * e1.x + dv * e1.y, du * e2.x + dv * e2.y, t.texel_coords(uvp))
+    } else {
+        let al = [i0, i1, i2].map(|v| model.albedo[v]);
+        let a = al[0] * b[0] + al[1] * b[1] + al[2] * b[2];
+        (a, al[1] - al[0], al[2] - al[0], Vec2::ZERO)
+    };
+    // dI/dN per channel: albedo_c * diffuse * lit * L + spec_d * 2 (ndv L + ndl V).
+    let spec_n = (l * ndv + view * ndl) * (2.0 * spec_d);
+    let dn1 = proj(nc[i1] - nc[i0]);
+    let dn2 = proj(nc[i2] - nc[i0]);
+    let diff_l = light.diffuse * lit;
+    let mut didq = [Vec3::ZERO; 3];
+    let mut didn = [Vec3::ZERO; 3];
+    for c in 0..3 {
+        let a = albedo[c];
+        didn[c] = l * (a * diff_l) + spec_n;
+        let di_db1 = da1[c] * shade + didn[c].dot(dn1);
+        let di_db2 = da2[c] * shade + didn[c].dot(dn2);
+        didq[c] = g1 * di_db1 + g2 * di_db2;
+    }
+
+    let mut put = |col: usize, v: [f32; 3]| {
+        nz.push(col as u16);
+        rows[col] = v[0];
+        rows[n + col] = v[1];
+        rows[2 * n + col] = v[2];
+    };
+    if !layout.rotation.is_empty() {
+        let rp = q - s.t_cam;
+        let mut cols = [[0.0f32; 3]; 3];
+        for c in 0..3 {
+            let pd = didn[c] - nrm * nrm.dot(didn[c]);
+            let v = rp.cross(didq[c]) + n_un.cross(pd) / len;
+            for a in 0..3 {
+                cols[a][c] = v[a];
+            }
+        }
+        for a in 0..3 {
+            put(layout.rotation.start + a, cols[a]);
+        }
+        for a in 0..3 {
+            put(layout.translation.start + a, [didq[0][a], didq[1][a], didq[2][a]]);
+        }
+    }
+    // Shape modes: dI/dw = (R^T dI/dQ) . sum_c b_c mode[v_c].
+    // Plus the turn of the interpolated normal: dI/dN . P(sum_c b_c dn_c) / |N|.
+    let u = [0, 1, 2].map(|c| s.rot.transpose() * didq[c]);
+    let pdn = [0, 1, 2].map(|c| proj(didn[c]) * len); // P dI/dN (proj divides by len)
+    let blend = |mode: &[Vec3]| mode[i0] * b[0] + mode[i1] * b[1] + mode[i2] * b[2];
+    let nv = model.n_vertices();
+    let dnorm = |slot: usize| {
+        let o = slot * nv;
+        (s.dnormal[o + i0] * b[0] + s.dnormal[o + i1] * b[1] + s.dnormal[o + i2] * b[2]) / len
+    };
+    for (k, col) in layout.identity.clone().enumerate() {
+        let mk = blend(&model.identity[k]);
+        let dn = dnorm(k);
+        put(col, [0, 1, 2].map(|c| u[c].dot(mk) + pdn[c].dot(dn)));
+    }
+    if !layout.expression.is_empty() {
+        for &j in &s.tri_expr[ti as usize] {
+            let mk = blend(&model.expression[j as usize]);
+            let dn = dnorm(s.n_identity_slots + j as usize);
+            put(layout.expression.start + j as usize, [0, 1, 2].map(|c| u[c].dot(mk) + pdn[c].dot(dn)));
+        }
+    }
+    if !layout.gaze.is_empty() {
+        let eye = s.eye_of[i0];
+        if eye > 0 {
+            for a in 0..2 {
+                let dq = s.gaze_dp[i0][a] * b[0] + s.gaze_dp[i1][a] * b[1] + s.gaze_dp[i2][a] * b[2];
+                let col = layout.gaze.start + 2 * (eye as usize - 1) + a;
+                put(col, [didq[0].dot(dq), didq[1].dot(dq), didq[2].dot(dq)]);
+            }
+        }
+    }
+    if !layout.light.is_empty() {
+        let (az, el) = light_angles(l);
+        let h = 1e-3;
+        let dl_daz = (light_direction(az + h, el) - light_direction(az - h, el)) / (2.0 * h);
+        let dl_del = (light_direction(az, el + h) - light_direction(az, el - h)) / (2.0 * h);
+        let spec_l = (nrm * (2.0 * ndv) - view) * spec_d;
+        let mut dir = [[0.0f32; 3]; 2];
+        for c in 0..3 {
+            let didl = nrm * (albedo[c] * diff_l) + spec_l;
+            dir[0][c] = didl.dot(dl_daz);
+            dir[1][c] = didl.dot(dl_del);
+        }
+        let lb = layout.light.start;
+        put(lb, dir[0]);
+        put(lb + 1, dir[1]);
+        put(lb + 2, albedo.to_array());
+        put(lb + 3, (albedo * ndl.max(0.0)).to_array());
+        put(lb + 4, [spec_pow; 3]);
+        let dshin = if sb > 0.0 { light.specular * spec_pow * sb.ln() } else { 0.0 };
+        put(lb + 5, [dshin; 3]);
+    }
+    if textured {
+        for (k, col) in layout.texture.clone().enumerate() {
+            let v = sample_texels(&model.texture.modes[k], &model.texture.mean, tex_xy) * (model.texture.sigma[k] * shade);
+            put(col, v.to_array());
+        }
+    }
+    true
+}
+
+/// Renders `p` (shape, texture instance, image) into the given buffers.
+#[allow(clippy::too_many_arguments)]
+pub fn render_params(
+    model: &FaceModel,
+    p: &FaceParams,
+    cam: &Camera,
+    renderer: &mut Renderer,
+    target: &mut Target,
+    shape: &mut Vec<Vec3>,
+    texture: &mut Texture,
+) -> Result<(), RenderError> {
+    model.shape_of(p, shape);
+    model.texture.instance(&p.texture, texture);
+    let mesh = MeshRef {
+        positions: shape,
+        triangles: &model.triangles,
+        tri_material: &model.tri_material,
+        uv: &model.uv,
+        albedo: &model.albedo,
+    };
+    renderer.render(&mesh, texture, cam, &p.pose, &p.light, Vec3::ZERO, target)
+}
+
+/// The reference: central finite differences of the rendered colour at the given pixels, column
+/// by column (`out[col][k]` for pixel `k`, or `None` where the pixel changes triangle within the
+/// step, since the analytic Jacobian does not model visibility changes).
+pub fn numeric_pixel_jacobian(
+    model: &FaceModel,
+    p: &FaceParams,
+    cam: &Camera,
+    layout: &Layout,
+    pixels: &[(u32, u32)],
+    step: &[f32],
+) -> Result<Vec<Vec<Option<Vec3>>>, RenderError> {
+    let mut r = Renderer::new();
+    let mut t = Target::new(cam.width, cam.height);
+    let mut shape = Vec::new();
+    let mut tex = model.texture.mean.clone();
+    render_params(model, p, cam, &mut r, &mut t, &mut shape, &mut tex)?;
+    let base_tri: Vec<u32> = pixels.iter().map(|&(x, y)| t.tri_id[(y * cam.width + x) as usize]).collect();
+    let mut out = Vec::with_capacity(layout.n);
+    let mut q = p.clone();
+    let mut delta = vec![0.0f32; layout.n];
+    for col in 0..layout.n {
+        let mut sides = Vec::with_capacity(2);
+        for sign in [1.0f32, -1.0] {
+            delta.fill(0.0);
+            delta[col] = sign * step[col];
+            apply_step(p, layout, &delta, &mut q);
+            render_params(model, &q, cam, &mut r, &mut t, &mut shape, &mut tex)?;
+            let vals: Vec<(u32, Vec3)> = pixels
+                .iter()
+                .map(|&(x, y)| {
+                    let i = (y * cam.width + x) as usize;
+                    (t.tri_id[i], t.color[i])
+                })
+                .collect();
+            sides.push(vals);
+        }
+        out.push(
+            (0..pixels.len())
+                .map(|k| {
+                    let (tp, cp) = sides[0][k];
+                    let (tm, cm) = sides[1][k];
+                    (tp == base_tri[k] && tm == base_tri[k] && tp != NO_TRIANGLE)
+                        .then(|| (cp - cm) / (2.0 * step[col]))
+                })
+                .collect(),
+        );
+    }
+    Ok(out)
+}

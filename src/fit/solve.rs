@@ -1,0 +1,445 @@
+//! The photometric fit: modified Newton (Levenberg-Marquardt) on the rendered image.
+//!
+//! Parameterisation: see [`super::params`]. Energy, for a fixed grid of sample pixels over a region
+//! of interest (ROI):
+//!
+//! ```text
+//! E = (1 / N_grid) * [ sum_{covered samples} sum_c rho(r_c) / sigma^2  +  N_uncovered * c_out ]
+//!     + (1 / N_prior) * [ |w_id|^2 + |w_tex|^2 + expression_prior * |w_expr|^2 + temporal ]
+//! ```
+//!
+//! with `r = rendered - observed` (colours in [0, 1]), `rho` the Huber function (hair, hands and
+//! glasses do not drag the fit), `c_out` the cost of a grid pixel the model does not cover (so that
+//! shrinking the face away from the image is no way to lower the error), Mahalanobis priors on
+//! identity and texture (weights are unit variance), and an optional temporal prior toward a
+//! predicted state. A step solves `(H + eps * (diag(H) + I)) delta = -g` with the Gauss-Newton
+//! `H = J^T W J` built without materialising `J` (pixel by pixel, over the non-zero columns), and
+//! is accepted only if it lowers `E`; otherwise `eps` grows tenfold and the step is retried. So the
+//! fit never returns a worse estimate than its start.
+
+use super::jacobian::{pixel_jacobian, render_params, Frame, JacobianScratch};
+use super::params::{apply_step, Layout, ParamSet};
+use crate::model::{FaceModel, FaceParams, Texture};
+use crate::render::{Camera, RenderError, Renderer, Target, NO_TRIANGLE};
+use glam::Vec3;
+use std::time::Instant;
+
+/// Options of [`Fitter::fit`]. Defaults are documented on each field.
+#[derive(Clone, Debug)]
+pub struct FitOptions {
+    /// Accepted steps at most (default 30).
+    pub max_iterations: usize,
+    /// Target number of sample pixels; the grid stride is chosen to give about this many covered
+    /// samples (default 1500).
+    pub samples: usize,
+    /// Huber threshold on a colour residual (default 0.08).
+    pub huber: f32,
+    /// Colour noise scale sigma (default 0.05).
+    pub sigma: f32,
+    /// Residual that an uncovered grid pixel is charged as, per channel (default 0.1).
+    pub uncovered_residual: f32,
+    /// Normaliser of the priors: they weigh as much as this many pixels (default 400).
+    pub prior_pixels: f32,
+    /// Weight of the pull of expression weights toward 0 (default 0.5).
+    pub expression_prior: f32,
+    /// Stop when three accepted steps in a row each lower E by less than this fraction
+    /// (default 1e-4).
+    pub tolerance: f32,
+    /// Initial damping (default 1e-3).
+    pub eps: f32,
+    /// Temporal prior: a predicted state and the weight of its pose/expression terms.
+    pub temporal: Option<(FaceParams, f32)>,
+    /// Stop before starting a step after this instant.
+    pub deadline: Option<Instant>,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        FitOptions {
+            max_iterations: 30,
+            samples: 1500,
+            huber: 0.08,
+            sigma: 0.05,
+            uncovered_residual: 0.1,
+            prior_pixels: 400.0,
+            expression_prior: 0.5,
+            tolerance: 1e-4,
+            eps: 1e-3,
+            temporal: None,
+            deadline: None,
+        }
+    }
+}
+
+/// The outcome of a fit.
+#[derive(Clone, Debug)]
+pub struct FitResult {
+    pub params: FaceParams,
+    pub energy: f32,
+    /// Mean squared colour error per covered sample pixel and channel.
+    pub residual: f32,
+    /// Accepted steps.
+    pub iterations: usize,
+    /// Ended by the tolerance (not by the iteration limit or the deadline).
+    pub converged: bool,
+    /// Covered sample pixels at the end.
+    pub covered: usize,
+    /// Steps tried and rejected (they would have raised E).
+    pub rejected: usize,
+}
+
+/// A rectangular region of interest and the sampling grid over it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Grid {
+    pub x0: u32,
+    pub y0: u32,
+    pub x1: u32,
+    pub y1: u32,
+    pub stride: u32,
+}
+
+impl Grid {
+    fn count(&self) -> usize {
+        let nx = (self.x1 - self.x0).div_ceil(self.stride);
+        let ny = (self.y1 - self.y0).div_ceil(self.stride);
+        (nx * ny) as usize
+    }
+}
+
+/// Reusable buffers of the fit (no allocation per iteration once sized).
+pub struct Fitter {
+    renderer: Renderer,
+    target: Target,
+    shape: Vec<Vec3>,
+    texture: Texture,
+    scratch: JacobianScratch,
+    rows: Vec<f32>,
+    nz: Vec<u16>,
+    h: Vec<f64>,
+    g: Vec<f64>,
+    a: nalgebra::DMatrix<f64>,
+    candidate: FaceParams,
+    delta: Vec<f32>,
+}
+
+struct Eval {
+    energy: f32,
+    residual: f32,
+    covered: usize,
+}
+
+impl Fitter {
+    pub fn new(model: &FaceModel, cam: &Camera) -> Fitter {
+        Fitter {
+            renderer: Renderer::new(),
+            target: Target::new(cam.width, cam.height),
+            shape: Vec::new(),
+            texture: model.texture.mean.clone(),
+            scratch: JacobianScratch::new(model),
+            rows: Vec::new(),
+            nz: Vec::new(),
+            h: Vec::new(),
+            g: Vec::new(),
+            a: nalgebra::DMatrix::zeros(0, 0),
+            candidate: FaceParams::neutral(0, 0, 0, 50.0),
+            delta: Vec::new(),
+        }
+    }
+
+    /// The target of the last render (the fitted state's after [`Fitter::fit`]).
+    pub fn target(&self) -> &Target {
+        &self.target
+    }
+
+    /// The grid for a fit starting at `p`: the bounding box of its render grown by `margin`
+    /// (a fraction of its size) and clipped to the image, with a stride that gives about
+    /// `samples` covered samples.
+    pub fn grid_for(&mut self, model: &FaceModel, cam: &Camera, p: &FaceParams, samples: usize, margin: f32) -> Result<Option<Grid>, RenderError> {
+        self.render(model, cam, p)?;
+        let Some((x0, y0, x1, y1)) = self.target.bbox() else { return Ok(None) };
+        let covered = self.target.tri_id.iter().filter(|&&t| t != NO_TRIANGLE).count().max(1);
+        let stride = ((covered as f32 / samples.max(1) as f32).sqrt().floor() as u32).max(1);
+        let (w, h) = ((x1 - x0) as f32, (y1 - y0) as f32);
+        let grow = |a: u32, d: f32, lo: bool, max: u32| -> u32 {
+            let v = if lo { a as f32 - d * margin } else { a as f32 + d * margin };
+            v.clamp(0.0, max as f32) as u32
+        };
+        Ok(Some(Grid {
+            x0: grow(x0, w, true, cam.width),
+            y0: grow(y0, h, true, cam.height),
+            x1: grow(x1, w, false, cam.width),
+            y1: grow(y1, h, false, cam.height),
+            stride,
+        }))
+    }
+
+    fn render(&mut self, model: &FaceModel, cam: &Camera, p: &FaceParams) -> Result<(), RenderError> {
+        render_params(model, p, cam, &mut self.renderer, &mut self.target, &mut self.shape, &mut self.texture)
+    }
+
+    fn prior(&self, p: &FaceParams, layout: &Layout, opts: &FitOptions) -> f32 {
+        let mut e = 0.0;
+        e += p.identity[..layout.identity.len()].iter().map(|w| w * w).sum::<f32>();
+        e += p.texture[..layout.texture.len()].iter().map(|w| w * w).sum::<f32>();
+        if !layout.expression.is_empty() {
+            e += opts.expression_prior * p.expression.iter().map(|w| w * w).sum::<f32>();
+        }
+        if let Some((q, wt)) = &opts.temporal {
+            e += wt * temporal_distance(p, q);
+        }
+        e / opts.prior_pixels
+    }
+
+    fn evaluate(&mut self, model: &FaceModel, cam: &Camera, image: &[u8], p: &FaceParams, grid: &Grid, layout: &Layout, opts: &FitOptions) -> Result<Eval, RenderError> {
+        self.render(model, cam, p)?;
+        let w = cam.width as usize;
+        let inv_s2 = 1.0 / (opts.sigma * opts.sigma);
+        let c_out = 3.0 * huber(opts.uncovered_residual, opts.huber) * inv_s2;
+        let (mut data, mut sq, mut covered, mut uncovered) = (0.0f64, 0.0f64, 0usize, 0usize);
+        for y in (grid.y0..grid.y1).step_by(grid.stride as usize) {
+            for x in (grid.x0..grid.x1).step_by(grid.stride as usize) {
+                let i = y as usize * w + x as usize;
+                if self.target.tri_id[i] == NO_TRIANGLE {
+                    uncovered += 1;
+                    continue;
+                }
+                let r = self.target.color[i] - observed(image, i);
+                for c in 0..3 {
+                    data += (huber(r[c], opts.huber) * inv_s2) as f64;
+                    sq += (r[c] * r[c]) as f64;
+                }
+                covered += 1;
+            }
+        }
+        let n = grid.count().max(1) as f64;
+        let energy = ((data + uncovered as f64 * c_out as f64) / n) as f32 + self.prior(p, layout, opts);
+        Ok(Eval {
+            energy,
+            residual: (sq / (3 * covered.max(1)) as f64) as f32,
+            covered,
+        })
+    }
+
+    /// Fits the parameters in `set`, starting from `start`, to the RGB8 `image` (camera `cam`)
+    /// over `grid`. Never returns a state with a higher energy than `start`'s.
+    #[allow(clippy::too_many_arguments)]
+    pub fn fit(
+        &mut self,
+        model: &FaceModel,
+        cam: &Camera,
+        image: &[u8],
+        start: &FaceParams,
+        set: &ParamSet,
+        grid: &Grid,
+        opts: &FitOptions,
+    ) -> Result<FitResult, RenderError> {
+        let layout = Layout::new(model, set);
+        let n = layout.n;
+        self.rows.resize(3 * n, 0.0);
+        self.delta.resize(n, 0.0);
+        let mut cur = start.clone();
+        let mut ev = self.evaluate(model, cam, image, &cur, grid, &layout, opts)?;
+        let mut eps = opts.eps as f64;
+        let mut iterations = 0;
+        let mut converged = false;
+        let mut small_steps = 0;
+        let mut rejected = 0;
+        let w = cam.width as usize;
+        let inv_s2 = 1.0 / (opts.sigma * opts.sigma) as f64;
+        let n_grid = grid.count().max(1) as f64;
+        while iterations < opts.max_iterations && n > 0 {
+            if opts.deadline.is_some_and(|d| Instant::now() >= d) {
+                break;
+            }
+            // The target holds the render of `cur` here (from evaluate).
+            self.scratch.prepare(model, &cur, self.renderer.vertices_cam(), &layout);
+            self.h.clear();
+            self.h.resize(n * n, 0.0);
+            self.g.clear();
+            self.g.resize(n, 0.0);
+            {
+                let frame = Frame {
+                    model,
+                    params: &cur,
+                    cam,
+                    texture: &self.texture,
+                    renderer: &self.renderer,
+                    target: &self.target,
+                };
+                for y in (grid.y0..grid.y1).step_by(grid.stride as usize) {
+                    for x in (grid.x0..grid.x1).step_by(grid.stride as usize) {
+                        let i = y as usize * w + x as usize;
+                        if !pixel_jacobian(&frame, &layout, &self.scratch, x, y, &mut self.rows, &mut self.nz) {
+                            continue;
+                        }
+                        let r = self.target.color[i] - observed(image, i);
+                        for c in 0..3 {
+                            let wt = huber_weight(r[c], opts.huber) as f64 * inv_s2 / n_grid;
+                            let row = &self.rows[c * n..(c + 1) * n];
+                            for (ia, &a) in self.nz.iter().enumerate() {
+                                let ja = row[a as usize] as f64 * wt;
+                                self.g[a as usize] += ja * r[c] as f64;
+                                let hrow = &mut self.h[a as usize * n..(a as usize + 1) * n];
+                                for &b in &self.nz[ia..] {
+                                    hrow[b as usize] += ja * row[b as usize] as f64;
+                                }
+                            }
+                        }
+                        for &a in &self.nz {
+                            for c in 0..3 {
+                                self.rows[c * n + a as usize] = 0.0;
+                            }
+                        }
+                    }
+                }
+            }
+            // Symmetrise (the loop filled h[a][b] for b listed after a, which may be either side).
+            for a in 0..n {
+                for b in a + 1..n {
+                    let s = self.h[a * n + b] + self.h[b * n + a];
+                    self.h[a * n + b] = s;
+                    self.h[b * n + a] = s;
+                }
+            }
+            self.add_prior_terms(&cur, &layout, opts);
+            let mut accepted = false;
+            for _ in 0..8 {
+                if self.solve(n, eps).is_none() {
+                    eps *= 10.0;
+                    continue;
+                }
+                apply_step(&cur, &layout, &self.delta, &mut self.candidate);
+                let cand = self.candidate.clone();
+                let ev_c = self.evaluate(model, cam, image, &cand, grid, &layout, opts)?;
+                if ev_c.energy < ev.energy {
+                    let gain = (ev.energy - ev_c.energy) / ev.energy.max(1e-12);
+                    cur = cand;
+                    ev = ev_c;
+                    eps = (eps / 3.0).max(1e-7);
+                    accepted = true;
+                    iterations += 1;
+                    small_steps = if gain < opts.tolerance { small_steps + 1 } else { 0 };
+                    if small_steps >= 3 {
+                        converged = true;
+                    }
+                    break;
+                }
+                eps = (eps * 10.0).min(1e7);
+                rejected += 1;
+            }
+            if !accepted {
+                converged = true; // no direction lowers E at any damping: a minimum
+                // Leave the target holding the render of `cur`.
+                self.render(model, cam, &cur)?;
+                break;
+            }
+            if converged {
+                break;
+            }
+        }
+        Ok(FitResult {
+            params: cur,
+            energy: ev.energy,
+            residual: ev.residual,
+            iterations,
+            converged,
+            covered: ev.covered,
+            rejected,
+        })
+    }
+
+    fn add_prior_terms(&mut self, p: &FaceParams, layout: &Layout, opts: &FitOptions) {
+        let n = layout.n;
+        let s = 1.0 / opts.prior_pixels as f64;
+        let mut add = |i: usize, w: f64, value: f64| {
+            self.h[i * n + i] += w * s;
+            self.g[i] += w * s * value;
+        };
+        for (k, i) in layout.identity.clone().enumerate() {
+            add(i, 1.0, p.identity[k] as f64);
+        }
+        for (k, i) in layout.texture.clone().enumerate() {
+            add(i, 1.0, p.texture[k] as f64);
+        }
+        for (k, i) in layout.expression.clone().enumerate() {
+            add(i, opts.expression_prior as f64, p.expression[k] as f64);
+        }
+        if let Some((q, wt)) = &opts.temporal {
+            let wt = *wt as f64;
+            for (k, i) in layout.expression.clone().enumerate() {
+                add(i, wt, (p.expression[k] - q.expression[k]) as f64);
+            }
+            if !layout.translation.is_empty() {
+                for a in 0..3 {
+                    add(layout.translation.start + a, wt * TRANSLATION_SCALE as f64, (p.pose.t_cm[a] - q.pose.t_cm[a]) as f64);
+                }
+                let dr = rotation_vector(p.pose.rotation * q.pose.rotation.transpose());
+                for a in 0..3 {
+                    add(layout.rotation.start + a, wt * ROTATION_SCALE as f64, dr[a] as f64);
+                }
+            }
+        }
+    }
+
+    /// Solves `(H + eps (diag H + I)) delta = -g` into `self.delta`.
+    fn solve(&mut self, n: usize, eps: f64) -> Option<()> {
+        if self.a.nrows() != n {
+            self.a = nalgebra::DMatrix::zeros(n, n);
+        }
+        for i in 0..n {
+            for j in 0..n {
+                self.a[(i, j)] = self.h[i * n + j];
+            }
+            self.a[(i, i)] += eps * (self.h[i * n + i] + 1e-6);
+        }
+        let chol = self.a.clone().cholesky()?;
+        let rhs = nalgebra::DVector::from_iterator(n, self.g.iter().map(|v| -v));
+        let x = chol.solve(&rhs);
+        if x.iter().any(|v| !v.is_finite()) {
+            return None;
+        }
+        for (d, v) in self.delta.iter_mut().zip(x.iter()) {
+            *d = *v as f32;
+        }
+        Some(())
+    }
+}
+
+/// Temporal prior scales: squared cm and squared radians count as this many squared weights.
+pub const TRANSLATION_SCALE: f32 = 1.0;
+pub const ROTATION_SCALE: f32 = 400.0;
+
+/// The temporal prior's distance between a state and a prediction.
+pub fn temporal_distance(p: &FaceParams, q: &FaceParams) -> f32 {
+    let ex: f32 = p.expression.iter().zip(&q.expression).map(|(a, b)| (a - b) * (a - b)).sum();
+    let t = (p.pose.t_cm - q.pose.t_cm).length_squared() * TRANSLATION_SCALE;
+    let r = rotation_vector(p.pose.rotation * q.pose.rotation.transpose()).length_squared() * ROTATION_SCALE;
+    ex + t + r
+}
+
+/// Axis times angle (radians) of a rotation.
+pub fn rotation_vector(r: glam::Mat3) -> Vec3 {
+    let q = glam::Quat::from_mat3(&r);
+    let (axis, angle) = q.to_axis_angle();
+    let angle = if angle > std::f32::consts::PI { angle - std::f32::consts::TAU } else { angle };
+    axis * angle
+}
+
+#[inline]
+fn observed(image: &[u8], i: usize) -> Vec3 {
+    Vec3::new(image[3 * i] as f32, image[3 * i + 1] as f32, image[3 * i + 2] as f32) * (1.0 / 255.0)
+}
+
+/// Huber function: `r^2 / 2` inside `delta`, linear outside.
+#[inline]
+pub fn huber(r: f32, delta: f32) -> f32 {
+    let a = r.abs();
+    if a <= delta { 0.5 * r * r } else { delta * (a - 0.5 * delta) }
+}
+
+/// IRLS weight of the Huber function.
+#[inline]
+pub fn huber_weight(r: f32, delta: f32) -> f32 {
+    let a = r.abs();
+    if a <= delta { 1.0 } else { delta / a }
+}
