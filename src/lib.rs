@@ -14,5 +14,6 @@ pub mod output;
 
 pub mod render;
 pub mod fit;
+pub mod aaaam;
 pub mod builder;
 pub mod synth;

@@ -1,7 +1,7 @@
 //! The `facetrack` command line. Records go to stdout or files; logs go to stderr.
 
 use clap::{Parser, Subcommand};
-use facetrack::{builder, model, output, synth};
+use facetrack::{aaaam, builder, model, output, synth};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -21,6 +21,42 @@ enum Command {
     },
     /// Render a video of a random person with exact ground truth per frame.
     Synth(synth::SynthArgs),
+    /// Fit the face model to one image (or one frame of an MJPEG AVI).
+    Fit(FitArgs),
+    /// Build the AAAAM database.
+    Db {
+        #[command(subcommand)]
+        command: DbCommand,
+    },
+}
+
+#[derive(clap::Args)]
+struct FitArgs {
+    /// A JPEG or PNG image, or an MJPEG AVI (with --frame).
+    image: PathBuf,
+    /// Print one JSON record (the ground-truth schema plus residual, confidence, iterations,
+    /// timings_ms) instead of a summary.
+    #[arg(long)]
+    json: bool,
+    /// Write the image with the fitted model blended over it and the 68 landmarks drawn.
+    #[arg(long)]
+    overlay: Option<PathBuf>,
+    /// Focal length in pixels (default: the image width).
+    #[arg(long)]
+    focal_px: Option<f32>,
+    /// Which stored picture of a video to fit (0-based).
+    #[arg(long, default_value_t = 0)]
+    frame: usize,
+}
+
+#[derive(Subcommand)]
+enum DbCommand {
+    /// Build AAAAMs around the default states (yaw -30..30 by 15, pitch -15, 0, 15).
+    Build {
+        /// Where to write the database.
+        #[arg(long, default_value = "facetrack.ftdb")]
+        out: PathBuf,
+    },
 }
 
 #[derive(Subcommand)]
@@ -50,6 +86,15 @@ enum ModelCommand {
     },
 }
 
+/// An error with the exit code it maps to.
+struct Exit(u8, String);
+
+impl<E: std::fmt::Display> From<E> for Exit {
+    fn from(e: E) -> Self {
+        Exit(1, e.to_string())
+    }
+}
+
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
@@ -60,14 +105,99 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("facetrack: {e}");
-            ExitCode::from(1)
+        Err(Exit(code, msg)) => {
+            eprintln!("facetrack: {msg}");
+            ExitCode::from(code)
         }
     }
 }
 
-fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
+/// Loads an image file, or one frame of an MJPEG AVI, as RGB8.
+fn load_picture(path: &std::path::Path, frame: usize) -> Result<(u32, u32, Vec<u8>), Exit> {
+    let is_avi = path.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("avi"));
+    if is_avi {
+        let mut r = facetrack::capture::avi::AviReader::open(path)?;
+        let mut jpeg = Vec::new();
+        r.read_frame(frame, &mut jpeg)?;
+        let mut rgb = Vec::new();
+        let (w, h) = facetrack::capture::avi::decode_jpeg_rgb8(&jpeg, &mut rgb)
+            .map_err(|e| Exit(1, format!("{}: frame {frame}: {e}", path.display())))?;
+        return Ok((w, h, rgb));
+    }
+    let img = image::open(path).map_err(|e| Exit(1, format!("{}: not a readable image: {e}", path.display())))?;
+    let img = img.to_rgb8();
+    Ok((img.width(), img.height(), img.into_raw()))
+}
+
+fn cmd_fit(a: &FitArgs) -> Result<(), Exit> {
+    use facetrack::fit::image::{ImageFitConfig, ImageFitter};
+    let (w, h, mut rgb) = load_picture(&a.image, a.frame)?;
+    if let Some(f) = a.focal_px {
+        if !(f.is_finite() && f > 0.0) {
+            return Err(Exit(1, format!("--focal-px {f}: expected a positive focal length in pixels")));
+        }
+    }
+    let m = model::embedded()?;
+    let db = aaaam::Database::embedded(&m)?;
+    let cam = facetrack::render::Camera::new(w, h, a.focal_px);
+    let mut fitter = ImageFitter::new(&m, &cam, ImageFitConfig::default(), db)?;
+    let Some(fit) = fitter.fit(&m, &rgb)? else {
+        return Err(Exit(2, format!("no face found in {}", a.image.display())));
+    };
+    let p = &fit.fit.params;
+    let mut shape = Vec::new();
+    m.shape_of(p, &mut shape);
+    let target = fitter.pyramid().finest().target();
+    let mut lm = vec![glam::Vec2::ZERO; m.landmarks.len()];
+    let mut vis = vec![false; m.landmarks.len()];
+    facetrack::render::landmarks(&m, &shape, &p.pose, &cam, target, &mut lm, &mut vis);
+    let mut rec = output::record::FrameRecord::from_params(a.frame as u64, 0.0, &cam, &m, p, &lm, &vis);
+    rec.fit = Some(output::record::FitFields {
+        state: None,
+        confidence: fit.confidence,
+        residual: Some(fit.fit.residual),
+        iterations: fit.fit.iterations,
+        over_budget: None,
+        timings_ms: fit.timings_ms.iter().map(|(k, v)| (k.to_string(), *v)).collect(),
+    });
+    if a.json {
+        println!("{}", serde_json::to_string(&rec)?);
+    } else {
+        let e = p.pose.euler();
+        println!(
+            "{}: face at yaw {:.1}, pitch {:.1}, roll {:.1} deg, {:.1} cm away; residual {:.4}, confidence {:.2}, {} iterations, {:.0} ms",
+            a.image.display(),
+            e.yaw,
+            e.pitch,
+            e.roll,
+            p.pose.t_cm.length(),
+            fit.fit.residual,
+            fit.confidence,
+            fit.fit.iterations,
+            fit.timings_ms.last().map_or(0.0, |t| t.1)
+        );
+        let mut top: Vec<(f32, &str)> = p.expression.iter().copied().zip(m.expression_names.iter().map(|s| s.as_str())).collect();
+        top.sort_by(|x, y| y.0.total_cmp(&x.0));
+        let shown: Vec<String> = top.iter().take(4).filter(|t| t.0 > 0.05).map(|(w, n)| format!("{n} {w:.2}")).collect();
+        println!("expressions: {}", if shown.is_empty() { "neutral".to_string() } else { shown.join(", ") });
+    }
+    if let Some(out) = &a.overlay {
+        let mut img = output::overlay::RgbImage { width: w, height: h, data: &mut rgb };
+        for i in 0..target.len() {
+            if target.covered(i) {
+                img.blend(i, target.color[i], 0.5);
+            }
+        }
+        for (k, p) in lm.iter().enumerate() {
+            img.cross(*p, 2, if vis[k] { [0, 255, 0] } else { [255, 160, 0] });
+        }
+        image::save_buffer(out, &rgb, w, h, image::ExtendedColorType::Rgb8)
+            .map_err(|e| Exit(1, format!("{}: cannot write PNG: {e}", out.display())))?;
+    }
+    Ok(())
+}
+
+fn run(cli: Cli) -> Result<(), Exit> {
     match cli.command {
         Command::Model { command } => match command {
             ModelCommand::Info { json } => {
@@ -134,6 +264,21 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             }
         },
         Command::Synth(args) => synth::run(&args)?,
+        Command::Fit(args) => cmd_fit(&args)?,
+        Command::Db { command: DbCommand::Build { out } } => {
+            let m = model::embedded()?;
+            let t0 = std::time::Instant::now();
+            let db = aaaam::Database::build(&m, &aaaam::default_states(), &aaaam::AaaamConfig::default(), 2)?;
+            let bytes = db.encode();
+            std::fs::write(&out, &bytes).map_err(|e| format!("{}: cannot write: {e}", out.display()))?;
+            eprintln!(
+                "wrote {} ({} bytes): {} AAAAMs in {:.1} s",
+                out.display(),
+                bytes.len(),
+                db.entries.len(),
+                t0.elapsed().as_secs_f64()
+            );
+        }
     }
     Ok(())
 }

@@ -19,7 +19,7 @@ pub const HELD_OUT: usize = 20;
 /// Texture modes kept at most.
 pub const MAX_TEXTURE_MODES: usize = 40;
 /// A texel is sampled only where its surface faces the camera at least this much (cosine).
-pub const MIN_FACING: f32 = 0.3;
+pub const MIN_FACING: f32 = 0.5;
 /// Focal length of the London photos, in image widths (a portrait lens, about 28 degrees across).
 pub const PHOTO_FOCAL_WIDTHS: f32 = 2.0;
 
@@ -329,6 +329,9 @@ pub fn build_texture_model(model: &mut FaceModel, people: &[Person], extra: &[Su
             *g = if den > 0.0 { (num / den) as f32 } else { 1.0 };
         }
     }
+    // Reject samples far from the per-texel median (background or hair caught at the face's
+    // edge where the fit is wider than the real face, shadows, glasses).
+    reject_outliers(&mut samples, &gains, n_train, OUTLIER_DISTANCE);
     let mean_opt = masked_mean(&samples[..n_train], &gains[..n_train], n_tex);
     let fallback = {
         let seen: Vec<Vec3> = mean_opt.iter().flatten().copied().collect();
@@ -441,6 +444,41 @@ pub fn build_texture_model(model: &mut FaceModel, people: &[Person], extra: &[Su
     Ok(report)
 }
 
+/// A sample further than this (RGB distance, colours in [0, 1]) from its texel's median over
+/// the training photos is treated as not seen.
+pub const OUTLIER_DISTANCE: f32 = 0.2;
+
+fn reject_outliers(samples: &mut [Vec<Option<Vec3>>], gains: &[f32], n_train: usize, limit: f32) {
+    let n_tex = samples.first().map_or(0, |s| s.len());
+    let mut chan: [Vec<f32>; 3] = Default::default();
+    for t in 0..n_tex {
+        for c in chan.iter_mut() {
+            c.clear();
+        }
+        for (s, g) in samples[..n_train].iter().zip(gains) {
+            if let Some(v) = s[t] {
+                for (k, c) in chan.iter_mut().enumerate() {
+                    c.push(v[k] * g);
+                }
+            }
+        }
+        if chan[0].len() < 3 {
+            continue;
+        }
+        let med = Vec3::from(chan.each_mut().map(|c| {
+            c.sort_by(|a, b| a.total_cmp(b));
+            c[c.len() / 2]
+        }));
+        for (s, g) in samples.iter_mut().zip(gains) {
+            if let Some(v) = s[t] {
+                if (v * *g - med).length() > limit {
+                    s[t] = None;
+                }
+            }
+        }
+    }
+}
+
 fn masked_mean(samples: &[Vec<Option<Vec3>>], gains: &[f32], n: usize) -> Vec<Option<Vec3>> {
     let mut sum = vec![Vec3::ZERO; n];
     let mut cnt = vec![0u32; n];
@@ -455,41 +493,64 @@ fn masked_mean(samples: &[Vec<Option<Vec3>>], gains: &[f32], n: usize) -> Vec<Op
     sum.iter().zip(&cnt).map(|(s, &c)| (c > 0).then(|| *s / c as f32)).collect()
 }
 
-/// Fills texels without data from their neighbours (repeated 4-neighbour averaging outward).
+/// Fills texels without data smoothly (pull-push): average the known texels into ever coarser
+/// 2x2 blocks, then fill each unknown texel from the coarsest level that has data for it,
+/// bilinearly upsampled level by level.
 fn dilate(tex: &mut [Vec3], known: &[bool], w: usize, h: usize) {
-    let mut known = known.to_vec();
-    for _ in 0..(w + h) {
-        let mut changed = false;
-        let snapshot = known.clone();
-        for y in 0..h {
-            for x in 0..w {
-                let i = y * w + x;
-                if snapshot[i] {
-                    continue;
-                }
-                let mut s = Vec3::ZERO;
-                let mut c = 0;
-                for (dx, dy) in [(-1i32, 0i32), (1, 0), (0, -1), (0, 1)] {
-                    let (nx, ny) = (x as i32 + dx, y as i32 + dy);
-                    if nx >= 0 && ny >= 0 && (nx as usize) < w && (ny as usize) < h {
-                        let j = ny as usize * w + nx as usize;
-                        if snapshot[j] {
-                            s += tex[j];
-                            c += 1;
-                        }
-                    }
-                }
-                if c > 0 {
-                    tex[i] = s / c as f32;
-                    known[i] = true;
-                    changed = true;
-                }
+    // Pull: levels of (sum, weight).
+    let mut levels: Vec<(usize, usize, Vec<Vec3>, Vec<f32>)> = Vec::new();
+    let base: Vec<f32> = known.iter().map(|&k| if k { 1.0 } else { 0.0 }).collect();
+    let base_c: Vec<Vec3> = tex.iter().zip(known).map(|(c, &k)| if k { *c } else { Vec3::ZERO }).collect();
+    levels.push((w, h, base_c, base));
+    while levels.last().is_some_and(|l| l.0 > 1 || l.1 > 1) {
+        let Some((pw, ph, pc, pwt)) = levels.last().map(|l| (l.0, l.1, &l.2, &l.3)) else { break };
+        let (pw, ph) = (pw, ph);
+        let (nw, nh) = (pw.div_ceil(2), ph.div_ceil(2));
+        let mut c = vec![Vec3::ZERO; nw * nh];
+        let mut wt = vec![0.0f32; nw * nh];
+        for y in 0..ph {
+            for x in 0..pw {
+                let j = (y / 2) * nw + x / 2;
+                c[j] += pc[y * pw + x] * pwt[y * pw + x];
+                wt[j] += pwt[y * pw + x];
             }
         }
-        if !changed {
-            break;
+        for (cc, ww) in c.iter_mut().zip(&wt) {
+            if *ww > 0.0 {
+                *cc /= *ww;
+            }
+        }
+        let wt = wt.iter().map(|v| v.min(1.0)).collect();
+        levels.push((nw, nh, c, wt));
+    }
+    // Push: fill from coarse to fine.
+    for l in (0..levels.len() - 1).rev() {
+        let (cw, ch) = (levels[l + 1].0, levels[l + 1].1);
+        let coarse = levels[l + 1].2.clone();
+        let lv = &mut levels[l];
+        let (fw, fh) = (lv.0, lv.1);
+        let (fine, fwt) = (&mut lv.2, &mut lv.3);
+        for y in 0..fh {
+            for x in 0..fw {
+                let i = y * fw + x;
+                if fwt[i] >= 1.0 {
+                    continue;
+                }
+                // Bilinear from the coarse level (centres at (2k + 0.5)).
+                let gx = ((x as f32 - 0.5) / 2.0).clamp(0.0, (cw - 1) as f32);
+                let gy = ((y as f32 - 0.5) / 2.0).clamp(0.0, (ch - 1) as f32);
+                let (x0, y0) = (gx as usize, gy as usize);
+                let (x1, y1) = ((x0 + 1).min(cw - 1), (y0 + 1).min(ch - 1));
+                let (fx, fy) = (gx - x0 as f32, gy - y0 as f32);
+                let top = coarse[y0 * cw + x0].lerp(coarse[y0 * cw + x1], fx);
+                let bot = coarse[y1 * cw + x0].lerp(coarse[y1 * cw + x1], fx);
+                let up = top.lerp(bot, fy);
+                fine[i] = fine[i] * fwt[i] + up * (1.0 - fwt[i]);
+                fwt[i] = 1.0;
+            }
         }
     }
+    tex.copy_from_slice(&levels[0].2);
 }
 
 /// Used by tests: the texture of a model as an owned copy.

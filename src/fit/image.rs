@@ -3,6 +3,7 @@
 //! the thesis's "segmentation" does.
 
 use super::detect::{DetectError, Detector, DetectorConfig, FaceBox};
+use crate::aaaam::Database;
 use super::params::ParamSet;
 use super::pyramid::{Phase, PyramidFitter};
 use super::solve::{FitOptions, FitResult};
@@ -48,6 +49,10 @@ pub struct ImageFitConfig {
     /// The solver's options (sample count, robust threshold, priors).
     pub solver: FitOptions,
     pub detector: DetectorConfig,
+    /// Iterations of the AAAAM start from each start state; 0 skips the AAAAM (default 10).
+    pub aaaam_iterations: usize,
+    /// Iteration limit of the last, full-resolution phase with everything free (default 12).
+    pub final_iterations: usize,
 }
 
 impl Default for ImageFitConfig {
@@ -58,6 +63,8 @@ impl Default for ImageFitConfig {
             texture: 20,
             solver: FitOptions::default(),
             detector: DetectorConfig::default(),
+            aaaam_iterations: 10,
+            final_iterations: 12,
         }
     }
 }
@@ -98,14 +105,17 @@ pub fn start_from_box(model: &FaceModel, cam: &Camera, b: &FaceBox, yaw_deg: f32
 /// Reusable state of single-image fits at one image size.
 pub struct ImageFitter {
     pub config: ImageFitConfig,
+    /// The AAAAM database used for the start (may be empty).
+    pub db: Database,
     detector: Detector,
     pyramid: PyramidFitter,
     cam: Camera,
 }
 
 impl ImageFitter {
-    pub fn new(model: &FaceModel, cam: &Camera, config: ImageFitConfig) -> Result<ImageFitter, FitError> {
+    pub fn new(model: &FaceModel, cam: &Camera, config: ImageFitConfig, db: Database) -> Result<ImageFitter, FitError> {
         Ok(ImageFitter {
+            db,
             detector: Detector::new(config.detector.clone())?,
             pyramid: PyramidFitter::new(model, cam, config.levels),
             cam: *cam,
@@ -133,8 +143,25 @@ impl ImageFitter {
             v.push(Phase { level, set: pose_light.clone(), iterations: 10 });
         }
         v.push(Phase { level: top.min(1), set: all(self.config.identity / 2, self.config.texture / 2), iterations: 12 });
-        v.push(Phase { level: 0, set: all(self.config.identity, self.config.texture), iterations: 12 });
+        v.push(Phase { level: 0, set: all(self.config.identity, self.config.texture), iterations: self.config.final_iterations });
         v
+    }
+
+    /// Moves `start`'s pose by the AAAAM nearest to it (no-op without a database).
+    pub fn aaaam_start(&self, model: &FaceModel, mean_shape: &[Vec3], rgb: &[u8], start: &mut FaceParams) {
+        if self.config.aaaam_iterations == 0 {
+            return;
+        }
+        if let Some(a) = self.db.nearest(start.pose.rotation) {
+            let (pose, _) = a.fit(model, mean_shape, &start.pose, &self.cam, rgb, self.config.aaaam_iterations);
+            start.pose = pose;
+        }
+    }
+
+    /// Fits from a given start (no detection): the phases after the AAAAM start.
+    pub fn fit_from(&mut self, model: &FaceModel, rgb: &[u8], start: &FaceParams, phases: &[Phase]) -> Result<Option<FitResult>, FitError> {
+        self.pyramid.set_image(rgb);
+        Ok(self.pyramid.fit(model, start, phases, &self.config.solver, 0.25)?)
     }
 
     /// Detects the face in `rgb` and fits the model to it. `Ok(None)`: no face found.
@@ -152,8 +179,11 @@ impl ImageFitter {
         let phases = self.phases();
         let (first, rest) = phases.split_at(1);
         let mut best: Option<FitResult> = None;
+        let mut mean_shape = Vec::new();
+        model.shape(&[], &[], &[[0.0; 2]; 2], &mut mean_shape);
         for yaw in START_YAWS {
-            let start = start_from_box(model, &self.cam, &face_box, yaw);
+            let mut start = start_from_box(model, &self.cam, &face_box, yaw);
+            self.aaaam_start(model, &mean_shape, rgb, &mut start);
             if let Some(r) = self.pyramid.fit(model, &start, first, &self.config.solver, 0.25)? {
                 if best.as_ref().is_none_or(|b| r.energy < b.energy) {
                     best = Some(r);

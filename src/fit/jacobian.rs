@@ -32,7 +32,8 @@ pub struct JacobianScratch {
     gaze_dp: Vec<[Vec3; 2]>,
     /// `cam_from_model` rotation of the frame.
     rot: Mat3,
-    t_cam: Vec3,
+    /// The face centre (the pivot of rotation increments) in camera coordinates.
+    pivot_cam: Vec3,
     /// Camera-space derivatives of the unit vertex normals by each free shape mode,
     /// `[slot * n_vertices + v]`; slots are the free identity modes, then the expressions.
     dnormal: Vec<Vec3>,
@@ -62,7 +63,7 @@ impl JacobianScratch {
             gaze_dp: vec![[Vec3::ZERO; 2]; model.n_vertices()],
             eye_of,
             rot: Mat3::IDENTITY,
-            t_cam: Vec3::ZERO,
+            pivot_cam: Vec3::ZERO,
             dnormal: Vec::new(),
             n_identity_slots: 0,
             with_expression: false,
@@ -73,7 +74,7 @@ impl JacobianScratch {
     /// shape modes that `layout` frees.
     pub fn prepare(&mut self, model: &FaceModel, p: &FaceParams, vertices_cam: &[Vec3], layout: &Layout) {
         self.rot = p.pose.rotation;
-        self.t_cam = p.pose.t_cm;
+        self.pivot_cam = p.pose.apply(crate::model::FACE_CENTRE);
         self.prepare_normals(model, vertices_cam, layout);
         let deg = std::f32::consts::PI / 180.0;
         for (e, eye) in model.eyes.iter().enumerate() {
@@ -280,7 +281,7 @@ pub fn pixel_jacobian(
         rows[2 * n + col] = v[2];
     };
     if !layout.rotation.is_empty() {
-        let rp = q - s.t_cam;
+        let rp = q - s.pivot_cam;
         let mut cols = [[0.0f32; 3]; 3];
         for c in 0..3 {
             let pd = didn[c] - nrm * nrm.dot(didn[c]);

@@ -2,7 +2,8 @@
 //!
 //! Units of the vector: identity and texture weights (unit variance), expression weights ([0, 1]),
 //! gaze in degrees (left yaw, left pitch, right yaw, right pitch), rotation as a left increment
-//! `R <- exp([w]x) R` in radians about the camera axes, translation in cm, light as azimuth and
+//! `R <- exp([w]x) R` in radians about camera axes through the face centre
+//! ([`crate::model::FACE_CENTRE`]; turning the head does not shift it), translation in cm, light as azimuth and
 //! elevation (radians; see [`light_direction`]), ambient, diffuse, specular, shininess.
 
 use crate::model::{FaceModel, FaceParams};
@@ -116,9 +117,8 @@ pub fn apply_step(p: &FaceParams, layout: &Layout, delta: &[f32], out: &mut Face
     if !layout.rotation.is_empty() {
         let r = layout.rotation.start;
         let w = Vec3::new(delta[r], delta[r + 1], delta[r + 2]);
-        if w.length() > 0.0 {
-            out.pose.rotation = orthonormal(Mat3::from_axis_angle(w.normalize(), w.length()) * out.pose.rotation);
-        }
+        out.pose = out.pose.turned(w);
+        out.pose.rotation = orthonormal(out.pose.rotation);
         let t = layout.translation.start;
         out.pose.t_cm += Vec3::new(delta[t], delta[t + 1], delta[t + 2]);
     }

@@ -11,7 +11,7 @@ pub mod format;
 pub mod params;
 
 use glam::{Mat3, Vec2, Vec3};
-pub use params::{rotation_angle_deg, Euler, FaceParams, Gaze, Light, Pose, FRONTAL};
+pub use params::{rotation_angle_deg, Euler, FaceParams, Gaze, Light, Pose, FACE_CENTRE, FRONTAL};
 
 /// The number of vertices of the reduced tracking model.
 pub const N_VERTICES: usize = 735;

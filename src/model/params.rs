@@ -19,6 +19,11 @@ pub struct Pose {
     pub t_cm: Vec3,
 }
 
+/// Roughly the centre of the face surface in model coordinates (cm): the point that rotation
+/// increments turn about in the fitter and the AAAAM (so that turning the head does not also shift
+/// the face across the image), and that the sheet and synth keep in place.
+pub const FACE_CENTRE: Vec3 = Vec3::new(0.0, 0.0, 8.0);
+
 /// Yaw, pitch and roll in degrees (see the module doc for the convention).
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct Euler {
@@ -47,6 +52,18 @@ impl Pose {
     /// Euler angles of this pose's rotation, degrees.
     pub fn euler(&self) -> Euler {
         euler_from_rotation(self.rotation)
+    }
+
+    /// This pose turned by the rotation increment `w` (axis times angle, radians, camera axes)
+    /// about the face centre [`FACE_CENTRE`].
+    pub fn turned(&self, w: Vec3) -> Pose {
+        if w.length() == 0.0 {
+            return *self;
+        }
+        let inc = Mat3::from_axis_angle(w.normalize(), w.length());
+        let centre_cam = self.apply(FACE_CENTRE);
+        let rotation = inc * self.rotation;
+        Pose { rotation, t_cm: centre_cam - rotation * FACE_CENTRE }
     }
 
     /// Maps a model point to camera coordinates.

@@ -8,8 +8,6 @@ use glam::Vec3;
 /// Tile size of the sheet, pixels.
 pub const TILE_W: u32 = 200;
 pub const TILE_H: u32 = 240;
-/// Roughly the centre of the face surface in model coordinates (cm), kept at the tile centre.
-pub const FACE_CENTRE_MODEL: Vec3 = Vec3::new(0.0, 0.0, 8.0);
 /// Tiles per row.
 pub const COLUMNS: u32 = 5;
 
@@ -68,7 +66,7 @@ pub fn render_sheet(model: &FaceModel) -> Result<(u32, u32, Vec<u8>), RenderErro
     for (i, (_, p)) in tiles.iter().enumerate() {
         // Centre the face (the model origin is inside the head, the face is in front of it).
         let mut p = p.clone();
-        p.pose.t_cm = Vec3::new(0.0, 0.0, 46.0) - p.pose.rotation * FACE_CENTRE_MODEL;
+        p.pose.t_cm = Vec3::new(0.0, 0.0, 46.0) - p.pose.rotation * crate::model::FACE_CENTRE;
         model.shape_of(&p, &mut shape);
         model.texture.instance(&p.texture, &mut tex);
         let mesh = MeshRef {

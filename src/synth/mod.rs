@@ -218,7 +218,7 @@ pub fn generate(
             texture: texture_w.clone(),
         };
         // Keep the face centre where the script puts it.
-        p.pose.t_cm = s.face_centre_cam - p.pose.rotation * crate::output::sheet::FACE_CENTRE_MODEL;
+        p.pose.t_cm = s.face_centre_cam - p.pose.rotation * model::FACE_CENTRE;
         model.shape_of(&p, &mut shape);
         let mesh = MeshRef {
             positions: &shape,
