@@ -26,8 +26,15 @@ fn ellipsoid(r: Vec3, rings: usize, segs: usize) -> Mesh {
         let th = PI * i as f32 / rings as f32;
         for j in 0..segs {
             let ph = 2.0 * PI * j as f32 / segs as f32;
-            positions.push(Vec3::new(r.x * th.sin() * ph.cos(), r.y * th.cos(), r.z * th.sin() * ph.sin()));
-            uv.push(Vec2::new(j as f32 / segs as f32, 1.0 - i as f32 / rings as f32));
+            positions.push(Vec3::new(
+                r.x * th.sin() * ph.cos(),
+                r.y * th.cos(),
+                r.z * th.sin() * ph.sin(),
+            ));
+            uv.push(Vec2::new(
+                j as f32 / segs as f32,
+                1.0 - i as f32 / rings as f32,
+            ));
         }
     }
     positions.push(Vec3::new(0.0, -r.y, 0.0));
@@ -49,12 +56,22 @@ fn ellipsoid(r: Vec3, rings: usize, segs: usize) -> Mesh {
         .into_iter()
         .map(|t| {
             let [a, b, c] = t.map(|i| positions[i]);
-            let t = if (b - a).cross(c - a).dot(a + b + c) > 0.0 { t } else { [t[0], t[2], t[1]] };
+            let t = if (b - a).cross(c - a).dot(a + b + c) > 0.0 {
+                t
+            } else {
+                [t[0], t[2], t[1]]
+            };
             t.map(|i| i as u16)
         })
         .collect();
     let material = (0..triangles.len())
-        .map(|k| if k % 23 == 0 { Material::Sclera } else { Material::Face })
+        .map(|k| {
+            if k % 23 == 0 {
+                Material::Sclera
+            } else {
+                Material::Face
+            }
+        })
         .collect();
     let albedo = positions.iter().map(|p| (*p / r).abs()).collect();
     Mesh {
@@ -123,7 +140,15 @@ fn bench_render(c: &mut Criterion) {
     g.bench_function("640x480_face_ellipsoid_frontal", |b| {
         b.iter(|| {
             renderer
-                .render(black_box(&mref), &tex, &cam, black_box(&frontal), &light, bg, &mut target)
+                .render(
+                    black_box(&mref),
+                    &tex,
+                    &cam,
+                    black_box(&frontal),
+                    &light,
+                    bg,
+                    &mut target,
+                )
                 .unwrap();
             black_box(target.color[240 * 640 + 320]);
         })
@@ -131,7 +156,15 @@ fn bench_render(c: &mut Criterion) {
     g.bench_function("640x480_face_ellipsoid_turned", |b| {
         b.iter(|| {
             renderer
-                .render(black_box(&mref), &tex, &cam, black_box(&turned), &light, bg, &mut target)
+                .render(
+                    black_box(&mref),
+                    &tex,
+                    &cam,
+                    black_box(&turned),
+                    &light,
+                    bg,
+                    &mut target,
+                )
                 .unwrap();
             black_box(target.color[240 * 640 + 320]);
         })
@@ -141,9 +174,21 @@ fn bench_render(c: &mut Criterion) {
     g.bench_function("640x480_face_ellipsoid_alternating", |b| {
         b.iter(|| {
             k += 1;
-            let pose = if k % 2 == 0 { &frontal } else { &turned };
+            let pose = if k.is_multiple_of(2) {
+                &frontal
+            } else {
+                &turned
+            };
             renderer
-                .render(black_box(&mref), &tex, &cam, black_box(pose), &light, bg, &mut target)
+                .render(
+                    black_box(&mref),
+                    &tex,
+                    &cam,
+                    black_box(pose),
+                    &light,
+                    bg,
+                    &mut target,
+                )
                 .unwrap();
             black_box(target.color[240 * 640 + 320]);
         })

@@ -57,7 +57,10 @@ impl Mesh {
                     r.y * th.cos(),
                     r.z * th.sin() * ph.sin(),
                 ));
-                m.uv.push(Vec2::new(j as f32 / segs as f32, 1.0 - i as f32 / rings as f32));
+                m.uv.push(Vec2::new(
+                    j as f32 / segs as f32,
+                    1.0 - i as f32 / rings as f32,
+                ));
             }
         }
         m.positions.push(Vec3::new(0.0, -r.y, 0.0));
@@ -120,11 +123,25 @@ fn unproject(cam: &Camera, u: f32, v: f32, z: f32) -> Vec3 {
     Vec3::new((u - cam.cx) / cam.fx * z, (v - cam.cy) / cam.fy * z, z)
 }
 
-fn render(mesh: &Mesh, cam: &Camera, pose: &Pose, light: &Light, texture: &Texture) -> (Target, Renderer) {
+fn render(
+    mesh: &Mesh,
+    cam: &Camera,
+    pose: &Pose,
+    light: &Light,
+    texture: &Texture,
+) -> (Target, Renderer) {
     let mut r = Renderer::new();
     let mut t = Target::new(cam.width, cam.height);
-    r.render(&mesh.as_ref(), texture, cam, pose, light, Vec3::new(0.1, 0.2, 0.3), &mut t)
-        .unwrap();
+    r.render(
+        &mesh.as_ref(),
+        texture,
+        cam,
+        pose,
+        light,
+        Vec3::new(0.1, 0.2, 0.3),
+        &mut t,
+    )
+    .unwrap();
     (t, r)
 }
 
@@ -169,8 +186,16 @@ fn one_triangle_by_hand() {
     let bg = Vec3::new(0.1, 0.2, 0.3);
     let mut r = Renderer::new();
     let mut t = Target::new(8, 6);
-    r.render(&mesh.as_ref(), &flat_texture(), &cam, &identity_pose(), &light, bg, &mut t)
-        .unwrap();
+    r.render(
+        &mesh.as_ref(),
+        &flat_texture(),
+        &cam,
+        &identity_pose(),
+        &light,
+        bg,
+        &mut t,
+    )
+    .unwrap();
     // Inside: x >= 1, y >= 1 (centres right of / below the edges at 0.5) and below the hypotenuse
     // 4x + 6y <= 29 (never an equality at integer centres).
     let expected = "\
@@ -201,7 +226,10 @@ fn one_triangle_by_hand() {
             let c = t.color[i];
             for (k, got) in [c.x, c.y, c.z].into_iter().enumerate() {
                 let want = a[k] * (0.3 + 0.5) + spec;
-                assert!((got as f64 - want).abs() < 1e-5, "pixel ({x},{y}) channel {k}: {got} vs {want}");
+                assert!(
+                    (got as f64 - want).abs() < 1e-5,
+                    "pixel ({x},{y}) channel {k}: {got} vs {want}"
+                );
             }
             // Screen-linear barycentrics (the triangle is parallel to the image plane):
             // corner 1 weight (y - 0.5) / 4, corner 2 weight (x - 0.5) / 6.
@@ -231,7 +259,14 @@ fn nearer_triangle_wins_in_both_orders() {
     let far = screen_triangle(&cam, [(6.3, 2.1), (8.4, 14.9), (21.7, 3.3)], 20.0);
     let single = |tri: [Vec3; 3]| {
         let m = Mesh::painted(tri.to_vec(), vec![[0, 1, 2]], Vec3::ONE);
-        render(&m, &cam, &identity_pose(), &ambient_light(), &flat_texture()).0
+        render(
+            &m,
+            &cam,
+            &identity_pose(),
+            &ambient_light(),
+            &flat_texture(),
+        )
+        .0
     };
     let (tn, tf) = (single(near), single(far));
     let mut overlap = 0;
@@ -240,7 +275,13 @@ fn nearer_triangle_wins_in_both_orders() {
         let near_id = if order[0] == near { 0 } else { 1 };
         let mut m = Mesh::painted(positions, vec![[0, 1, 2], [3, 4, 5]], Vec3::ONE);
         m.albedo[3 * near_id..3 * near_id + 3].fill(Vec3::new(1.0, 0.0, 0.0));
-        let (t, _) = render(&m, &cam, &identity_pose(), &ambient_light(), &flat_texture());
+        let (t, _) = render(
+            &m,
+            &cam,
+            &identity_pose(),
+            &ambient_light(),
+            &flat_texture(),
+        );
         overlap = 0;
         for i in 0..t.len() {
             if tn.covered(i) {
@@ -256,7 +297,10 @@ fn nearer_triangle_wins_in_both_orders() {
             }
         }
     }
-    assert!(overlap > 10, "the triangles should overlap, {overlap} pixels");
+    assert!(
+        overlap > 10,
+        "the triangles should overlap, {overlap} pixels"
+    );
 }
 
 #[test]
@@ -265,10 +309,22 @@ fn clockwise_triangles_are_culled() {
     let tri = screen_triangle(&cam, [(2.0, 2.0), (3.0, 10.0), (13.0, 6.0)], 10.0);
     let ccw = Mesh::painted(tri.to_vec(), vec![[0, 1, 2]], Vec3::ONE);
     let cw = Mesh::painted(tri.to_vec(), vec![[0, 2, 1]], Vec3::ONE);
-    let (t, r) = render(&ccw, &cam, &identity_pose(), &ambient_light(), &flat_texture());
+    let (t, r) = render(
+        &ccw,
+        &cam,
+        &identity_pose(),
+        &ambient_light(),
+        &flat_texture(),
+    );
     assert!((0..t.len()).filter(|&i| t.covered(i)).count() > 20);
     assert_eq!(r.triangle_flags()[0] & TRI_FRONT, TRI_FRONT);
-    let (t, r) = render(&cw, &cam, &identity_pose(), &ambient_light(), &flat_texture());
+    let (t, r) = render(
+        &cw,
+        &cam,
+        &identity_pose(),
+        &ambient_light(),
+        &flat_texture(),
+    );
     assert!((0..t.len()).all(|i| !t.covered(i)));
     assert_eq!(t.bbox(), None);
     assert_eq!(r.triangle_flags()[0] & TRI_FRONT, 0);
@@ -280,7 +336,13 @@ fn near_plane_rejects_triangles() {
     let mut tri = screen_triangle(&cam, [(2.0, 2.0), (3.0, 10.0), (13.0, 6.0)], 10.0);
     tri[1] = unproject(&cam, 3.0, 10.0, 0.5);
     let m = Mesh::painted(tri.to_vec(), vec![[0, 1, 2]], Vec3::ONE);
-    let (t, _) = render(&m, &cam, &identity_pose(), &ambient_light(), &flat_texture());
+    let (t, _) = render(
+        &m,
+        &cam,
+        &identity_pose(),
+        &ambient_light(),
+        &flat_texture(),
+    );
     assert!((0..t.len()).all(|i| !t.covered(i)));
 }
 
@@ -341,8 +403,16 @@ fn coverage_counts(mesh: &Mesh, cam: &Camera, pose: &Pose) -> Vec<u32> {
             material: vec![Material::Sclera],
             ..mesh.clone()
         };
-        r.render(&single.as_ref(), &flat_texture(), cam, pose, &ambient_light(), Vec3::ZERO, &mut t)
-            .unwrap();
+        r.render(
+            &single.as_ref(),
+            &flat_texture(),
+            cam,
+            pose,
+            &ambient_light(),
+            Vec3::ZERO,
+            &mut t,
+        )
+        .unwrap();
         for (c, id) in counts.iter_mut().zip(&t.tri_id) {
             *c += (*id != NO_TRIANGLE) as u32;
         }
@@ -377,7 +447,13 @@ fn quad_shared_edge_covers_each_pixel_once() {
             assert_eq!(counts[y * 12 + x], want, "pixel ({x},{y})");
         }
     }
-    let (t, _) = render(&quad, &cam, &identity_pose(), &ambient_light(), &flat_texture());
+    let (t, _) = render(
+        &quad,
+        &cam,
+        &identity_pose(),
+        &ambient_light(),
+        &flat_texture(),
+    );
     for (i, c) in counts.iter().enumerate() {
         assert_eq!(t.covered(i), *c == 1);
     }
@@ -392,7 +468,10 @@ fn quad_shared_edge_covers_each_pixel_once() {
 struct Lcg(u64);
 impl Lcg {
     fn next(&mut self) -> f32 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (self.0 >> 40) as f32 / (1u64 << 24) as f32
     }
 }
@@ -485,7 +564,10 @@ fn barycentrics_are_perspective_correct() {
             max_affine_error = max_affine_error.max((a1 - b[1]).abs());
         }
         assert!(n > 300, "{n} pixels");
-        assert!(max_affine_error > 0.02, "the test scene should be strongly perspective");
+        assert!(
+            max_affine_error > 0.02,
+            "the test scene should be strongly perspective"
+        );
     }
 }
 
@@ -542,11 +624,14 @@ fn texture_is_sampled_on_the_correct_sides() {
 
 #[test]
 fn angle_weighted_normals_of_a_cube_are_symmetric() {
-    // A unit cube whose faces are split along different diagonals: corners touch one or two
-    // triangles of a face, yet each face's angles at a corner sum to 90 degrees.
+    // A cube (corners at +-1) whose faces are split along different diagonals: a corner touches
+    // one or two triangles of a face, yet each face's angles at a corner sum to 90 degrees, so
+    // only angle weighting gives the symmetric corner normal.
     let mut positions = Vec::new();
     for i in 0..8 {
-        positions.push(Vec3::new((i & 1) as f32, ((i >> 1) & 1) as f32, ((i >> 2) & 1) as f32) * 2.0 - 1.0);
+        positions.push(
+            Vec3::new((i & 1) as f32, ((i >> 1) & 1) as f32, ((i >> 2) & 1) as f32) * 2.0 - 1.0,
+        );
     }
     let quads: [[u16; 4]; 6] = [
         [0, 2, 3, 1], // z = -1
@@ -558,7 +643,7 @@ fn angle_weighted_normals_of_a_cube_are_symmetric() {
     ];
     let mut triangles = Vec::new();
     for (k, q) in quads.iter().enumerate() {
-        if k % 2 == 0 {
+        if k < 3 {
             triangles.push([q[0], q[1], q[2]]);
             triangles.push([q[0], q[2], q[3]]);
         } else {
@@ -584,7 +669,13 @@ fn sphere_normals_are_radial_and_in_camera_space() {
         rotation: Mat3::from_rotation_y(0.7) * Mat3::from_rotation_x(-0.4),
         t_cm: Vec3::new(2.0, -1.0, 40.0),
     };
-    let (_, r) = render(&sphere, &Camera::new(64, 48, None), &pose, &ambient_light(), &flat_texture());
+    let (_, r) = render(
+        &sphere,
+        &Camera::new(64, 48, None),
+        &pose,
+        &ambient_light(),
+        &flat_texture(),
+    );
     for (v, n) in r.vertices_cam().iter().zip(r.normals_cam()) {
         let radial = (*v - pose.t_cm).normalize();
         assert!(n.dot(radial) > 0.995, "{n} vs {radial}");
@@ -628,7 +719,16 @@ fn reused_target_matches_fresh_renders() {
             t_cm: *t_cm,
         };
         let light = Light::default();
-        r.render(&sphere.as_ref(), &tex, &cam, &pose, &light, *bg, &mut reused).unwrap();
+        r.render(
+            &sphere.as_ref(),
+            &tex,
+            &cam,
+            &pose,
+            &light,
+            *bg,
+            &mut reused,
+        )
+        .unwrap();
         let mut fresh = Target::new(96, 72);
         Renderer::new()
             .render(&sphere.as_ref(), &tex, &cam, &pose, &light, *bg, &mut fresh)
@@ -662,11 +762,27 @@ fn reused_target_matches_fresh_renders() {
         rotation: Mat3::IDENTITY,
         t_cm: Vec3::new(0.0, 0.0, 50.0),
     };
-    r.render(&sphere.as_ref(), &tex, &cam, &pose, &Light::default(), Vec3::ZERO, &mut reused)
-        .unwrap();
+    r.render(
+        &sphere.as_ref(),
+        &tex,
+        &cam,
+        &pose,
+        &Light::default(),
+        Vec3::ZERO,
+        &mut reused,
+    )
+    .unwrap();
     let mut fresh = Target::new(96, 72);
     Renderer::new()
-        .render(&sphere.as_ref(), &tex, &cam, &pose, &Light::default(), Vec3::ZERO, &mut fresh)
+        .render(
+            &sphere.as_ref(),
+            &tex,
+            &cam,
+            &pose,
+            &Light::default(),
+            Vec3::ZERO,
+            &mut fresh,
+        )
         .unwrap();
     assert_eq!(reused.color, fresh.color);
     assert_eq!(reused.tri_id, fresh.tri_id);
@@ -682,8 +798,16 @@ fn render_does_not_reallocate() {
         rotation: Mat3::IDENTITY,
         t_cm: Vec3::new(0.0, 0.0, z),
     };
-    r.render(&sphere.as_ref(), &flat_texture(), &cam, &pose(30.0), &Light::default(), Vec3::ZERO, &mut t)
-        .unwrap();
+    r.render(
+        &sphere.as_ref(),
+        &flat_texture(),
+        &cam,
+        &pose(30.0),
+        &Light::default(),
+        Vec3::ZERO,
+        &mut t,
+    )
+    .unwrap();
     let ptrs = (
         t.color.as_ptr(),
         t.depth.as_ptr(),
@@ -695,8 +819,16 @@ fn render_does_not_reallocate() {
         r.triangle_flags().as_ptr(),
     );
     for z in [20.0, 40.0, 25.0] {
-        r.render(&sphere.as_ref(), &flat_texture(), &cam, &pose(z), &Light::default(), Vec3::ONE, &mut t)
-            .unwrap();
+        r.render(
+            &sphere.as_ref(),
+            &flat_texture(),
+            &cam,
+            &pose(z),
+            &Light::default(),
+            Vec3::ONE,
+            &mut t,
+        )
+        .unwrap();
         let now = (
             t.color.as_ptr(),
             t.depth.as_ptr(),
@@ -718,7 +850,15 @@ fn bad_inputs_are_refused_with_expected_and_got() {
     let good = Mesh::painted(tri.to_vec(), vec![[0, 1, 2]], Vec3::ONE);
     let mut r = Renderer::new();
     let go = |r: &mut Renderer, m: &Mesh, t: &mut Target| {
-        r.render(&m.as_ref(), &flat_texture(), &cam, &identity_pose(), &Light::default(), Vec3::ZERO, t)
+        r.render(
+            &m.as_ref(),
+            &flat_texture(),
+            &cam,
+            &identity_pose(),
+            &Light::default(),
+            Vec3::ZERO,
+            t,
+        )
     };
     let mut t = Target::new(16, 12);
     assert_eq!(go(&mut r, &good, &mut t), Ok(()));
@@ -731,12 +871,18 @@ fn bad_inputs_are_refused_with_expected_and_got() {
     let mut m = good.clone();
     m.uv.pop();
     let msg = go(&mut r, &m, &mut t).unwrap_err().to_string();
-    assert!(msg.contains("uv") && msg.contains('2') && msg.contains('3'), "{msg}");
+    assert!(
+        msg.contains("uv") && msg.contains('2') && msg.contains('3'),
+        "{msg}"
+    );
 
     let mut m = good.clone();
     m.material.push(Material::Face);
     let msg = go(&mut r, &m, &mut t).unwrap_err().to_string();
-    assert!(msg.contains("tri_material") && msg.contains('2') && msg.contains('1'), "{msg}");
+    assert!(
+        msg.contains("tri_material") && msg.contains('2') && msg.contains('1'),
+        "{msg}"
+    );
 
     let mut m = good.clone();
     m.triangles.push([0, 7, 1]);
@@ -754,7 +900,10 @@ fn bad_inputs_are_refused_with_expected_and_got() {
 
     let mut t2 = Target::new(16, 12);
     t2.depth.pop();
-    assert!(matches!(go(&mut r, &good, &mut t2), Err(RenderError::TargetBuffer { .. })));
+    assert!(matches!(
+        go(&mut r, &good, &mut t2),
+        Err(RenderError::TargetBuffer { .. })
+    ));
 }
 
 #[test]
@@ -765,8 +914,16 @@ fn rgb8_conversion_and_compositing() {
     let mut r = Renderer::new();
     let mut t = Target::new(16, 12);
     let bg = Vec3::new(0.0, 1.0, 0.25);
-    r.render(&m.as_ref(), &flat_texture(), &cam, &identity_pose(), &ambient_light(), bg, &mut t)
-        .unwrap();
+    r.render(
+        &m.as_ref(),
+        &flat_texture(),
+        &cam,
+        &identity_pose(),
+        &ambient_light(),
+        bg,
+        &mut t,
+    )
+    .unwrap();
     let mut rgb = Vec::new();
     to_rgb8(&t, &mut rgb);
     assert_eq!(rgb.len(), 16 * 12 * 3);

@@ -17,15 +17,17 @@
 //!   `N` is the normalised barycentric interpolation of the angle-weighted vertex normals, `L` is
 //!   `light.direction_cam` (taken as given, expected unit), `V` the unit vector from the surface
 //!   point to the camera centre and `R = 2 (N.L) N - L`. The specular term is grey (added to R, G
-//!   and B alike). The albedo is the texture sampled at the interpolated UV on
-//!   [`Material::Face`](crate::model::Material::Face) triangles and the interpolated per-vertex
-//!   albedo on the others. Colours are linear RGB and are not clamped. The power is [`pow_pos`]
-//!   (relative error ~1e-6 against `powf`; values below 1e-26 become 0), so a caller that wants
-//!   the renderer's exact numbers (say, a Jacobian) can use the same function.
+//!   and B alike). The albedo is the texture sampled at the interpolated UV on [`Material::Face`]
+//!   triangles and the interpolated per-vertex albedo on the others. Colours are linear RGB and
+//!   are not clamped. The power is [`pow_pos`] (relative error ~1e-6 against `powf`; values
+//!   below 1e-26 become 0), so a caller that wants the renderer's exact numbers (say, a
+//!   Jacobian) can use the same function. Note the specular term is not gated by `N.L > 0`
+//!   (exactly the formula above).
 //! - Performance: clears only the last covered box, rasterises each triangle row as one exact run
 //!   (no per-pixel inside test), shades row by row in structure-of-arrays passes that the
 //!   compiler vectorises (and compiles for AVX2 too, picked at run time; the results are the
-//!   same). About 0.8-1 ms for a 640x480 frame of a 1472-triangle face-sized mesh on one core.
+//!   same). On one core: about 0.8 ms for the bench's 640x480 frame (a 1472-triangle ellipsoid,
+//!   38k pixels covered), about 1.2 ms for the embedded face model frontal at 50 cm (49k pixels).
 //! - Interpolation weights are the perspective-correct barycentrics of the pixel centre, stored in
 //!   [`Target::bary`] for the Jacobian; coverage uses the snapped vertices, so the stored weights
 //!   put the surface point within about 1/512 px of the pixel centre's ray.
@@ -149,6 +151,7 @@ impl Renderer {
         self.normals.resize(n, Vec3::ZERO);
         self.screen.resize(n, ScreenVertex::default());
         self.flags.resize(mesh.triangles.len(), 0);
+        self.rows.resize(cam.width as usize);
 
         raster::transform(
             mesh.positions,

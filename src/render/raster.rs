@@ -128,6 +128,8 @@ struct Edge {
     step_y: i64,
     /// The fill-rule bias: 0 for top-left edges, 1 otherwise; `F = biased + bias`.
     bias: i64,
+    /// `1 / step_x` (0 for horizontal edges).
+    inv_step_x: f64,
 }
 
 /// `F(p) = (p - a) x (b - a)` (positive inside a triangle that is counter-clockwise on screen
@@ -147,6 +149,11 @@ fn edge(a: &ScreenVertex, b: &ScreenVertex, px: i64, py: i64) -> Edge {
         step_x: dy * ONE,
         step_y: -dx * ONE,
         bias,
+        inv_step_x: if dy == 0 {
+            0.0
+        } else {
+            1.0 / (dy * ONE) as f64
+        },
     }
 }
 
@@ -226,9 +233,9 @@ pub(super) fn rasterise(
             // The exact run of covered columns of this row (convex: one run), so the loop below
             // tests nothing and mispredicts nothing.
             let (mut lo, mut hi) = (0i64, n_cols);
-            clip_span(r0, e0.step_x, &mut lo, &mut hi);
-            clip_span(r1, e1.step_x, &mut lo, &mut hi);
-            clip_span(r2, e2.step_x, &mut lo, &mut hi);
+            clip_span(r0, e0.step_x, e0.inv_step_x, &mut lo, &mut hi);
+            clip_span(r1, e1.step_x, e1.inv_step_x, &mut lo, &mut hi);
+            clip_span(r2, e2.step_x, e2.inv_step_x, &mut lo, &mut hi);
             if lo < hi {
                 let start = y * width + bx0 + lo as usize;
                 let span = start..start + (hi - lo) as usize;
@@ -239,7 +246,11 @@ pub(super) fn rasterise(
                 let f0 = (r0 + e0.bias + e0.step_x * lo) as f32 * k0;
                 let f1 = (r1 + e1.bias + e1.step_x * lo) as f32 * k1;
                 let f2 = (r2 + e2.bias + e2.step_x * lo) as f32 * k2;
-                let (s0, s1, s2) = (e0.step_x as f32 * k0, e1.step_x as f32 * k1, e2.step_x as f32 * k2);
+                let (s0, s1, s2) = (
+                    e0.step_x as f32 * k0,
+                    e1.step_x as f32 * k1,
+                    e2.step_x as f32 * k2,
+                );
                 let mut j = 0.0f32;
                 for ((d, tid), bc) in d_row.iter_mut().zip(t_row.iter_mut()).zip(b_row.iter_mut()) {
                     let l0 = f0 + j * s0;
@@ -262,36 +273,27 @@ pub(super) fn rasterise(
     all
 }
 
-/// Narrows the step range `[lo, hi)` to the steps `j` with `g + a j >= 0` (exact; a float
-/// division gives the estimate, integer tests the answer). An empty result has `hi <= lo`.
+/// Narrows the step range `[lo, hi)` to the steps `j` with `g + a j >= 0`, `inv_a = 1 / a`
+/// (any value when `a == 0`). An empty result has `hi <= lo`.
+///
+/// Exact and branch-free: the float estimate of the crossing `-g / a` (relative error ~2e-16 on
+/// values below 2^48) is within one step of the answer where it matters, and one integer test
+/// each way corrects it. Where it does not matter (the crossing is before the row starts) the
+/// result is still on the correct side of 0.
 #[inline(always)]
-fn clip_span(g: i64, a: i64, lo: &mut i64, hi: &mut i64) {
+fn clip_span(g: i64, a: i64, inv_a: f64, lo: &mut i64, hi: &mut i64) {
     if a > 0 {
-        if g < 0 {
-            // The smallest j with g + a j >= 0.
-            let mut j = (-g as f64 / a as f64) as i64;
-            while g + a * j < 0 {
-                j += 1;
-            }
-            while j > 0 && g + a * (j - 1) >= 0 {
-                j -= 1;
-            }
-            *lo = (*lo).max(j);
-        }
+        // The smallest j with g + a j >= 0: ceil(-g / a).
+        let mut j = (-(g as f64) * inv_a) as i64;
+        j -= (g + a * (j - 1) >= 0) as i64;
+        j += (g + a * j < 0) as i64;
+        *lo = (*lo).max(j);
     } else if a < 0 {
-        if g < 0 {
-            *hi = 0;
-        } else {
-            // The largest j with g + a j >= 0.
-            let mut j = (g as f64 / -a as f64) as i64;
-            while g + a * (j + 1) >= 0 {
-                j += 1;
-            }
-            while g + a * j < 0 {
-                j -= 1;
-            }
-            *hi = (*hi).min(j + 1);
-        }
+        // The largest j with g + a j >= 0: floor(g / -a).
+        let mut j = (-(g as f64) * inv_a) as i64;
+        j += (g + a * (j + 1) >= 0) as i64;
+        j -= (g + a * j < 0) as i64;
+        *hi = (*hi).min(j + 1);
     } else if g < 0 {
         *hi = 0;
     }
@@ -325,29 +327,7 @@ impl<'a> Sampler<'a> {
         }
     }
 
-    /// Texel index and fractions of many UVs: `u, v` in, `fx, fy` out in their place.
-    #[inline(never)]
-    pub fn locate(&self, u: &mut [f32], v: &mut [f32], index: &mut [i32]) {
-        let n = u.len();
-        let (v, index) = (&mut v[..n], &mut index[..n]);
-        let w = self.width as i32;
-        // floor() by the 2^23 trick: exact and branch-free for 0 <= x < 2^22.
-        const M: f32 = 8_388_608.0;
-        let mb = M.to_bits() as i32;
-        for k in 0..n {
-            // max/min rather than clamp: also maps NaN to 0.
-            let x = ((u[k] - self.u_min) * self.sx).max(0.0).min(self.x_hi);
-            let y = ((self.v_max - v[k]) * self.sy).max(0.0).min(self.y_hi);
-            let (tx, ty) = (x + M, y + M);
-            let (rx, ry) = (tx - M, ty - M);
-            let (cx, cy) = ((rx > x) as i32, (ry > y) as i32);
-            u[k] = x - (rx - cx as f32);
-            v[k] = y - (ry - cy as f32);
-            index[k] = (ty.to_bits() as i32 - mb - cy) * w + (tx.to_bits() as i32 - mb - cx);
-        }
-    }
-
-    /// The bilinear value at texel index `i` (from [`locate`](Sampler::locate)) and fractions.
+    /// The bilinear value at texel index `i` and fractions (from [`locate`]).
     #[inline(always)]
     pub fn fetch(&self, i: i32, fx: f32, fy: f32) -> Vec3A {
         let w = self.width;
@@ -364,7 +344,8 @@ impl<'a> Sampler<'a> {
         top + (bot - top) * fy
     }
 
-    #[inline(always)]
+    /// One lookup, the way [`Texture::sample`] does it (the tests compare the two).
+    #[cfg(test)]
     pub fn sample(&self, uv: Vec2) -> Vec3 {
         let x = ((uv.x - self.u_min) * self.sx).clamp(0.0, self.x_hi);
         let y = ((self.v_max - uv.y) * self.sy).clamp(0.0, self.y_hi);
@@ -380,6 +361,33 @@ impl<'a> Sampler<'a> {
         let top = a + (b - a) * fx;
         let bot = c + (d - c) * fx;
         top + (bot - top) * fy
+    }
+}
+
+/// Texel indices and fractions of many UVs for [`Sampler::fetch`]: `u, v` in, the fractions
+/// `fx, fy` out in their place.
+#[inline(always)]
+fn locate_impl(s: &Sampler, u: &mut [f32], v: &mut [f32], index: &mut [i32]) {
+    let n = u.len();
+    let (v, index) = (&mut v[..n], &mut index[..n]);
+    let w = s.width as i32;
+    // The last texel pair (already so, except where the 1e-3 margin vanishes in huge maps).
+    let (x_max, y_max) = (w - 2, (s.texels.len() / s.width.max(1)) as i32 - 2);
+    // floor() by the 2^23 trick: exact and branch-free for 0 <= x < 2^22.
+    const M: f32 = 8_388_608.0;
+    let mb = M.to_bits() as i32;
+    for k in 0..n {
+        // max/min rather than clamp: also maps NaN to 0.
+        let x = ((u[k] - s.u_min) * s.sx).max(0.0).min(s.x_hi);
+        let y = ((s.v_max - v[k]) * s.sy).max(0.0).min(s.y_hi);
+        let (tx, ty) = (x + M, y + M);
+        let (rx, ry) = (tx - M, ty - M);
+        let (cx, cy) = ((rx > x) as i32, (ry > y) as i32);
+        u[k] = x - (rx - cx as f32);
+        v[k] = y - (ry - cy as f32);
+        let x0 = (tx.to_bits() as i32 - mb - cx).min(x_max);
+        let y0 = (ty.to_bits() as i32 - mb - cy).min(y_max);
+        index[k] = y0 * w + x0;
     }
 }
 
@@ -457,7 +465,10 @@ pub(super) fn shade(
     let inv_fx = 1.0 / inp.cam.fx;
     let inv_fy = 1.0 / inp.cam.fy;
     let n_cols = region.x1 - region.x0;
-    scratch.resize(n_cols);
+    // Sized to the image width by the caller (so never reallocated), a region row fits.
+    if scratch.col.len() < n_cols {
+        scratch.resize(n_cols);
+    }
     let RowScratch {
         col,
         nx,
@@ -471,9 +482,19 @@ pub(super) fn shade(
         ti,
         slot,
     } = scratch;
-    let (col, nx, ny, nz) = (&mut col[..n_cols], &mut nx[..n_cols], &mut ny[..n_cols], &mut nz[..n_cols]);
+    let (col, nx, ny, nz) = (
+        &mut col[..n_cols],
+        &mut nx[..n_cols],
+        &mut ny[..n_cols],
+        &mut nz[..n_cols],
+    );
     let (r, g, b) = (&mut r[..n_cols], &mut g[..n_cols], &mut b[..n_cols]);
-    let (tu, tv, ti, slot) = (&mut tu[..n_cols], &mut tv[..n_cols], &mut ti[..n_cols], &mut slot[..n_cols]);
+    let (tu, tv, ti, slot) = (
+        &mut tu[..n_cols],
+        &mut tv[..n_cols],
+        &mut ti[..n_cols],
+        &mut slot[..n_cols],
+    );
     for y in region.y0..region.y1 {
         let row = y * width;
         let span = row + region.x0..row + region.x1;
@@ -540,8 +561,13 @@ pub(super) fn shade(
 
         // Pass 1b: texture lookups, addresses first (vectorisable) then the loads.
         if n_tex > 0 {
-            let (tu, tv, ti, slot) = (&mut tu[..n_tex], &mut tv[..n_tex], &mut ti[..n_tex], &slot[..n_tex]);
-            inp.sampler.locate(tu, tv, ti);
+            let (tu, tv, ti, slot) = (
+                &mut tu[..n_tex],
+                &mut tv[..n_tex],
+                &mut ti[..n_tex],
+                &slot[..n_tex],
+            );
+            locate(&inp.sampler, tu, tv, ti);
             for j in 0..n_tex {
                 let a = inp.sampler.fetch(ti[j], tu[j], tv[j]);
                 let k = slot[j] as usize;
@@ -576,10 +602,62 @@ pub(super) fn shade(
     covered
 }
 
+/// Defines `fn $name(args)` running the `#[inline(always)]` `$body(args)` compiled for AVX2
+/// where the CPU has it (8 lanes instead of 4 for the auto-vectorised loops) and for the
+/// baseline otherwise. Both give the same results: Rust never contracts to FMA.
+macro_rules! avx2_dispatch {
+    ($(#[$m:meta])* fn $name:ident => $body:ident ($($arg:ident: $ty:ty),* $(,)?)) => {
+        $(#[$m])*
+        #[allow(clippy::too_many_arguments)]
+        #[inline(never)]
+        fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                #[target_feature(enable = "avx2")]
+                #[allow(clippy::too_many_arguments)]
+                fn avx2($($arg: $ty),*) {
+                    $body($($arg),*)
+                }
+                // SAFETY: the CPU supports AVX2, checked just above.
+                unsafe { avx2($($arg),*) };
+                return;
+            }
+            $body($($arg),*)
+        }
+    };
+}
+
+avx2_dispatch! {
+    /// [`phong_row_impl`], dispatched.
+    fn phong_row => phong_row_impl(
+        light: &Light,
+        x0: f32,
+        inv_fx: f32,
+        ry: f32,
+        col: &[i32],
+        nx: &mut [f32],
+        ny: &mut [f32],
+        nz: &mut [f32],
+        r: &mut [f32],
+        g: &mut [f32],
+        b: &mut [f32],
+    )
+}
+
+avx2_dispatch! {
+    /// [`finish_row_impl`], dispatched.
+    fn finish_row => finish_row_impl(d_row: &mut [f32], t_row: &[u32], b_row: &mut [[f32; 3]])
+}
+
+avx2_dispatch! {
+    /// [`locate_impl`], dispatched.
+    fn locate => locate_impl(s: &Sampler, u: &mut [f32], v: &mut [f32], index: &mut [i32])
+}
+
 /// Pass 0 of a row (vectorisable): `-1/z` becomes `z` (`+inf` where uncovered) and `b_k / z_k`
 /// the perspective-correct barycentrics (zero where uncovered).
-#[inline(never)]
-fn finish_row(d_row: &mut [f32], t_row: &[u32], b_row: &mut [[f32; 3]]) {
+#[inline(always)]
+fn finish_row_impl(d_row: &mut [f32], t_row: &[u32], b_row: &mut [[f32; 3]]) {
     for ((d, tid), bc) in d_row.iter_mut().zip(t_row).zip(b_row.iter_mut()) {
         let hit = *tid != NO_TRIANGLE;
         let z = -1.0 / *d;
@@ -594,8 +672,8 @@ fn finish_row(d_row: &mut [f32], t_row: &[u32], b_row: &mut [[f32; 3]]) {
 /// normals) are used up as scratch. The view direction of the pixel in column `col` is
 /// `-((x0 + col) * inv_fx, ry, 1)` normalised.
 #[allow(clippy::too_many_arguments)]
-#[inline(never)]
-fn phong_row(
+#[inline(always)]
+fn phong_row_impl(
     light: &Light,
     x0: f32,
     inv_fx: f32,
@@ -608,9 +686,17 @@ fn phong_row(
     g: &mut [f32],
     b: &mut [f32],
 ) {
-    let (lx, ly, lz) = (light.direction_cam.x, light.direction_cam.y, light.direction_cam.z);
-    let (ambient, diffuse, specular, shininess) =
-        (light.ambient, light.diffuse, light.specular, light.shininess);
+    let (lx, ly, lz) = (
+        light.direction_cam.x,
+        light.direction_cam.y,
+        light.direction_cam.z,
+    );
+    let (ambient, diffuse, specular, shininess) = (
+        light.ambient,
+        light.diffuse,
+        light.specular,
+        light.shininess,
+    );
     let ry2 = ry * ry + 1.0;
     let n = col.len();
     let (nx, ny, nz, r, g, b) = (
@@ -714,7 +800,7 @@ fn exp_approx(x: f32) -> f32 {
     p = p * r + 8.333_452e-3;
     p = p * r + 4.166_579_6e-2;
     p = p * r + 1.666_666_5e-1;
-    p = p * r + 5.000_000_1e-1;
+    p = p * r + 0.5;
     let y = p * z + r + 1.0;
     y * f32::from_bits(((n + 127) << 23) as u32)
 }
@@ -722,6 +808,40 @@ fn exp_approx(x: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn clip_span_is_exact() {
+        let mut seed = 12345u64;
+        let mut next = |m: i64| {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 1) as i64 % (2 * m + 1)) - m
+        };
+        for case in 0..200_000 {
+            let n = 1 + next(40).abs();
+            // Steps as in the rasteriser (multiples of 256), values near and far from crossings.
+            let a = next(3000) * ONE;
+            let g = if case % 2 == 0 {
+                next(1 << 40)
+            } else {
+                -a * next(50) + next(3)
+            };
+            let inv = if a == 0 { 0.0 } else { 1.0 / a as f64 };
+            let (mut lo, mut hi) = (0, n);
+            clip_span(g, a, inv, &mut lo, &mut hi);
+            let inside: Vec<i64> = (0..n).filter(|&j| g + a * j >= 0).collect();
+            if inside.is_empty() {
+                assert!(lo >= hi, "g {g} a {a} n {n}: [{lo}, {hi}) should be empty");
+            } else {
+                assert_eq!(
+                    (lo, hi),
+                    (inside[0], inside[inside.len() - 1] + 1),
+                    "g {g} a {a} n {n}"
+                );
+            }
+        }
+    }
 
     #[test]
     fn sampler_matches_texture_sample() {
@@ -737,8 +857,12 @@ mod tests {
                 let uv = Vec2::new(-0.1 + i as f32 / 55.0, -0.3 + j as f32 / 48.0);
                 assert_eq!(s.sample(uv), t.sample(uv).0, "{uv}");
                 let (mut u, mut v, mut i) = ([uv.x], [uv.y], [0]);
-                s.locate(&mut u, &mut v, &mut i);
-                assert_eq!(Vec3::from(s.fetch(i[0], u[0], v[0])), t.sample(uv).0, "{uv}");
+                locate(&s, &mut u, &mut v, &mut i);
+                assert_eq!(
+                    Vec3::from(s.fetch(i[0], u[0], v[0])),
+                    t.sample(uv).0,
+                    "{uv}"
+                );
             }
         }
     }
