@@ -12,8 +12,9 @@ pub mod capture;
 pub mod model;
 pub mod output;
 
-pub mod render;
-pub mod fit;
 pub mod aaaam;
 pub mod builder;
+pub mod eval;
+pub mod fit;
+pub mod render;
 pub mod synth;

@@ -9,16 +9,31 @@ fn check(preset: &str, frames: &str, seed: &str, extra: &[&str]) {
     std::fs::create_dir_all(&dir).unwrap();
     let (avi, gt) = (dir.join("x.avi"), dir.join("x.gt.jsonl"));
     let out = Command::new(env!("CARGO_BIN_EXE_facetrack"))
-        .args(["synth", "--preset", preset, "--frames", frames, "--seed", seed])
+        .args([
+            "synth", "--preset", preset, "--frames", frames, "--seed", seed,
+        ])
         .args(extra)
         .args(["--out", avi.to_str().unwrap(), "--gt", gt.to_str().unwrap()])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    for (made, shipped) in [(avi, root.join(format!("{name}.mjpeg.avi"))), (gt, root.join(format!("{name}.gt.jsonl")))] {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for (made, shipped) in [
+        (avi, root.join(format!("{name}.mjpeg.avi"))),
+        (gt, root.join(format!("{name}.gt.jsonl"))),
+    ] {
         let a = std::fs::read(&made).unwrap();
         let b = std::fs::read(&shipped).unwrap_or_else(|e| panic!("{}: {e}", shipped.display()));
-        assert!(a == b, "{} differs from a fresh `facetrack synth` ({} vs {} bytes): regenerate it (recordings/README.md)", shipped.display(), b.len(), a.len());
+        assert!(
+            a == b,
+            "{} differs from a fresh `facetrack synth` ({} vs {} bytes): regenerate it (recordings/README.md)",
+            shipped.display(),
+            b.len(),
+            a.len()
+        );
     }
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -1,6 +1,6 @@
 //! The 735-vertex model against the full-resolution ICT surface.
 mod common;
-use common::{shared, stats, Rng};
+use common::{Rng, shared, stats};
 use facetrack::builder::{ict::Ict, reduce, shape_model};
 
 #[test]
@@ -15,7 +15,13 @@ fn reduced_model_resamples_the_full_surface() {
     for trial in 0..4 {
         let id: Vec<f32> = (0..ict.n_identity()).map(|_| rng.normal()).collect();
         let ex: Vec<f32> = (0..model.expression.len())
-            .map(|_| if rng.uniform() < 0.15 { rng.uniform() } else { 0.0 })
+            .map(|_| {
+                if rng.uniform() < 0.15 {
+                    rng.uniform()
+                } else {
+                    0.0
+                }
+            })
             .collect();
         let full = ict.shape(&id, &ex);
         let mut reduced = Vec::new();
@@ -23,11 +29,17 @@ fn reduced_model_resamples_the_full_surface() {
         // Same weights, same vertices: a resampling or mode-ordering bug fails this.
         for (i, (&src, p)) in model.source_index.iter().zip(&reduced).enumerate() {
             let d = (full[src as usize] - *p).length();
-            assert!(d < 1e-4, "trial {trial}: reduced vertex {i} (ICT {src}) is {d} cm off the full model");
+            assert!(
+                d < 1e-4,
+                "trial {trial}: reduced vertex {i} (ICT {src}) is {d} cm off the full model"
+            );
         }
-        let mut d = reduce::surface_distances(&full, &red.full_face_triangles, &red.source_triangles);
+        let mut d =
+            reduce::surface_distances(&full, &red.full_face_triangles, &red.source_triangles);
         let (med, p95, max) = stats(&mut d);
-        println!("trial {trial}: full-to-reduced surface distance median {med:.4} cm, p95 {p95:.4} cm, max {max:.4} cm");
+        println!(
+            "trial {trial}: full-to-reduced surface distance median {med:.4} cm, p95 {p95:.4} cm, max {max:.4} cm"
+        );
         all.extend(d);
     }
     let (med, p95, max) = stats(&mut all);

@@ -22,7 +22,7 @@
 //! reduced-rank through the ridge term instead.
 
 use crate::model::{Euler, FaceModel, FaceParams, Pose, SurfacePoint};
-use crate::render::{Camera, MeshRef, RenderError, Renderer, Target, NO_TRIANGLE};
+use crate::render::{Camera, MeshRef, NO_TRIANGLE, RenderError, Renderer, Target};
 use crate::synth::Rng;
 use glam::{Vec2, Vec3};
 
@@ -122,7 +122,11 @@ pub fn sample_appearance(
     let mut colours = Vec::with_capacity(points.len());
     for sp in points {
         let x = pose.apply(model.surface_point(sp, shape));
-        let c = if x.z > 1.0 { sample_rgb8(img, cam.width, cam.height, cam.project(x)) } else { None };
+        let c = if x.z > 1.0 {
+            sample_rgb8(img, cam.width, cam.height, cam.project(x))
+        } else {
+            None
+        };
         if let Some(c) = c {
             sum += c;
             valid += 1;
@@ -143,15 +147,37 @@ pub fn sample_appearance(
 
 /// The state an AAAAM is built around: the mean person at `euler`, the reference depth.
 pub fn state(model: &FaceModel, euler: Euler) -> FaceParams {
-    let mut p = FaceParams::neutral(model.identity.len(), model.expression.len(), model.texture.modes.len(), REFERENCE_DEPTH_CM);
+    let mut p = FaceParams::neutral(
+        model.identity.len(),
+        model.expression.len(),
+        model.texture.modes.len(),
+        REFERENCE_DEPTH_CM,
+    );
     p.pose = Pose::from_euler(euler, Vec3::new(0.0, 0.0, REFERENCE_DEPTH_CM));
     p
 }
 
-fn render(model: &FaceModel, p: &FaceParams, cam: &Camera, r: &mut Renderer, t: &mut Target, shape: &mut Vec<Vec3>, tex: &mut crate::model::Texture, bg: &[u8], out: &mut Vec<u8>) -> Result<(), RenderError> {
+#[allow(clippy::too_many_arguments)]
+fn render(
+    model: &FaceModel,
+    p: &FaceParams,
+    cam: &Camera,
+    r: &mut Renderer,
+    t: &mut Target,
+    shape: &mut Vec<Vec3>,
+    tex: &mut crate::model::Texture,
+    bg: &[u8],
+    out: &mut Vec<u8>,
+) -> Result<(), RenderError> {
     model.shape_of(p, shape);
     model.texture.instance(&p.texture, tex);
-    let mesh = MeshRef { positions: shape, triangles: &model.triangles, tri_material: &model.tri_material, uv: &model.uv, albedo: &model.albedo };
+    let mesh = MeshRef {
+        positions: shape,
+        triangles: &model.triangles,
+        tri_material: &model.tri_material,
+        uv: &model.uv,
+        albedo: &model.albedo,
+    };
     r.render(&mesh, tex, cam, &p.pose, &p.light, Vec3::ZERO, t)?;
     crate::render::composite_rgb8(t, bg, out);
     Ok(())
@@ -161,7 +187,14 @@ fn render(model: &FaceModel, p: &FaceParams, cam: &Camera, r: &mut Renderer, t: 
 fn perturbation(rng: &mut Rng, cfg: &AaaamConfig) -> [f32; 6] {
     let r = cfg.rotation_deg.to_radians();
     let mut u = || rng.range(-1.0, 1.0);
-    [u() * r, u() * r, u() * r, u() * cfg.shift, u() * cfg.shift, u() * cfg.depth]
+    [
+        u() * r,
+        u() * r,
+        u() * r,
+        u() * cfg.shift,
+        u() * cfg.shift,
+        u() * cfg.depth,
+    ]
 }
 
 /// Applies a pose error `d` (as laid out in [`Aaaam::relation`]) to a pose.
@@ -177,11 +210,17 @@ impl Aaaam {
     pub fn build(model: &FaceModel, euler: Euler, cfg: &AaaamConfig) -> Result<Aaaam, RenderError> {
         let cam = reference_camera();
         let p0 = state(model, euler);
-        let mut rng = Rng::new(cfg.seed ^ ((euler.yaw * 100.0) as i64 as u64).rotate_left(17) ^ ((euler.pitch * 100.0) as i64 as u64));
+        let mut rng = Rng::new(
+            cfg.seed
+                ^ ((euler.yaw * 100.0) as i64 as u64).rotate_left(17)
+                ^ ((euler.pitch * 100.0) as i64 as u64),
+        );
         let bg = vec![128u8; (cam.width * cam.height * 3) as usize];
         let (mut r, mut t) = (Renderer::new(), Target::new(cam.width, cam.height));
         let (mut shape, mut tex, mut img) = (Vec::new(), model.texture.mean.clone(), Vec::new());
-        render(model, &p0, &cam, &mut r, &mut t, &mut shape, &mut tex, &bg, &mut img)?;
+        render(
+            model, &p0, &cam, &mut r, &mut t, &mut shape, &mut tex, &bg, &mut img,
+        )?;
         // Grid landmarks on the state's render.
         let mut points = Vec::new();
         let step = cfg.grid_step_px.max(1);
@@ -189,7 +228,10 @@ impl Aaaam {
             for x in (0..cam.width).step_by(step as usize) {
                 let i = (y * cam.width + x) as usize;
                 if t.tri_id[i] != NO_TRIANGLE {
-                    points.push(SurfacePoint { triangle: t.tri_id[i], bary: t.bary[i] });
+                    points.push(SurfacePoint {
+                        triangle: t.tri_id[i],
+                        bary: t.bary[i],
+                    });
                 }
             }
         }
@@ -201,19 +243,33 @@ impl Aaaam {
             let d = perturbation(&mut vis_rng, cfg);
             let mut p = p0.clone();
             p.pose = perturb(&p0.pose, &d);
-            render(model, &p, &cam, &mut r, &mut t, &mut shape, &mut tex, &bg, &mut img)?;
+            render(
+                model, &p, &cam, &mut r, &mut t, &mut shape, &mut tex, &bg, &mut img,
+            )?;
             for (k, sp) in points.iter().enumerate() {
                 let x = p.pose.apply(model.surface_point(sp, &shape));
                 let px = cam.project(x);
                 let (ix, iy) = (px.x.round() as i64, px.y.round() as i64);
-                if ix >= 0 && iy >= 0 && ix < cam.width as i64 && iy < cam.height as i64 && t.tri_id[(iy as u32 * cam.width + ix as u32) as usize] == sp.triangle {
+                if ix >= 0
+                    && iy >= 0
+                    && ix < cam.width as i64
+                    && iy < cam.height as i64
+                    && t.tri_id[(iy as u32 * cam.width + ix as u32) as usize] == sp.triangle
+                {
                     seen[k] += 1;
                 }
             }
         }
         let keep = (cfg.keep_visible * n_vis as f32).ceil() as usize;
-        let points: Vec<SurfacePoint> = points.into_iter().zip(&seen).filter(|(_, s)| **s >= keep).map(|(p, _)| p).collect();
-        render(model, &p0, &cam, &mut r, &mut t, &mut shape, &mut tex, &bg, &mut img)?;
+        let points: Vec<SurfacePoint> = points
+            .into_iter()
+            .zip(&seen)
+            .filter(|(_, s)| **s >= keep)
+            .map(|(p, _)| p)
+            .collect();
+        render(
+            model, &p0, &cam, &mut r, &mut t, &mut shape, &mut tex, &bg, &mut img,
+        )?;
         let mut reference = Vec::new();
         sample_appearance(model, &points, &shape, &p0.pose, &cam, &img, &mut reference);
 
@@ -233,14 +289,22 @@ impl Aaaam {
                 *w = 0.7 * rng.normal();
             }
             for w in truth.expression.iter_mut() {
-                *w = if rng.uniform() < 0.1 { 0.4 * rng.uniform() } else { 0.0 };
+                *w = if rng.uniform() < 0.1 {
+                    0.4 * rng.uniform()
+                } else {
+                    0.0
+                };
             }
-            truth.light.direction_cam = (truth.light.direction_cam + Vec3::new(rng.range(-0.4, 0.4), rng.range(-0.3, 0.3), 0.0)).normalize();
+            truth.light.direction_cam = (truth.light.direction_cam
+                + Vec3::new(rng.range(-0.4, 0.4), rng.range(-0.3, 0.3), 0.0))
+            .normalize();
             truth.light.ambient *= rng.range(0.8, 1.2);
             truth.light.diffuse *= rng.range(0.7, 1.3);
             let grey = rng.range(40.0, 200.0) as u8;
             let bg_i = vec![grey; bg.len()];
-            render(model, &truth, &cam, &mut r, &mut t, &mut shape, &mut tex, &bg_i, &mut img)?;
+            render(
+                model, &truth, &cam, &mut r, &mut t, &mut shape, &mut tex, &bg_i, &mut img,
+            )?;
             let d = perturbation(&mut rng, cfg);
             let est = perturb(&truth.pose, &d);
             // The estimate knows nothing of the person: sample with the mean shape.
@@ -260,15 +324,36 @@ impl Aaaam {
             gram[(i, i)] += lambda;
         }
         let Some(chol) = gram.cholesky() else {
-            return Ok(Aaaam { euler, points, reference, relation: vec![0.0; 6 * m] });
+            return Ok(Aaaam {
+                euler,
+                points,
+                reference,
+                relation: vec![0.0; 6 * m],
+            });
         };
         let a = (chol.solve(&err.transpose())).transpose() * res.transpose(); // 6 x m
-        let relation = (0..6).flat_map(|row| (0..m).map(move |c| (row, c))).map(|(row, c)| a[(row, c)] as f32).collect();
-        Ok(Aaaam { euler, points, reference, relation })
+        let relation = (0..6)
+            .flat_map(|row| (0..m).map(move |c| (row, c)))
+            .map(|(row, c)| a[(row, c)] as f32)
+            .collect();
+        Ok(Aaaam {
+            euler,
+            points,
+            reference,
+            relation,
+        })
     }
 
     /// The predicted pose error of estimate `pose` (shape `shape`) on `img`, and the residual norm.
-    pub fn predict(&self, model: &FaceModel, shape: &[Vec3], pose: &Pose, cam: &Camera, img: &[u8], scratch: &mut Vec<f32>) -> ([f32; 6], f32) {
+    pub fn predict(
+        &self,
+        model: &FaceModel,
+        shape: &[Vec3],
+        pose: &Pose,
+        cam: &Camera,
+        img: &[u8],
+        scratch: &mut Vec<f32>,
+    ) -> ([f32; 6], f32) {
         sample_appearance(model, &self.points, shape, pose, cam, img, scratch);
         let m = scratch.len();
         let mut d = [0.0f32; 6];
@@ -278,7 +363,11 @@ impl Aaaam {
             norm += *s * *s;
         }
         for (row, v) in d.iter_mut().enumerate() {
-            *v = self.relation[row * m..(row + 1) * m].iter().zip(scratch.iter()).map(|(a, b)| a * b).sum();
+            *v = self.relation[row * m..(row + 1) * m]
+                .iter()
+                .zip(scratch.iter())
+                .map(|(a, b)| a * b)
+                .sum();
         }
         (d, (norm / m.max(1) as f32).sqrt())
     }
@@ -287,7 +376,15 @@ impl Aaaam {
     /// times, each correction damped by [`DAMPING`]; stops early when the predicted correction
     /// stops shrinking (the estimate has reached the predictor's fixed point or is leaving its
     /// range). Returns the corrected pose and its residual norm.
-    pub fn fit(&self, model: &FaceModel, shape: &[Vec3], start: &Pose, cam: &Camera, img: &[u8], iterations: usize) -> (Pose, f32) {
+    pub fn fit(
+        &self,
+        model: &FaceModel,
+        shape: &[Vec3],
+        start: &Pose,
+        cam: &Camera,
+        img: &[u8],
+        iterations: usize,
+    ) -> (Pose, f32) {
         let mut scratch = Vec::with_capacity(3 * self.points.len());
         let mut pose = *start;
         let (mut d, mut norm) = self.predict(model, shape, &pose, cam, img, &mut scratch);
@@ -316,7 +413,11 @@ pub fn default_states() -> Vec<Euler> {
     let mut v = Vec::new();
     for pitch in [-15.0f32, 0.0, 15.0] {
         for yaw in [-30.0f32, -15.0, 0.0, 15.0, 30.0] {
-            v.push(Euler { yaw, pitch, roll: 0.0 });
+            v.push(Euler {
+                yaw,
+                pitch,
+                roll: 0.0,
+            });
         }
     }
     v
@@ -339,15 +440,29 @@ pub struct DbError {
 impl Database {
     /// Builds the database around `states` (one AAAAM each), on `threads` threads (an offline
     /// job; each AAAAM is seeded by its state, so the result does not depend on the split).
-    pub fn build(model: &FaceModel, states: &[Euler], cfg: &AaaamConfig, threads: usize) -> Result<Database, RenderError> {
+    pub fn build(
+        model: &FaceModel,
+        states: &[Euler],
+        cfg: &AaaamConfig,
+        threads: usize,
+    ) -> Result<Database, RenderError> {
         let threads = threads.clamp(1, states.len().max(1));
         let chunk = states.len().div_ceil(threads).max(1);
         let parts: Vec<Result<Vec<Aaaam>, RenderError>> = std::thread::scope(|sc| {
             let handles: Vec<_> = states
                 .chunks(chunk)
-                .map(|part| sc.spawn(move || part.iter().map(|&e| Aaaam::build(model, e, cfg)).collect::<Result<Vec<_>, _>>()))
+                .map(|part| {
+                    sc.spawn(move || {
+                        part.iter()
+                            .map(|&e| Aaaam::build(model, e, cfg))
+                            .collect::<Result<Vec<_>, _>>()
+                    })
+                })
                 .collect();
-            handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Ok(Vec::new()))).collect()
+            handles
+                .into_iter()
+                .map(|h| h.join().unwrap_or_else(|_| Ok(Vec::new())))
+                .collect()
         });
         let mut entries = Vec::with_capacity(states.len());
         for p in parts {
@@ -360,8 +475,14 @@ impl Database {
     /// rotation and the entry's state, `rotation_angle_deg(R, R_entry)`.
     pub fn nearest(&self, rotation: glam::Mat3) -> Option<&Aaaam> {
         self.entries.iter().min_by(|a, b| {
-            let da = crate::model::rotation_angle_deg(rotation, crate::model::params::rotation_from_euler(a.euler));
-            let db = crate::model::rotation_angle_deg(rotation, crate::model::params::rotation_from_euler(b.euler));
+            let da = crate::model::rotation_angle_deg(
+                rotation,
+                crate::model::params::rotation_from_euler(a.euler),
+            );
+            let db = crate::model::rotation_angle_deg(
+                rotation,
+                crate::model::params::rotation_from_euler(b.euler),
+            );
             da.total_cmp(&db)
         })
     }
@@ -394,9 +515,14 @@ impl Database {
 
     /// Parses a database; `model` bounds the triangle indices.
     pub fn decode(data: &[u8], file: &str, model: &FaceModel) -> Result<Database, DbError> {
-        let err = |what: String| DbError { file: file.to_string(), what };
+        let err = |what: String| DbError {
+            file: file.to_string(),
+            what,
+        };
         if data.len() < 24 || &data[..8] != DB_MAGIC {
-            return Err(err("not an AAAAM database (expected magic \"FTAAAAM\\0\")".into()));
+            return Err(err(
+                "not an AAAAM database (expected magic \"FTAAAAM\\0\")".into()
+            ));
         }
         let (body, sum) = data.split_at(data.len() - 8);
         let mut s = [0u8; 8];
@@ -406,7 +532,9 @@ impl Database {
         }
         let mut pos = 8;
         let u32_at = |pos: &mut usize| -> Result<u32, DbError> {
-            let v = body.get(*pos..*pos + 4).ok_or_else(|| err("truncated".into()))?;
+            let v = body
+                .get(*pos..*pos + 4)
+                .ok_or_else(|| err("truncated".into()))?;
             *pos += 4;
             Ok(u32::from_le_bytes([v[0], v[1], v[2], v[3]]))
         };
@@ -423,20 +551,38 @@ impl Database {
             let e = f32s(3, &mut pos)?;
             let np = u32_at(&mut pos)? as usize;
             if np.saturating_mul(16) > body.len() {
-                return Err(err(format!("{np} points cannot fit in {} bytes", body.len())));
+                return Err(err(format!(
+                    "{np} points cannot fit in {} bytes",
+                    body.len()
+                )));
             }
             let mut points = Vec::with_capacity(np);
             for _ in 0..np {
                 let triangle = u32_at(&mut pos)?;
                 if triangle as usize >= model.triangles.len() {
-                    return Err(err(format!("triangle {triangle} past the model's {}", model.triangles.len())));
+                    return Err(err(format!(
+                        "triangle {triangle} past the model's {}",
+                        model.triangles.len()
+                    )));
                 }
                 let b = f32s(3, &mut pos)?;
-                points.push(SurfacePoint { triangle, bary: [b[0], b[1], b[2]] });
+                points.push(SurfacePoint {
+                    triangle,
+                    bary: [b[0], b[1], b[2]],
+                });
             }
             let reference = f32s(3 * np, &mut pos)?;
             let relation = f32s(6 * 3 * np, &mut pos)?;
-            entries.push(Aaaam { euler: Euler { yaw: e[0], pitch: e[1], roll: e[2] }, points, reference, relation });
+            entries.push(Aaaam {
+                euler: Euler {
+                    yaw: e[0],
+                    pitch: e[1],
+                    roll: e[2],
+                },
+                points,
+                reference,
+                relation,
+            });
         }
         if pos != body.len() {
             return Err(err(format!("{} bytes left over", body.len() - pos)));

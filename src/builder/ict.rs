@@ -3,7 +3,7 @@
 
 use super::BuildError;
 use glam::{Vec2, Vec3};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// Vertex ranges of the source mesh (from the ICT-FaceKit README).
 pub const NARROW_FACE: std::ops::Range<u32> = 0..6706;
@@ -75,17 +75,29 @@ impl Ict {
         let mut identity_names = Vec::new();
         let mut expression_names = Vec::new();
         for m in modes_meta {
-            let name = m["name"].as_str().ok_or_else(|| bad(&json_path, "a mode without a name"))?;
+            let name = m["name"]
+                .as_str()
+                .ok_or_else(|| bad(&json_path, "a mode without a name"))?;
             match m["kind"].as_str() {
                 Some("identity") => identity_names.push(name.to_string()),
                 Some("expression") => expression_names.push(name.to_string()),
-                k => return Err(bad(&json_path, format!("mode {name}: unknown kind {k:?} (expected identity or expression)"))),
+                k => {
+                    return Err(bad(
+                        &json_path,
+                        format!(
+                            "mode {name}: unknown kind {k:?} (expected identity or expression)"
+                        ),
+                    ));
+                }
             }
         }
         if meta["n_vertices"].as_u64() != Some(nv as u64) {
             return Err(bad(
                 &json_path,
-                format!("n_vertices is {:?}, but neutral.obj has {nv} vertices", meta["n_vertices"]),
+                format!(
+                    "n_vertices is {:?}, but neutral.obj has {nv} vertices",
+                    meta["n_vertices"]
+                ),
             ));
         }
 
@@ -96,7 +108,10 @@ impl Ict {
         if raw.len() != expected {
             return Err(bad(
                 &modes_path,
-                format!("{} bytes, expected {expected} ({n_modes} modes x {nv} vertices x 3 f32)", raw.len()),
+                format!(
+                    "{} bytes, expected {expected} ({n_modes} modes x {nv} vertices x 3 f32)",
+                    raw.len()
+                ),
             ));
         }
         let modes = raw
@@ -120,9 +135,17 @@ impl Ict {
             .iter()
             .map(|v| v.as_u64().filter(|&i| (i as usize) < nv).map(|i| i as u32))
             .collect::<Option<_>>()
-            .ok_or_else(|| bad(&idx_path, format!("idx_to_landmark_verts must hold vertex indices below {nv}")))?;
+            .ok_or_else(|| {
+                bad(
+                    &idx_path,
+                    format!("idx_to_landmark_verts must hold vertex indices below {nv}"),
+                )
+            })?;
         if landmarks.len() != 68 {
-            return Err(bad(&idx_path, format!("{} landmark vertices, expected 68", landmarks.len())));
+            return Err(bad(
+                &idx_path,
+                format!("{} landmark vertices, expected 68", landmarks.len()),
+            ));
         }
         Ok(Ict {
             positions,
@@ -171,7 +194,7 @@ impl Ict {
 
 type Obj = (Vec<Vec3>, Vec<Option<Vec2>>, Vec<Polygon>);
 
-fn parse_obj(path: &PathBuf) -> Result<Obj, BuildError> {
+fn parse_obj(path: &Path) -> Result<Obj, BuildError> {
     let text = String::from_utf8(read(path)?).map_err(|_| bad(path, "not UTF-8 text"))?;
     let mut positions = Vec::new();
     let mut vts = Vec::new();
@@ -181,10 +204,16 @@ fn parse_obj(path: &PathBuf) -> Result<Obj, BuildError> {
         let lineno = n + 1;
         let mut it = line.split_whitespace();
         let nums = |it: std::str::SplitWhitespace, k: usize| -> Result<Vec<f32>, BuildError> {
-            let v: Vec<f32> = it.take(k).map(|s| s.parse::<f32>()).collect::<Result<_, _>>().map_err(|_| {
-                bad(path, format!("line {lineno}: expected {k} numbers"))
-            })?;
-            if v.len() == k { Ok(v) } else { Err(bad(path, format!("line {lineno}: expected {k} numbers"))) }
+            let v: Vec<f32> = it
+                .take(k)
+                .map(|s| s.parse::<f32>())
+                .collect::<Result<_, _>>()
+                .map_err(|_| bad(path, format!("line {lineno}: expected {k} numbers")))?;
+            if v.len() == k {
+                Ok(v)
+            } else {
+                Err(bad(path, format!("line {lineno}: expected {k} numbers")))
+            }
         };
         match it.next() {
             Some("v") => {
@@ -205,15 +234,26 @@ fn parse_obj(path: &PathBuf) -> Result<Obj, BuildError> {
                         let i: usize = s?.parse().ok()?;
                         (i >= 1 && i <= len).then_some(i - 1)
                     };
-                    let v = idx(parts.next(), positions.len())
-                        .ok_or_else(|| bad(path, format!("line {lineno}: bad vertex index in {corner:?}")))?;
-                    let t = idx(parts.next(), vts.len())
-                        .ok_or_else(|| bad(path, format!("line {lineno}: bad texture index in {corner:?}")))?;
+                    let v = idx(parts.next(), positions.len()).ok_or_else(|| {
+                        bad(
+                            path,
+                            format!("line {lineno}: bad vertex index in {corner:?}"),
+                        )
+                    })?;
+                    let t = idx(parts.next(), vts.len()).ok_or_else(|| {
+                        bad(
+                            path,
+                            format!("line {lineno}: bad texture index in {corner:?}"),
+                        )
+                    })?;
                     vertices.push(v as u32);
                     uvs.push(vts[t]);
                 }
                 if vertices.len() < 3 {
-                    return Err(bad(path, format!("line {lineno}: a face needs 3 or more corners")));
+                    return Err(bad(
+                        path,
+                        format!("line {lineno}: a face needs 3 or more corners"),
+                    ));
                 }
                 polygons.push(Polygon {
                     material: material.clone(),

@@ -101,7 +101,10 @@ pub fn read_points(path: &Path) -> Result<Vec<Vec2>, BuildError> {
         if line.trim().is_empty() {
             continue;
         }
-        let v: Vec<f32> = line.split_whitespace().filter_map(|s| s.parse().ok()).collect();
+        let v: Vec<f32> = line
+            .split_whitespace()
+            .filter_map(|s| s.parse().ok())
+            .collect();
         if v.len() != 2 || !v.iter().all(|x| x.is_finite()) {
             return Err(BuildError::Malformed {
                 path: path.to_path_buf(),
@@ -152,7 +155,11 @@ impl Photo {
         let fy = p.y - y0 as f32;
         let px = |x: usize, y: usize| {
             let i = (y * w + x) * 3;
-            glam::Vec3::new(self.rgb[i] as f32, self.rgb[i + 1] as f32, self.rgb[i + 2] as f32) / 255.0
+            glam::Vec3::new(
+                self.rgb[i] as f32,
+                self.rgb[i + 1] as f32,
+                self.rgb[i + 2] as f32,
+            ) / 255.0
         };
         let top = px(x0, y0).lerp(px(x0 + 1, y0), fx);
         let bot = px(x0, y0 + 1).lerp(px(x0 + 1, y0 + 1), fx);

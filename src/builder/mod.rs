@@ -37,7 +37,9 @@ https://doi.org/10.6084/m9.figshare.5047666.v5, CC BY 4.0.";
 
 /// The shape part of the model (the reduced ICT geometry) with a flat grey texture model.
 pub fn shape_model(ict: &ict::Ict, reduced: &reduce::Reduced) -> FaceModel {
-    let pick = |mode: &Vec<Vec3>| -> Vec<Vec3> { reduced.source.iter().map(|&v| mode[v as usize]).collect() };
+    let pick = |mode: &Vec<Vec3>| -> Vec<Vec3> {
+        reduced.source.iter().map(|&v| mode[v as usize]).collect()
+    };
     let nid = ict.n_identity();
     let (uv_min, uv_max) = face_uv_rect(reduced);
     FaceModel {
@@ -94,7 +96,10 @@ pub struct BuildReport {
 }
 
 /// Builds the complete model from the ICT-FaceKit folder and the London set folder.
-pub fn build(ict_dir: &std::path::Path, faces_dir: &std::path::Path) -> Result<(FaceModel, BuildReport), BuildError> {
+pub fn build(
+    ict_dir: &std::path::Path,
+    faces_dir: &std::path::Path,
+) -> Result<(FaceModel, BuildReport), BuildError> {
     if !faces_dir.is_dir() {
         return Err(BuildError::MissingFolder {
             path: faces_dir.to_path_buf(),

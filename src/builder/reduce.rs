@@ -98,7 +98,9 @@ impl<'a> Simplifier<'a> {
     fn run(&self, tris: &[[u32; 3]], target_index_count: usize) -> Vec<[u32; 3]> {
         let indices: Vec<u32> = tris.iter().flatten().copied().collect();
         let adapter = meshopt::VertexDataAdapter::new(bytes_of(&self.positions), 12, 0);
-        let Ok(adapter) = adapter else { return tris.to_vec() };
+        let Ok(adapter) = adapter else {
+            return tris.to_vec();
+        };
         let stride = ATTRIBUTE_EXPRESSIONS.len() * 3;
         let weights = vec![1.0f32; stride];
         let out = meshopt::simplify_with_attributes_and_locks(
@@ -117,7 +119,12 @@ impl<'a> Simplifier<'a> {
     }
 
     /// Simplifies `tris` to exactly `n` distinct vertices (searching the target triangle count).
-    fn to_vertex_count(&self, tris: &[[u32; 3]], n: usize, what: &str) -> Result<Vec<[u32; 3]>, BuildError> {
+    fn to_vertex_count(
+        &self,
+        tris: &[[u32; 3]],
+        n: usize,
+        what: &str,
+    ) -> Result<Vec<[u32; 3]>, BuildError> {
         let count = |t: &[[u32; 3]]| {
             let mut v: Vec<u32> = t.iter().flatten().copied().collect();
             v.sort_unstable();
@@ -147,7 +154,9 @@ impl<'a> Simplifier<'a> {
                 return Ok(r);
             }
         }
-        Err(BuildError::Invalid(format!("{what}: could not simplify to exactly {n} vertices")))
+        Err(BuildError::Invalid(format!(
+            "{what}: could not simplify to exactly {n} vertices"
+        )))
     }
 }
 
@@ -180,15 +189,27 @@ pub fn reduce(ict: &Ict) -> Result<Reduced, BuildError> {
         ict.triangles_where(|p, v| p.material == "M_Face" && in_range(&ict::NARROW_FACE, v));
     let mouth_tris = ict.triangles_where(|_, v| in_range(&ict::MOUTH_SOCKET, v));
     let z_mouth = ict::MOUTH_SOCKET.map(|v| pos[v as usize].z);
-    let (z_lo, z_hi) = z_mouth.fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), z| (a.min(z), b.max(z)));
+    let (z_lo, z_hi) = z_mouth.fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), z| {
+        (a.min(z), b.max(z))
+    });
 
     let mut eye_parts = Vec::new();
-    for (sclera, iris) in [(ict::LEFT_SCLERA, ict::LEFT_IRIS), (ict::RIGHT_SCLERA, ict::RIGHT_IRIS)] {
+    for (sclera, iris) in [
+        (ict::LEFT_SCLERA, ict::LEFT_IRIS),
+        (ict::RIGHT_SCLERA, ict::RIGHT_IRIS),
+    ] {
         let sclera_pts: Vec<Vec3> = sclera.clone().map(|v| pos[v as usize]).collect();
         let centre = sphere_centre(&sclera_pts);
         let iris_mean = iris.clone().map(|v| pos[v as usize]).sum::<Vec3>() / iris.len() as f32;
         let axis = (iris_mean - centre).normalize();
-        let angle = |v: u32| (pos[v as usize] - centre).normalize().dot(axis).clamp(-1.0, 1.0).acos().to_degrees();
+        let angle = |v: u32| {
+            (pos[v as usize] - centre)
+                .normalize()
+                .dot(axis)
+                .clamp(-1.0, 1.0)
+                .acos()
+                .to_degrees()
+        };
         let sclera_tris = ict.triangles_where(|_, v| {
             in_range(&sclera, v) && (SCLERA_MIN_DEG..=EYE_FRONT_DEG).contains(&angle(v))
         });
@@ -206,7 +227,10 @@ pub fn reduce(ict: &Ict) -> Result<Reduced, BuildError> {
     let mut index_of = BTreeMap::new();
     let mut add_part = |tris: &[&[[u32; 3]]]| -> (u32, u32) {
         let first = source.len() as u32;
-        let mut vs: Vec<u32> = tris.iter().flat_map(|t| t.iter().flatten().copied()).collect();
+        let mut vs: Vec<u32> = tris
+            .iter()
+            .flat_map(|t| t.iter().flatten().copied())
+            .collect();
         vs.sort_unstable();
         vs.dedup();
         for v in vs {
@@ -244,7 +268,10 @@ pub fn reduce(ict: &Ict) -> Result<Reduced, BuildError> {
     }
 
     // Texture coordinates (face) and painted albedo (eyes, mouth).
-    let uv: Vec<Vec2> = source.iter().map(|&v| ict.uv[v as usize].unwrap_or(Vec2::ZERO)).collect();
+    let uv: Vec<Vec2> = source
+        .iter()
+        .map(|&v| ict.uv[v as usize].unwrap_or(Vec2::ZERO))
+        .collect();
     let mut albedo = vec![Vec3::splat(0.5); N_REDUCED];
     let mouth_range = (left.0 as usize - MOUTH_VERTICES)..left.0 as usize;
     for i in mouth_range {
@@ -255,14 +282,21 @@ pub fn reduce(ict: &Ict) -> Result<Reduced, BuildError> {
     let nid = ict.n_identity();
     let nex = ict.expression_names.len();
     let mut eyes = Vec::new();
-    for ((first, count), (centre, axis, sclera, _, _)) in [left, right].into_iter().zip(&eye_parts) {
+    for ((first, count), (centre, axis, sclera, _, _)) in [left, right].into_iter().zip(&eye_parts)
+    {
         for i in first as usize..(first + count) as usize {
             let v = source[i];
             let p = pos[v as usize];
-            let angle = (p - *centre).normalize().dot(*axis).clamp(-1.0, 1.0).acos().to_degrees();
+            let angle = (p - *centre)
+                .normalize()
+                .dot(*axis)
+                .clamp(-1.0, 1.0)
+                .acos()
+                .to_degrees();
             albedo[i] = if sclera.contains(&v) {
                 // Sclera: off-white, a little darker toward the corners.
-                Vec3::new(0.86, 0.82, 0.78) * (1.0 - 0.3 * ((angle - SCLERA_MIN_DEG) / (EYE_FRONT_DEG - SCLERA_MIN_DEG)))
+                Vec3::new(0.86, 0.82, 0.78)
+                    * (1.0 - 0.3 * ((angle - SCLERA_MIN_DEG) / (EYE_FRONT_DEG - SCLERA_MIN_DEG)))
             } else if angle < PUPIL_DEG {
                 Vec3::splat(0.04) // pupil
             } else {
@@ -271,7 +305,11 @@ pub fn reduce(ict: &Ict) -> Result<Reduced, BuildError> {
         }
         // The centre moves with each mode as the mean of the sclera's displacements.
         let centre_shift = |k: usize| -> Vec3 {
-            sclera.clone().map(|v| ict.modes[k][v as usize]).sum::<Vec3>() / sclera.len() as f32
+            sclera
+                .clone()
+                .map(|v| ict.modes[k][v as usize])
+                .sum::<Vec3>()
+                / sclera.len() as f32
         };
         eyes.push(Eye {
             first,
@@ -281,7 +319,9 @@ pub fn reduce(ict: &Ict) -> Result<Reduced, BuildError> {
             centre_expression: (0..nex).map(|j| centre_shift(nid + j)).collect(),
         });
     }
-    let [le, re]: [Eye; 2] = eyes.try_into().map_err(|_| BuildError::Invalid("two eyes expected".into()))?;
+    let [le, re]: [Eye; 2] = eyes
+        .try_into()
+        .map_err(|_| BuildError::Invalid("two eyes expected".into()))?;
 
     let mut landmarks = Vec::with_capacity(68);
     for &l in &ict.landmarks {
@@ -359,13 +399,23 @@ pub fn point_triangle_distance(p: Vec3, a: Vec3, b: Vec3, c: Vec3) -> f32 {
 
 /// Distance from every vertex of the full-resolution surface `full_tris` to the reduced surface
 /// `reduced_tris` (both in source indices), for the given full-resolution positions.
-pub fn surface_distances(positions: &[Vec3], full_tris: &[[u32; 3]], reduced_tris: &[[u32; 3]]) -> Vec<f32> {
+pub fn surface_distances(
+    positions: &[Vec3],
+    full_tris: &[[u32; 3]],
+    reduced_tris: &[[u32; 3]],
+) -> Vec<f32> {
     let mut verts: Vec<u32> = full_tris.iter().flatten().copied().collect();
     verts.sort_unstable();
     verts.dedup();
     // Bucket reduced triangles on a coarse grid to keep this fast.
     let cell = 1.5f32;
-    let key = |p: Vec3| ((p.x / cell).floor() as i32, (p.y / cell).floor() as i32, (p.z / cell).floor() as i32);
+    let key = |p: Vec3| {
+        (
+            (p.x / cell).floor() as i32,
+            (p.y / cell).floor() as i32,
+            (p.z / cell).floor() as i32,
+        )
+    };
     let mut grid: std::collections::HashMap<(i32, i32, i32), Vec<usize>> = Default::default();
     for (i, t) in reduced_tris.iter().enumerate() {
         let ps = t.map(|v| positions[v as usize]);

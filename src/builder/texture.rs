@@ -8,8 +8,10 @@
 //! are left out and used to measure the reconstruction error).
 
 use super::BuildError;
-use super::london::{self, Person, Photo, FRL_TO_IBUG};
-use crate::fit::landmarks::{fit_landmarks, initial_pose, LandmarkFit, LandmarkFitOptions, LandmarkTarget};
+use super::london::{self, FRL_TO_IBUG, Person, Photo};
+use crate::fit::landmarks::{
+    LandmarkFit, LandmarkFitOptions, LandmarkTarget, fit_landmarks, initial_pose,
+};
 use crate::model::{FaceModel, FaceParams, Material, SurfacePoint, Texture};
 use crate::render::{Camera, MeshRef, Renderer, Target};
 use glam::{Vec2, Vec3};
@@ -30,36 +32,36 @@ pub const PHOTO_FOCAL_WIDTHS: f32 = 2.0;
 /// never did: it is a silhouette, not a surface point). The comment gives the votes. Checked by
 /// eye on overlays (`cargo run --release --example photo_overlay`).
 pub const FRL_EXTRA: &[(usize, u32)] = &[
-    (19, 1542), // 37/62
-    (20, 680), // 30/62
-    (21, 6609), // 28/62
-    (24, 2852), // 29/62
-    (25, 2921), // 28/62
-    (26, 3756), // 41/62
-    (28, 1511), // 31/62
-    (29, 577), // 53/62
-    (30, 1518), // 56/62
-    (31, 3732), // 46/62
-    (32, 6556), // 34/62
-    (72, 493), // 51/62
-    (73, 1914), // 32/62
-    (74, 2044), // 28/62
-    (76, 2004), // 34/62
-    (77, 3615), // 25/62
-    (79, 4240), // 47/62
-    (80, 4114), // 54/62
-    (81, 2734), // 55/62
-    (83, 105), // 25/62
-    (84, 1416), // 42/62
-    (85, 2362), // 46/62
-    (86, 2346), // 29/62
-    (88, 5695), // 58/62
-    (92, 6200), // 52/62
-    (94, 5856), // 34/62
-    (95, 5711), // 32/62
-    (97, 6215), // 28/62
-    (98, 6111), // 38/62
-    (99, 5856), // 36/62
+    (19, 1542),  // 37/62
+    (20, 680),   // 30/62
+    (21, 6609),  // 28/62
+    (24, 2852),  // 29/62
+    (25, 2921),  // 28/62
+    (26, 3756),  // 41/62
+    (28, 1511),  // 31/62
+    (29, 577),   // 53/62
+    (30, 1518),  // 56/62
+    (31, 3732),  // 46/62
+    (32, 6556),  // 34/62
+    (72, 493),   // 51/62
+    (73, 1914),  // 32/62
+    (74, 2044),  // 28/62
+    (76, 2004),  // 34/62
+    (77, 3615),  // 25/62
+    (79, 4240),  // 47/62
+    (80, 4114),  // 54/62
+    (81, 2734),  // 55/62
+    (83, 105),   // 25/62
+    (84, 1416),  // 42/62
+    (85, 2362),  // 46/62
+    (86, 2346),  // 29/62
+    (88, 5695),  // 58/62
+    (92, 6200),  // 52/62
+    (94, 5856),  // 34/62
+    (95, 5711),  // 32/62
+    (97, 6215),  // 28/62
+    (98, 6111),  // 38/62
+    (99, 5856),  // 36/62
     (100, 5711), // 29/62
     (102, 6215), // 25/62
     (103, 6111), // 38/62
@@ -67,20 +69,20 @@ pub const FRL_EXTRA: &[(usize, u32)] = &[
     (105, 5957), // 57/62
     (107, 6461), // 55/62
     (108, 6346), // 51/62
-    (50, 1359), // 49/62
-    (51, 6), // 57/62
-    (52, 4527), // 33/62
-    (53, 5511), // 43/62
-    (56, 2361), // 54/62
-    (57, 3173), // 50/62
-    (58, 4527), // 28/62
-    (59, 5478), // 43/62
-    (60, 5062), // 33/62
-    (61, 957), // 32/62
-    (62, 4851), // 34/62
-    (63, 4745), // 28/62
-    (64, 4559), // 29/62
-    (66, 5207), // 42/62
+    (50, 1359),  // 49/62
+    (51, 6),     // 57/62
+    (52, 4527),  // 33/62
+    (53, 5511),  // 43/62
+    (56, 2361),  // 54/62
+    (57, 3173),  // 50/62
+    (58, 4527),  // 28/62
+    (59, 5478),  // 43/62
+    (60, 5062),  // 33/62
+    (61, 957),   // 32/62
+    (62, 4851),  // 34/62
+    (63, 4745),  // 28/62
+    (64, 4559),  // 29/62
+    (66, 5207),  // 42/62
 ];
 
 /// For each texel of the face map, the face triangle and barycentrics covering it (in UV space).
@@ -105,7 +107,11 @@ pub fn uv_raster(model: &FaceModel) -> UvRaster {
         }
         let p = tri.map(|v| t.texel_coords(model.uv[v as usize]));
         let lo = p[0].min(p[1]).min(p[2]).floor().max(Vec2::ZERO);
-        let hi = p[0].max(p[1]).max(p[2]).ceil().min(Vec2::new((t.width - 1) as f32, (t.height - 1) as f32));
+        let hi = p[0]
+            .max(p[1])
+            .max(p[2])
+            .ceil()
+            .min(Vec2::new((t.width - 1) as f32, (t.height - 1) as f32));
         let area = (p[1] - p[0]).perp_dot(p[2] - p[0]);
         if area.abs() < 1e-9 {
             continue;
@@ -132,7 +138,13 @@ pub fn uv_raster(model: &FaceModel) -> UvRaster {
 
 /// The nearest point of the face surface (mean shape) to `p`.
 pub fn nearest_face_point(model: &FaceModel, p: Vec3) -> SurfacePoint {
-    let mut best = (f32::INFINITY, SurfacePoint { triangle: 0, bary: [1.0, 0.0, 0.0] });
+    let mut best = (
+        f32::INFINITY,
+        SurfacePoint {
+            triangle: 0,
+            bary: [1.0, 0.0, 0.0],
+        },
+    );
     for (ti, (t, m)) in model.triangles.iter().zip(&model.tri_material).enumerate() {
         if *m != Material::Face {
             continue;
@@ -142,7 +154,13 @@ pub fn nearest_face_point(model: &FaceModel, p: Vec3) -> SurfacePoint {
         let q = a * bary[0] + b * bary[1] + c * bary[2];
         let d = (q - p).length_squared();
         if d < best.0 {
-            best = (d, SurfacePoint { triangle: ti as u32, bary });
+            best = (
+                d,
+                SurfacePoint {
+                    triangle: ti as u32,
+                    bary,
+                },
+            );
         }
     }
     best.1
@@ -244,7 +262,15 @@ pub fn sample_photo(
     };
     let mut target = Target::new(photo.width, photo.height);
     Renderer::new()
-        .render(&mesh, &model.texture.mean, &cam, &fit.params.pose, &fit.params.light, Vec3::ZERO, &mut target)
+        .render(
+            &mesh,
+            &model.texture.mean,
+            &cam,
+            &fit.params.pose,
+            &fit.params.light,
+            Vec3::ZERO,
+            &mut target,
+        )
         .map_err(|e| BuildError::Invalid(format!("rendering a photo fit: {e}")))?;
     let pose = fit.params.pose;
     let texels = raster
@@ -291,7 +317,11 @@ pub struct TextureReport {
 }
 
 /// Builds the texture model (mean, sigma, modes) into `model.texture`.
-pub fn build_texture_model(model: &mut FaceModel, people: &[Person], extra: &[SurfacePoint]) -> Result<TextureReport, BuildError> {
+pub fn build_texture_model(
+    model: &mut FaceModel,
+    people: &[Person],
+    extra: &[SurfacePoint],
+) -> Result<TextureReport, BuildError> {
     let raster = uv_raster(model);
     let n_tex = raster.tri.len();
     let mut samples = Vec::with_capacity(people.len());
@@ -351,14 +381,24 @@ pub fn build_texture_model(model: &mut FaceModel, people: &[Person], extra: &[Su
     let rows: Vec<Vec<f32>> = samples[..n_train]
         .iter()
         .zip(&gains)
-        .map(|(s, &g)| filled(s, g).iter().zip(&mean_flat).map(|(a, b)| a - b).collect())
+        .map(|(s, &g)| {
+            filled(s, g)
+                .iter()
+                .zip(&mean_flat)
+                .map(|(a, b)| a - b)
+                .collect()
+        })
         .collect();
     // PCA through the Gram matrix (n_train x n_train).
     let n = rows.len();
     let mut gram = nalgebra::DMatrix::<f64>::zeros(n, n);
     for i in 0..n {
         for j in i..n {
-            let d: f64 = rows[i].iter().zip(&rows[j]).map(|(a, b)| (*a as f64) * (*b as f64)).sum();
+            let d: f64 = rows[i]
+                .iter()
+                .zip(&rows[j])
+                .map(|(a, b)| (*a as f64) * (*b as f64))
+                .sum();
             gram[(i, j)] = d;
             gram[(j, i)] = d;
         }
@@ -383,11 +423,20 @@ pub fn build_texture_model(model: &mut FaceModel, people: &[Person], extra: &[Su
         }
         let norm = l.sqrt();
         // Deterministic sign: the largest component positive.
-        let big = phi.iter().copied().fold(0.0f64, |a, b| if b.abs() > a.abs() { b } else { a });
+        let big = phi
+            .iter()
+            .copied()
+            .fold(0.0f64, |a, b| if b.abs() > a.abs() { b } else { a });
         let sgn = if big < 0.0 { -1.0 } else { 1.0 };
         let mode: Vec<Vec3> = phi
             .chunks_exact(3)
-            .map(|c| Vec3::new((sgn * c[0] / norm) as f32, (sgn * c[1] / norm) as f32, (sgn * c[2] / norm) as f32))
+            .map(|c| {
+                Vec3::new(
+                    (sgn * c[0] / norm) as f32,
+                    (sgn * c[1] / norm) as f32,
+                    (sgn * c[2] / norm) as f32,
+                )
+            })
             .collect();
         modes.push(mode);
         sigma.push((l / (n as f64 - 1.0)).sqrt() as f32);
@@ -398,7 +447,12 @@ pub fn build_texture_model(model: &mut FaceModel, people: &[Person], extra: &[Su
         .iter()
         .map(|m| {
             let (off, scale, bytes) = crate::model::format::quantise_mode(m);
-            bytes.chunks_exact(3).map(|b| Vec3::new(b[0] as f32, b[1] as f32, b[2] as f32) * scale + Vec3::splat(off)).collect()
+            bytes
+                .chunks_exact(3)
+                .map(|b| {
+                    Vec3::new(b[0] as f32, b[1] as f32, b[2] as f32) * scale + Vec3::splat(off)
+                })
+                .collect()
         })
         .collect();
     let (mut e0, mut e1, mut cnt) = (0.0f64, 0.0f64, 0usize);
@@ -432,7 +486,10 @@ pub fn build_texture_model(model: &mut FaceModel, people: &[Person], extra: &[Su
             rms.sort_by(|a, b| a.total_cmp(b));
             rms[rms.len() / 2]
         },
-        explained_cumulative: [1, 5, 10, 20, k_keep].iter().map(|&k| (k, cumulative(k))).collect(),
+        explained_cumulative: [1, 5, 10, 20, k_keep]
+            .iter()
+            .map(|&k| (k, cumulative(k)))
+            .collect(),
         heldout_rms_mean_only: (e0 / cnt.max(1) as f64).sqrt() as f32,
         heldout_rms_model: (e1 / cnt.max(1) as f64).sqrt() as f32,
     };
@@ -470,11 +527,10 @@ fn reject_outliers(samples: &mut [Vec<Option<Vec3>>], gains: &[f32], n_train: us
             c[c.len() / 2]
         }));
         for (s, g) in samples.iter_mut().zip(gains) {
-            if let Some(v) = s[t] {
-                if (v * *g - med).length() > limit {
+            if let Some(v) = s[t]
+                && (v * *g - med).length() > limit {
                     s[t] = None;
                 }
-            }
         }
     }
 }
@@ -490,7 +546,10 @@ fn masked_mean(samples: &[Vec<Option<Vec3>>], gains: &[f32], n: usize) -> Vec<Op
             }
         }
     }
-    sum.iter().zip(&cnt).map(|(s, &c)| (c > 0).then(|| *s / c as f32)).collect()
+    sum.iter()
+        .zip(&cnt)
+        .map(|(s, &c)| (c > 0).then(|| *s / c as f32))
+        .collect()
 }
 
 /// Fills texels without data smoothly (pull-push): average the known texels into ever coarser
@@ -500,10 +559,16 @@ fn dilate(tex: &mut [Vec3], known: &[bool], w: usize, h: usize) {
     // Pull: levels of (sum, weight).
     let mut levels: Vec<(usize, usize, Vec<Vec3>, Vec<f32>)> = Vec::new();
     let base: Vec<f32> = known.iter().map(|&k| if k { 1.0 } else { 0.0 }).collect();
-    let base_c: Vec<Vec3> = tex.iter().zip(known).map(|(c, &k)| if k { *c } else { Vec3::ZERO }).collect();
+    let base_c: Vec<Vec3> = tex
+        .iter()
+        .zip(known)
+        .map(|(c, &k)| if k { *c } else { Vec3::ZERO })
+        .collect();
     levels.push((w, h, base_c, base));
     while levels.last().is_some_and(|l| l.0 > 1 || l.1 > 1) {
-        let Some((pw, ph, pc, pwt)) = levels.last().map(|l| (l.0, l.1, &l.2, &l.3)) else { break };
+        let Some((pw, ph, pc, pwt)) = levels.last().map(|l| (l.0, l.1, &l.2, &l.3)) else {
+            break;
+        };
         let (pw, ph) = (pw, ph);
         let (nw, nh) = (pw.div_ceil(2), ph.div_ceil(2));
         let mut c = vec![Vec3::ZERO; nw * nh];

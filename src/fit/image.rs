@@ -3,10 +3,10 @@
 //! the thesis's "segmentation" does.
 
 use super::detect::{DetectError, Detector, DetectorConfig, FaceBox};
-use crate::aaaam::Database;
 use super::params::ParamSet;
 use super::pyramid::{Phase, PyramidFitter};
 use super::solve::{FitOptions, FitResult};
+use crate::aaaam::Database;
 use crate::model::{Euler, FaceModel, FaceParams, Pose};
 use crate::render::{Camera, RenderError};
 use glam::Vec3;
@@ -19,8 +19,13 @@ use thiserror::Error;
 pub const BOX_WIDTH_CM: f32 = 17.6;
 /// Where the nose tip (iBUG 30) sits relative to the box centre, in box widths (same calibration).
 pub const NOSE_FROM_BOX_CENTRE: (f32, f32) = (0.014, 0.092);
-/// Yaw angles (degrees) tried as starts at the coarsest level; the lowest energy wins.
-pub const START_YAWS: [f32; 3] = [-15.0, 0.0, 15.0];
+/// The rotations tried as starts (yaw x pitch x roll, degrees): each is scored by its energy at
+/// the coarsest level, and the best [`KEEP_STARTS`] go on to the AAAAM and the coarse fit.
+pub const START_YAWS: [f32; 5] = [-30.0, -15.0, 0.0, 15.0, 30.0];
+pub const START_PITCHES: [f32; 3] = [-15.0, 0.0, 15.0];
+pub const START_ROLLS: [f32; 3] = [-12.0, 0.0, 12.0];
+/// How many of the scored starts are fitted.
+pub const KEEP_STARTS: usize = 3;
 
 #[derive(Debug, Error)]
 pub enum FitError {
@@ -87,15 +92,23 @@ pub fn confidence(residual: f32) -> f32 {
 
 /// A start state from a detector box: frontal at `yaw_deg`, placed so that the nose tip falls
 /// where the calibration puts it and the box width matches [`BOX_WIDTH_CM`].
-pub fn start_from_box(model: &FaceModel, cam: &Camera, b: &FaceBox, yaw_deg: f32) -> FaceParams {
-    let mut p = FaceParams::neutral(model.identity.len(), model.expression.len(), model.texture.modes.len(), 50.0);
+pub fn start_from_box(model: &FaceModel, cam: &Camera, b: &FaceBox, euler: Euler) -> FaceParams {
+    let mut p = FaceParams::neutral(
+        model.identity.len(),
+        model.expression.len(),
+        model.texture.modes.len(),
+        50.0,
+    );
     let z = cam.fx * BOX_WIDTH_CM / b.width.max(1.0);
     let (cx, cy) = b.center();
-    let nose_px = glam::Vec2::new(cx + NOSE_FROM_BOX_CENTRE.0 * b.width, cy + NOSE_FROM_BOX_CENTRE.1 * b.width);
+    let nose_px = glam::Vec2::new(
+        cx + NOSE_FROM_BOX_CENTRE.0 * b.width,
+        cy + NOSE_FROM_BOX_CENTRE.1 * b.width,
+    );
     let mut shape = Vec::new();
     model.shape_of(&p, &mut shape);
     let nose = model.surface_point(&model.landmarks[30], &shape);
-    p.pose = Pose::from_euler(Euler { yaw: yaw_deg, ..Default::default() }, Vec3::ZERO);
+    p.pose = Pose::from_euler(euler, Vec3::ZERO);
     let rn = p.pose.rotation * nose;
     let ray = cam.pixel_ray(nose_px);
     p.pose.t_cm = ray * (z + rn.z) - rn;
@@ -113,7 +126,12 @@ pub struct ImageFitter {
 }
 
 impl ImageFitter {
-    pub fn new(model: &FaceModel, cam: &Camera, config: ImageFitConfig, db: Database) -> Result<ImageFitter, FitError> {
+    pub fn new(
+        model: &FaceModel,
+        cam: &Camera,
+        config: ImageFitConfig,
+        db: Database,
+    ) -> Result<ImageFitter, FitError> {
         Ok(ImageFitter {
             db,
             detector: Detector::new(config.detector.clone())?,
@@ -136,32 +154,83 @@ impl ImageFitter {
     /// appearance joining level by level.
     pub fn phases(&self) -> Vec<Phase> {
         let top = self.pyramid.n_levels() - 1;
-        let pose_light = ParamSet { identity: 0, expression: false, gaze: false, pose: true, light: true, texture: 0 };
-        let all = |id: usize, tex: usize| ParamSet { identity: id, expression: true, gaze: true, pose: true, light: true, texture: tex };
-        let mut v = vec![Phase { level: top, set: pose_light.clone(), iterations: 15 }];
+        let pose_light = ParamSet {
+            identity: 0,
+            expression: false,
+            gaze: false,
+            pose: true,
+            light: true,
+            texture: 0,
+        };
+        let all = |id: usize, tex: usize| ParamSet {
+            identity: id,
+            expression: true,
+            gaze: true,
+            pose: true,
+            light: true,
+            texture: tex,
+        };
+        let mut v = vec![Phase {
+            level: top,
+            set: pose_light.clone(),
+            iterations: 15,
+        }];
         for level in (0..top).rev() {
-            v.push(Phase { level, set: pose_light.clone(), iterations: 10 });
+            v.push(Phase {
+                level,
+                set: pose_light.clone(),
+                iterations: 10,
+            });
         }
-        v.push(Phase { level: top.min(1), set: all(self.config.identity / 2, self.config.texture / 2), iterations: 12 });
-        v.push(Phase { level: 0, set: all(self.config.identity, self.config.texture), iterations: self.config.final_iterations });
+        v.push(Phase {
+            level: top.min(1),
+            set: all(self.config.identity / 2, self.config.texture / 2),
+            iterations: 12,
+        });
+        v.push(Phase {
+            level: 0,
+            set: all(self.config.identity, self.config.texture),
+            iterations: self.config.final_iterations,
+        });
         v
     }
 
     /// Moves `start`'s pose by the AAAAM nearest to it (no-op without a database).
-    pub fn aaaam_start(&self, model: &FaceModel, mean_shape: &[Vec3], rgb: &[u8], start: &mut FaceParams) {
+    pub fn aaaam_start(
+        &self,
+        model: &FaceModel,
+        mean_shape: &[Vec3],
+        rgb: &[u8],
+        start: &mut FaceParams,
+    ) {
         if self.config.aaaam_iterations == 0 {
             return;
         }
         if let Some(a) = self.db.nearest(start.pose.rotation) {
-            let (pose, _) = a.fit(model, mean_shape, &start.pose, &self.cam, rgb, self.config.aaaam_iterations);
+            let (pose, _) = a.fit(
+                model,
+                mean_shape,
+                &start.pose,
+                &self.cam,
+                rgb,
+                self.config.aaaam_iterations,
+            );
             start.pose = pose;
         }
     }
 
     /// Fits from a given start (no detection): the phases after the AAAAM start.
-    pub fn fit_from(&mut self, model: &FaceModel, rgb: &[u8], start: &FaceParams, phases: &[Phase]) -> Result<Option<FitResult>, FitError> {
+    pub fn fit_from(
+        &mut self,
+        model: &FaceModel,
+        rgb: &[u8],
+        start: &FaceParams,
+        phases: &[Phase],
+    ) -> Result<Option<FitResult>, FitError> {
         self.pyramid.set_image(rgb);
-        Ok(self.pyramid.fit(model, start, phases, &self.config.solver, 0.25)?)
+        Ok(self
+            .pyramid
+            .fit(model, start, phases, &self.config.solver, 0.25)?)
     }
 
     /// Detects the face in `rgb` and fits the model to it. `Ok(None)`: no face found.
@@ -169,10 +238,17 @@ impl ImageFitter {
         let (w, h) = (self.cam.width, self.cam.height);
         let expected = w as usize * h as usize * 3;
         if rgb.len() != expected {
-            return Err(FitError::ImageSize { width: w, height: h, expected, got: rgb.len() });
+            return Err(FitError::ImageSize {
+                width: w,
+                height: h,
+                expected,
+                got: rgb.len(),
+            });
         }
         let t0 = Instant::now();
-        let Some(face_box) = self.detector.best(rgb, w, h)? else { return Ok(None) };
+        let Some(face_box) = self.detector.best(rgb, w, h)? else {
+            return Ok(None);
+        };
         let t_detect = t0.elapsed().as_secs_f64() * 1e3;
         let t1 = Instant::now();
         self.pyramid.set_image(rgb);
@@ -181,19 +257,56 @@ impl ImageFitter {
         let mut best: Option<FitResult> = None;
         let mut mean_shape = Vec::new();
         model.shape(&[], &[], &[[0.0; 2]; 2], &mut mean_shape);
-        for yaw in START_YAWS {
-            let mut start = start_from_box(model, &self.cam, &face_box, yaw);
-            self.aaaam_start(model, &mean_shape, rgb, &mut start);
-            if let Some(r) = self.pyramid.fit(model, &start, first, &self.config.solver, 0.25)? {
-                if best.as_ref().is_none_or(|b| r.energy < b.energy) {
-                    best = Some(r);
+        // Score the rotation grid at the coarsest level over the box's region.
+        let top = self.pyramid.n_levels() - 1;
+        let scale = 0.5f32.powi(top as i32);
+        let (cam_top, img_top, fitter_top) = self.pyramid.level(top);
+        let (cam_top, img_top) = (*cam_top, img_top.to_vec());
+        let grid = super::solve::Grid::around(
+            &cam_top,
+            face_box.x * scale,
+            face_box.y * scale,
+            (face_box.x + face_box.width) * scale,
+            (face_box.y + face_box.height) * scale,
+            0.3,
+            self.config.solver.samples,
+        );
+        let mut scored = Vec::new();
+        for &yaw in &START_YAWS {
+            for &pitch in &START_PITCHES {
+                for &roll in &START_ROLLS {
+                    let start =
+                        start_from_box(model, &self.cam, &face_box, Euler { yaw, pitch, roll });
+                    let e = fitter_top.energy(
+                        model,
+                        &cam_top,
+                        &img_top,
+                        &start,
+                        &first[0].set,
+                        &grid,
+                        &self.config.solver,
+                    )?;
+                    scored.push((e, start));
                 }
             }
+        }
+        scored.sort_by(|a, b| a.0.total_cmp(&b.0));
+        for (_, mut start) in scored.into_iter().take(KEEP_STARTS) {
+            self.aaaam_start(model, &mean_shape, rgb, &mut start);
+            if let Some(r) = self
+                .pyramid
+                .fit(model, &start, first, &self.config.solver, 0.25)?
+                && best.as_ref().is_none_or(|b| r.energy < b.energy) {
+                    best = Some(r);
+                }
         }
         let t_coarse = t1.elapsed().as_secs_f64() * 1e3;
         let Some(coarse) = best else { return Ok(None) };
         let t2 = Instant::now();
-        let Some(mut fit) = self.pyramid.fit(model, &coarse.params, rest, &self.config.solver, 0.15)? else {
+        let Some(mut fit) =
+            self.pyramid
+                .fit(model, &coarse.params, rest, &self.config.solver, 0.15)?
+        else {
             return Ok(None);
         };
         fit.iterations += coarse.iterations;

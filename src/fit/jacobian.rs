@@ -14,9 +14,9 @@
 //! ignores the gaze rotation, texture clamping to [0, 1] is ignored, and visibility changes
 //! (edges, occlusion) are not modelled.
 
-use super::params::{apply_step, light_angles, light_direction, Layout};
+use super::params::{Layout, apply_step, light_angles, light_direction};
 use crate::model::{FaceModel, FaceParams, Material, Texture};
-use crate::render::{Camera, MeshRef, RenderError, Renderer, Target, NO_TRIANGLE};
+use crate::render::{Camera, MeshRef, NO_TRIANGLE, RenderError, Renderer, Target};
 use glam::{Mat3, Vec2, Vec3};
 
 /// A threshold (cm) under which a blendshape is taken not to move a vertex.
@@ -48,7 +48,11 @@ impl JacobianScratch {
             .iter()
             .map(|t| {
                 (0..model.expression.len() as u16)
-                    .filter(|&j| t.iter().any(|&v| model.expression[j as usize][v as usize].length() > MODE_EPS_CM))
+                    .filter(|&j| {
+                        t.iter().any(|&v| {
+                            model.expression[j as usize][v as usize].length() > MODE_EPS_CM
+                        })
+                    })
                     .collect()
             })
             .collect();
@@ -72,13 +76,21 @@ impl JacobianScratch {
 
     /// Prepares the per-frame parts (gaze and normal derivatives) from the render of `p`, for the
     /// shape modes that `layout` frees.
-    pub fn prepare(&mut self, model: &FaceModel, p: &FaceParams, vertices_cam: &[Vec3], layout: &Layout) {
+    pub fn prepare(
+        &mut self,
+        model: &FaceModel,
+        p: &FaceParams,
+        vertices_cam: &[Vec3],
+        layout: &Layout,
+    ) {
         self.rot = p.pose.rotation;
         self.pivot_cam = p.pose.apply(crate::model::FACE_CENTRE);
         self.prepare_normals(model, vertices_cam, layout);
         let deg = std::f32::consts::PI / 180.0;
         for (e, eye) in model.eyes.iter().enumerate() {
-            let c_cam = p.pose.apply(model.eye_centre(e, &p.identity, &p.expression));
+            let c_cam = p
+                .pose
+                .apply(model.eye_centre(e, &p.identity, &p.expression));
             let yaw_axis = self.rot * Vec3::Y;
             let ry = Mat3::from_rotation_y(p.gaze_deg[e][0].to_radians());
             let pitch_axis = self.rot * (ry * Vec3::X);
@@ -95,7 +107,12 @@ impl JacobianScratch {
         let nv = model.n_vertices();
         self.n_identity_slots = layout.identity.len();
         self.with_expression = !layout.expression.is_empty();
-        let slots = self.n_identity_slots + if self.with_expression { model.expression.len() } else { 0 };
+        let slots = self.n_identity_slots
+            + if self.with_expression {
+                model.expression.len()
+            } else {
+                0
+            };
         self.dnormal.clear();
         self.dnormal.resize(slots * nv, Vec3::ZERO);
         if slots == 0 {
@@ -113,7 +130,13 @@ impl JacobianScratch {
                 continue;
             }
             let n = cr / l;
-            let ang = |p: Vec3, q: Vec3, r: Vec3| (q - p).normalize_or_zero().dot((r - p).normalize_or_zero()).clamp(-1.0, 1.0).acos();
+            let ang = |p: Vec3, q: Vec3, r: Vec3| {
+                (q - p)
+                    .normalize_or_zero()
+                    .dot((r - p).normalize_or_zero())
+                    .clamp(-1.0, 1.0)
+                    .acos()
+            };
             let th = [ang(a, b, c), ang(b, c, a), ang(c, a, b)];
             for (k, &v) in t.iter().enumerate() {
                 sum[v as usize] += n * th[k];
@@ -121,30 +144,27 @@ impl JacobianScratch {
             tris.push(Some((n, l, th)));
         }
         let rot = self.rot;
-        let add_mode = |slot: usize, mode: &[Vec3], only: Option<u16>, dn: &mut [Vec3]| {
-            for (ti, t) in model.triangles.iter().enumerate() {
-                let Some((n, l, th)) = tris[ti] else { continue };
-                if let Some(j) = only {
-                    if !self.tri_expr[ti].contains(&j) {
-                        continue;
-                    }
-                }
-                let [a, b, c] = t.map(|v| vc[v as usize]);
+        let mut dn = std::mem::take(&mut self.dnormal);
+        let n_id = self.n_identity_slots;
+        for (ti, t) in model.triangles.iter().enumerate() {
+            let Some((n, l, th)) = tris[ti] else { continue };
+            let [a, b, c] = t.map(|v| vc[v as usize]);
+            let (e1, e2) = (b - a, c - a);
+            let mut add = |slot: usize, mode: &[Vec3]| {
                 let [da, db, dc] = t.map(|v| rot * mode[v as usize]);
-                let dcr = (db - da).cross(c - a) + (b - a).cross(dc - da);
+                let dcr = (db - da).cross(e2) + e1.cross(dc - da);
                 let dnf = (dcr - n * n.dot(dcr)) / l;
                 for (k, &v) in t.iter().enumerate() {
                     dn[slot * nv + v as usize] += dnf * th[k];
                 }
+            };
+            for k in 0..n_id {
+                add(k, &model.identity[k]);
             }
-        };
-        let mut dn = std::mem::take(&mut self.dnormal);
-        for k in 0..self.n_identity_slots {
-            add_mode(k, &model.identity[k], None, &mut dn);
-        }
-        if self.with_expression {
-            for j in 0..model.expression.len() {
-                add_mode(self.n_identity_slots + j, &model.expression[j], Some(j as u16), &mut dn);
+            if self.with_expression {
+                for &j in &self.tri_expr[ti] {
+                    add(n_id + j as usize, &model.expression[j as usize]);
+                }
             }
         }
         for slot in 0..slots {
@@ -215,7 +235,11 @@ pub fn pixel_jacobian(
     let (p0, p1, p2) = (vc[i0], vc[i1], vc[i2]);
     let b = f.target.bary[pix];
     let cam = f.cam;
-    let d = Vec3::new((x as f32 - cam.cx) / cam.fx, (y as f32 - cam.cy) / cam.fy, 1.0);
+    let d = Vec3::new(
+        (x as f32 - cam.cx) / cam.fx,
+        (y as f32 - cam.cy) / cam.fy,
+        1.0,
+    );
     let m = Mat3::from_cols(p1 - p0, p2 - p0, -d);
     if m.determinant().abs() < 1e-12 {
         return false;
@@ -237,9 +261,17 @@ pub fn pixel_jacobian(
     let lit = if ndl > 0.0 { 1.0 } else { 0.0 };
     let shade = light.ambient + light.diffuse * ndl.max(0.0);
     let sb = rdv.max(0.0);
-    let spec_pow = if sb > 0.0 { sb.powf(light.shininess) } else { 0.0 };
+    let spec_pow = if sb > 0.0 {
+        sb.powf(light.shininess)
+    } else {
+        0.0
+    };
     // d spec / d rdv
-    let spec_d = if sb > 0.0 { light.specular * light.shininess * sb.powf(light.shininess - 1.0) } else { 0.0 };
+    let spec_d = if sb > 0.0 {
+        light.specular * light.shininess * sb.powf(light.shininess - 1.0)
+    } else {
+        0.0
+    };
 
     // Albedo and its barycentric derivatives.
     let textured = model.tri_material[ti as usize] == Material::Face;
@@ -253,7 +285,12 @@ pub fn pixel_jacobian(
         let (du, dv) = (ddx * sx, ddy * sy);
         let e1 = uv[1] - uv[0];
         let e2 = uv[2] - uv[0];
-        (a, du * e1.x + dv * e1.y, du * e2.x + dv * e2.y, t.texel_coords(uvp))
+        (
+            a,
+            du * e1.x + dv * e1.y,
+            du * e2.x + dv * e2.y,
+            t.texel_coords(uvp),
+        )
     } else {
         let al = [i0, i1, i2].map(|v| model.albedo[v]);
         let a = al[0] * b[0] + al[1] * b[1] + al[2] * b[2];
@@ -286,15 +323,16 @@ pub fn pixel_jacobian(
         for c in 0..3 {
             let pd = didn[c] - nrm * nrm.dot(didn[c]);
             let v = rp.cross(didq[c]) + n_un.cross(pd) / len;
-            for a in 0..3 {
-                cols[a][c] = v[a];
+            for (a, col) in cols.iter_mut().enumerate() {
+                col[c] = v[a];
             }
         }
-        for a in 0..3 {
-            put(layout.rotation.start + a, cols[a]);
+        for (a, col) in cols.into_iter().enumerate() {
+            put(layout.rotation.start + a, col);
         }
-        for a in 0..3 {
-            put(layout.translation.start + a, [didq[0][a], didq[1][a], didq[2][a]]);
+        let [d0, d1, d2] = didq;
+        for (a, start) in (layout.translation.start..layout.translation.end).enumerate() {
+            put(start, [d0[a], d1[a], d2[a]]);
         }
     }
     // Shape modes: dI/dw = (R^T dI/dQ) . sum_c b_c mode[v_c].
@@ -316,14 +354,18 @@ pub fn pixel_jacobian(
         for &j in &s.tri_expr[ti as usize] {
             let mk = blend(&model.expression[j as usize]);
             let dn = dnorm(s.n_identity_slots + j as usize);
-            put(layout.expression.start + j as usize, [0, 1, 2].map(|c| u[c].dot(mk) + pdn[c].dot(dn)));
+            put(
+                layout.expression.start + j as usize,
+                [0, 1, 2].map(|c| u[c].dot(mk) + pdn[c].dot(dn)),
+            );
         }
     }
     if !layout.gaze.is_empty() {
         let eye = s.eye_of[i0];
         if eye > 0 {
             for a in 0..2 {
-                let dq = s.gaze_dp[i0][a] * b[0] + s.gaze_dp[i1][a] * b[1] + s.gaze_dp[i2][a] * b[2];
+                let dq =
+                    s.gaze_dp[i0][a] * b[0] + s.gaze_dp[i1][a] * b[1] + s.gaze_dp[i2][a] * b[2];
                 let col = layout.gaze.start + 2 * (eye as usize - 1) + a;
                 put(col, [didq[0].dot(dq), didq[1].dot(dq), didq[2].dot(dq)]);
             }
@@ -347,12 +389,17 @@ pub fn pixel_jacobian(
         put(lb + 2, albedo.to_array());
         put(lb + 3, (albedo * ndl.max(0.0)).to_array());
         put(lb + 4, [spec_pow; 3]);
-        let dshin = if sb > 0.0 { light.specular * spec_pow * sb.ln() } else { 0.0 };
+        let dshin = if sb > 0.0 {
+            light.specular * spec_pow * sb.ln()
+        } else {
+            0.0
+        };
         put(lb + 5, [dshin; 3]);
     }
     if textured {
         for (k, col) in layout.texture.clone().enumerate() {
-            let v = sample_texels(&model.texture.modes[k], &model.texture.mean, tex_xy) * (model.texture.sigma[k] * shade);
+            let v = sample_texels(&model.texture.modes[k], &model.texture.mean, tex_xy)
+                * (model.texture.sigma[k] * shade);
             put(col, v.to_array());
         }
     }
@@ -370,8 +417,21 @@ pub fn render_params(
     shape: &mut Vec<Vec3>,
     texture: &mut Texture,
 ) -> Result<(), RenderError> {
-    model.shape_of(p, shape);
     model.texture.instance(&p.texture, texture);
+    render_shape(model, p, cam, renderer, target, shape, texture)
+}
+
+/// Renders `p` with a texture instance already made from `p.texture`.
+pub fn render_shape(
+    model: &FaceModel,
+    p: &FaceParams,
+    cam: &Camera,
+    renderer: &mut Renderer,
+    target: &mut Target,
+    shape: &mut Vec<Vec3>,
+    texture: &Texture,
+) -> Result<(), RenderError> {
+    model.shape_of(p, shape);
     let mesh = MeshRef {
         positions: shape,
         triangles: &model.triangles,
@@ -398,7 +458,10 @@ pub fn numeric_pixel_jacobian(
     let mut shape = Vec::new();
     let mut tex = model.texture.mean.clone();
     render_params(model, p, cam, &mut r, &mut t, &mut shape, &mut tex)?;
-    let base_tri: Vec<u32> = pixels.iter().map(|&(x, y)| t.tri_id[(y * cam.width + x) as usize]).collect();
+    let base_tri: Vec<u32> = pixels
+        .iter()
+        .map(|&(x, y)| t.tri_id[(y * cam.width + x) as usize])
+        .collect();
     let mut out = Vec::with_capacity(layout.n);
     let mut q = p.clone();
     let mut delta = vec![0.0f32; layout.n];

@@ -68,14 +68,26 @@ struct LinearPoint {
 
 /// Pose from four or more targets of a roughly frontal face: rotation frontal, distance from the
 /// spread of the points against the mean face's spread.
-pub fn initial_pose(model: &FaceModel, cam: &Camera, targets: &[LandmarkTarget], params: &mut FaceParams) {
+pub fn initial_pose(
+    model: &FaceModel,
+    cam: &Camera,
+    targets: &[LandmarkTarget],
+    params: &mut FaceParams,
+) {
     let mut shape = Vec::new();
     model.shape_of(params, &mut shape);
-    let pts: Vec<Vec3> = targets.iter().map(|t| model.surface_point(&t.point, &shape)).collect();
+    let pts: Vec<Vec3> = targets
+        .iter()
+        .map(|t| model.surface_point(&t.point, &shape))
+        .collect();
     let n = targets.len().max(1) as f32;
     let c3 = pts.iter().copied().sum::<Vec3>() / n;
     let c2 = targets.iter().map(|t| t.px).sum::<Vec2>() / n;
-    let s3: f32 = pts.iter().map(|p| (p.truncate() - c3.truncate()).length()).sum::<f32>() / n;
+    let s3: f32 = pts
+        .iter()
+        .map(|p| (p.truncate() - c3.truncate()).length())
+        .sum::<f32>()
+        / n;
     let s2: f32 = targets.iter().map(|t| (t.px - c2).length()).sum::<f32>() / n;
     let z = cam.fx * s3 / s2.max(1e-3);
     params.pose.rotation = crate::model::FRONTAL;
@@ -86,7 +98,11 @@ pub fn initial_pose(model: &FaceModel, cam: &Camera, targets: &[LandmarkTarget],
 }
 
 fn skew(v: Vec3) -> Mat3 {
-    Mat3::from_cols(Vec3::new(0.0, v.z, -v.y), Vec3::new(-v.z, 0.0, v.x), Vec3::new(v.y, -v.x, 0.0))
+    Mat3::from_cols(
+        Vec3::new(0.0, v.z, -v.y),
+        Vec3::new(-v.z, 0.0, v.x),
+        Vec3::new(v.y, -v.x, 0.0),
+    )
 }
 
 /// Fits `start`'s pose, leading identity and chosen expression weights to the targets.
@@ -104,12 +120,18 @@ pub fn fit_landmarks(
         .iter()
         .map(|t| {
             let tri = model.triangles[t.point.triangle as usize];
-            let blend = |vs: &[Vec3]| -> Vec3 { (0..3).map(|c| vs[tri[c] as usize] * t.point.bary[c]).sum() };
+            let blend = |vs: &[Vec3]| -> Vec3 {
+                (0..3).map(|c| vs[tri[c] as usize] * t.point.bary[c]).sum()
+            };
             LinearPoint {
                 base: blend(&model.mean),
                 dirs: (0..nid)
                     .map(|k| blend(&model.identity[k]))
-                    .chain(opts.expressions.iter().map(|&j| blend(&model.expression[j])))
+                    .chain(
+                        opts.expressions
+                            .iter()
+                            .map(|&j| blend(&model.expression[j])),
+                    )
                     .collect(),
             }
         })
@@ -129,14 +151,20 @@ pub fn fit_landmarks(
     model.shape(&[], &[], &start.gaze_deg, &mut mean_shape);
     let offsets: Vec<Vec3> = targets
         .iter()
-        .map(|t| model.surface_point(&t.point, &fixed_shape) - model.surface_point(&t.point, &mean_shape))
+        .map(|t| {
+            model.surface_point(&t.point, &fixed_shape) - model.surface_point(&t.point, &mean_shape)
+        })
         .collect();
 
     let mut rot = start.pose.rotation;
     let mut tr = start.pose.t_cm;
     let mut w: Vec<f32> = (0..nid)
         .map(|k| start.identity.get(k).copied().unwrap_or(0.0))
-        .chain(opts.expressions.iter().map(|&j| start.expression.get(j).copied().unwrap_or(0.0)))
+        .chain(
+            opts.expressions
+                .iter()
+                .map(|&j| start.expression.get(j).copied().unwrap_or(0.0)),
+        )
         .collect();
     let inv_s = 1.0 / opts.sigma_px;
     let energy = |rot: Mat3, tr: Vec3, w: &[f32]| -> (f32, f32) {
@@ -193,7 +221,11 @@ pub fn fit_landmarks(
             }
         }
         for k in 0..nid + nex {
-            let pw = if k < nid { 1.0 } else { opts.expression_prior as f64 };
+            let pw = if k < nid {
+                1.0
+            } else {
+                opts.expression_prior as f64
+            };
             jtj[(6 + k, 6 + k)] += pw;
             jtr[6 + k] += pw * w[k] as f64;
         }
@@ -242,10 +274,8 @@ pub fn fit_landmarks(
     let mut params = start.clone();
     params.pose.rotation = rot;
     params.pose.t_cm = tr;
-    for k in 0..nid {
-        if let Some(x) = params.identity.get_mut(k) {
-            *x = w[k];
-        }
+    for (x, &v) in params.identity.iter_mut().zip(&w[..nid]) {
+        *x = v;
     }
     for (i, &j) in opts.expressions.iter().enumerate() {
         if let Some(x) = params.expression.get_mut(j) {

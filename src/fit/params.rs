@@ -63,7 +63,11 @@ impl Layout {
             r
         };
         let identity = take(set.identity.min(model.identity.len()));
-        let expression = take(if set.expression { model.expression.len() } else { 0 });
+        let expression = take(if set.expression {
+            model.expression.len()
+        } else {
+            0
+        });
         let gaze = take(if set.gaze { 4 } else { 0 });
         let rotation = take(if set.pose { 3 } else { 0 });
         let translation = take(if set.pose { 3 } else { 0 });
@@ -125,11 +129,13 @@ pub fn apply_step(p: &FaceParams, layout: &Layout, delta: &[f32], out: &mut Face
     if !layout.light.is_empty() {
         let l = layout.light.start;
         let (az, el) = light_angles(p.light.direction_cam);
-        out.light.direction_cam = light_direction(az + delta[l], (el + delta[l + 1]).clamp(-1.4, 1.4));
+        out.light.direction_cam =
+            light_direction(az + delta[l], (el + delta[l + 1]).clamp(-1.4, 1.4));
         out.light.ambient = (out.light.ambient + delta[l + 2]).max(0.0);
         out.light.diffuse = (out.light.diffuse + delta[l + 3]).max(0.0);
         out.light.specular = (out.light.specular + delta[l + 4]).max(0.0);
-        out.light.shininess = (out.light.shininess + delta[l + 5]).clamp(SHININESS_RANGE.0, SHININESS_RANGE.1);
+        out.light.shininess =
+            (out.light.shininess + delta[l + 5]).clamp(SHININESS_RANGE.0, SHININESS_RANGE.1);
     }
     for (k, i) in layout.texture.clone().enumerate() {
         out.texture[k] += delta[i];

@@ -41,7 +41,10 @@ pub fn downsample(rgb: &[u8], w: u32, h: u32, out: &mut Vec<u8>) {
         for x in 0..w2 {
             for c in 0..3 {
                 let i = |xx: usize, yy: usize| rgb[(yy * w + xx) * 3 + c] as u32;
-                let s = i(2 * x, 2 * y) + i(2 * x + 1, 2 * y) + i(2 * x, 2 * y + 1) + i(2 * x + 1, 2 * y + 1);
+                let s = i(2 * x, 2 * y)
+                    + i(2 * x + 1, 2 * y)
+                    + i(2 * x, 2 * y + 1)
+                    + i(2 * x + 1, 2 * y + 1);
                 out[(y * w2 + x) * 3 + c] = ((s + 2) / 4) as u8;
             }
         }
@@ -71,6 +74,13 @@ impl PyramidFitter {
     /// The fitter of level 0 (its target holds the last full-resolution render).
     pub fn finest(&self) -> &Fitter {
         &self.levels[0].2
+    }
+
+    /// The camera, image and fitter of a level (clamped to the coarsest).
+    pub fn level(&mut self, level: usize) -> (&Camera, &[u8], &mut Fitter) {
+        let l = level.min(self.levels.len() - 1);
+        let (c, img, f) = &mut self.levels[l];
+        (c, img, f)
     }
 
     /// Builds the pyramid of `rgb` (which must match the level-0 camera).

@@ -17,10 +17,10 @@
 //! is accepted only if it lowers `E`; otherwise `eps` grows tenfold and the step is retried. So the
 //! fit never returns a worse estimate than its start.
 
-use super::jacobian::{pixel_jacobian, render_params, Frame, JacobianScratch};
-use super::params::{apply_step, Layout, ParamSet};
+use super::jacobian::{Frame, JacobianScratch, pixel_jacobian, render_shape};
+use super::params::{Layout, ParamSet, apply_step};
 use crate::model::{FaceModel, FaceParams, Texture};
-use crate::render::{Camera, RenderError, Renderer, Target, NO_TRIANGLE};
+use crate::render::{Camera, NO_TRIANGLE, RenderError, Renderer, Target};
 use glam::Vec3;
 use std::time::Instant;
 
@@ -40,7 +40,7 @@ pub struct FitOptions {
     pub uncovered_residual: f32,
     /// Normaliser of the priors: they weigh as much as this many pixels (default 400).
     pub prior_pixels: f32,
-    /// Weight of the pull of expression weights toward 0 (default 0.5).
+    /// Weight of the pull of expression weights toward 0 (default 5).
     pub expression_prior: f32,
     /// Stop when three accepted steps in a row each lower E by less than this fraction
     /// (default 1e-4).
@@ -62,7 +62,7 @@ impl Default for FitOptions {
             sigma: 0.05,
             uncovered_residual: 0.1,
             prior_pixels: 400.0,
-            expression_prior: 0.5,
+            expression_prior: 5.0,
             tolerance: 1e-4,
             eps: 1e-3,
             temporal: None,
@@ -99,6 +99,33 @@ pub struct Grid {
 }
 
 impl Grid {
+    /// A grid over a pixel rectangle grown by `margin` (a fraction of its size), clipped to the
+    /// camera's image, with the stride that gives about `samples` grid points.
+    pub fn around(
+        cam: &Camera,
+        x0: f32,
+        y0: f32,
+        x1: f32,
+        y1: f32,
+        margin: f32,
+        samples: usize,
+    ) -> Grid {
+        let (w, h) = (x1 - x0, y1 - y0);
+        let clip = |v: f32, max: u32| v.clamp(0.0, max as f32) as u32;
+        let g = Grid {
+            x0: clip(x0 - w * margin, cam.width),
+            y0: clip(y0 - h * margin, cam.height),
+            x1: clip(x1 + w * margin, cam.width),
+            y1: clip(y1 + h * margin, cam.height),
+            stride: 1,
+        };
+        let area = ((g.x1 - g.x0) * (g.y1 - g.y0)) as f32;
+        Grid {
+            stride: ((area / samples.max(1) as f32).sqrt().floor() as u32).max(1),
+            ..g
+        }
+    }
+
     fn count(&self) -> usize {
         let nx = (self.x1 - self.x0).div_ceil(self.stride);
         let ny = (self.y1 - self.y0).div_ceil(self.stride);
@@ -120,6 +147,8 @@ pub struct Fitter {
     a: nalgebra::DMatrix<f64>,
     candidate: FaceParams,
     delta: Vec<f32>,
+    /// The texture weights `texture` was made from.
+    texture_weights: Option<Vec<f32>>,
 }
 
 struct Eval {
@@ -143,6 +172,7 @@ impl Fitter {
             a: nalgebra::DMatrix::zeros(0, 0),
             candidate: FaceParams::neutral(0, 0, 0, 50.0),
             delta: Vec::new(),
+            texture_weights: None,
         }
     }
 
@@ -154,14 +184,33 @@ impl Fitter {
     /// The grid for a fit starting at `p`: the bounding box of its render grown by `margin`
     /// (a fraction of its size) and clipped to the image, with a stride that gives about
     /// `samples` covered samples.
-    pub fn grid_for(&mut self, model: &FaceModel, cam: &Camera, p: &FaceParams, samples: usize, margin: f32) -> Result<Option<Grid>, RenderError> {
+    pub fn grid_for(
+        &mut self,
+        model: &FaceModel,
+        cam: &Camera,
+        p: &FaceParams,
+        samples: usize,
+        margin: f32,
+    ) -> Result<Option<Grid>, RenderError> {
         self.render(model, cam, p)?;
-        let Some((x0, y0, x1, y1)) = self.target.bbox() else { return Ok(None) };
-        let covered = self.target.tri_id.iter().filter(|&&t| t != NO_TRIANGLE).count().max(1);
+        let Some((x0, y0, x1, y1)) = self.target.bbox() else {
+            return Ok(None);
+        };
+        let covered = self
+            .target
+            .tri_id
+            .iter()
+            .filter(|&&t| t != NO_TRIANGLE)
+            .count()
+            .max(1);
         let stride = ((covered as f32 / samples.max(1) as f32).sqrt().floor() as u32).max(1);
         let (w, h) = ((x1 - x0) as f32, (y1 - y0) as f32);
         let grow = |a: u32, d: f32, lo: bool, max: u32| -> u32 {
-            let v = if lo { a as f32 - d * margin } else { a as f32 + d * margin };
+            let v = if lo {
+                a as f32 - d * margin
+            } else {
+                a as f32 + d * margin
+            };
             v.clamp(0.0, max as f32) as u32
         };
         Ok(Some(Grid {
@@ -173,14 +222,38 @@ impl Fitter {
         }))
     }
 
-    fn render(&mut self, model: &FaceModel, cam: &Camera, p: &FaceParams) -> Result<(), RenderError> {
-        render_params(model, p, cam, &mut self.renderer, &mut self.target, &mut self.shape, &mut self.texture)
+    fn render(
+        &mut self,
+        model: &FaceModel,
+        cam: &Camera,
+        p: &FaceParams,
+    ) -> Result<(), RenderError> {
+        // The texture instance only changes with the texture weights (held while tracking).
+        if self.texture_weights.as_deref() != Some(p.texture.as_slice()) {
+            model.texture.instance(&p.texture, &mut self.texture);
+            self.texture_weights = Some(p.texture.clone());
+        }
+        render_shape(
+            model,
+            p,
+            cam,
+            &mut self.renderer,
+            &mut self.target,
+            &mut self.shape,
+            &self.texture,
+        )
     }
 
     fn prior(&self, p: &FaceParams, layout: &Layout, opts: &FitOptions) -> f32 {
         let mut e = 0.0;
-        e += p.identity[..layout.identity.len()].iter().map(|w| w * w).sum::<f32>();
-        e += p.texture[..layout.texture.len()].iter().map(|w| w * w).sum::<f32>();
+        e += p.identity[..layout.identity.len()]
+            .iter()
+            .map(|w| w * w)
+            .sum::<f32>();
+        e += p.texture[..layout.texture.len()]
+            .iter()
+            .map(|w| w * w)
+            .sum::<f32>();
         if !layout.expression.is_empty() {
             e += opts.expression_prior * p.expression.iter().map(|w| w * w).sum::<f32>();
         }
@@ -190,7 +263,35 @@ impl Fitter {
         e / opts.prior_pixels
     }
 
-    fn evaluate(&mut self, model: &FaceModel, cam: &Camera, image: &[u8], p: &FaceParams, grid: &Grid, layout: &Layout, opts: &FitOptions) -> Result<Eval, RenderError> {
+    /// The energy of `p` over `grid` with the free set `set` (for choosing among starts).
+    #[allow(clippy::too_many_arguments)]
+    pub fn energy(
+        &mut self,
+        model: &FaceModel,
+        cam: &Camera,
+        image: &[u8],
+        p: &FaceParams,
+        set: &ParamSet,
+        grid: &Grid,
+        opts: &FitOptions,
+    ) -> Result<f32, RenderError> {
+        let layout = Layout::new(model, set);
+        Ok(self
+            .evaluate(model, cam, image, p, grid, &layout, opts)?
+            .energy)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn evaluate(
+        &mut self,
+        model: &FaceModel,
+        cam: &Camera,
+        image: &[u8],
+        p: &FaceParams,
+        grid: &Grid,
+        layout: &Layout,
+        opts: &FitOptions,
+    ) -> Result<Eval, RenderError> {
         self.render(model, cam, p)?;
         let w = cam.width as usize;
         let inv_s2 = 1.0 / (opts.sigma * opts.sigma);
@@ -212,7 +313,8 @@ impl Fitter {
             }
         }
         let n = grid.count().max(1) as f64;
-        let energy = ((data + uncovered as f64 * c_out as f64) / n) as f32 + self.prior(p, layout, opts);
+        let energy =
+            ((data + uncovered as f64 * c_out as f64) / n) as f32 + self.prior(p, layout, opts);
         Ok(Eval {
             energy,
             residual: (sq / (3 * covered.max(1)) as f64) as f32,
@@ -252,7 +354,8 @@ impl Fitter {
                 break;
             }
             // The target holds the render of `cur` here (from evaluate).
-            self.scratch.prepare(model, &cur, self.renderer.vertices_cam(), &layout);
+            self.scratch
+                .prepare(model, &cur, self.renderer.vertices_cam(), &layout);
             self.h.clear();
             self.h.resize(n * n, 0.0);
             self.g.clear();
@@ -269,7 +372,15 @@ impl Fitter {
                 for y in (grid.y0..grid.y1).step_by(grid.stride as usize) {
                     for x in (grid.x0..grid.x1).step_by(grid.stride as usize) {
                         let i = y as usize * w + x as usize;
-                        if !pixel_jacobian(&frame, &layout, &self.scratch, x, y, &mut self.rows, &mut self.nz) {
+                        if !pixel_jacobian(
+                            &frame,
+                            &layout,
+                            &self.scratch,
+                            x,
+                            y,
+                            &mut self.rows,
+                            &mut self.nz,
+                        ) {
                             continue;
                         }
                         let r = self.target.color[i] - observed(image, i);
@@ -318,7 +429,11 @@ impl Fitter {
                     eps = (eps / 3.0).max(1e-7);
                     accepted = true;
                     iterations += 1;
-                    small_steps = if gain < opts.tolerance { small_steps + 1 } else { 0 };
+                    small_steps = if gain < opts.tolerance {
+                        small_steps + 1
+                    } else {
+                        0
+                    };
                     if small_steps >= 3 {
                         converged = true;
                     }
@@ -371,11 +486,19 @@ impl Fitter {
             }
             if !layout.translation.is_empty() {
                 for a in 0..3 {
-                    add(layout.translation.start + a, wt * TRANSLATION_SCALE as f64, (p.pose.t_cm[a] - q.pose.t_cm[a]) as f64);
+                    add(
+                        layout.translation.start + a,
+                        wt * TRANSLATION_SCALE as f64,
+                        (p.pose.t_cm[a] - q.pose.t_cm[a]) as f64,
+                    );
                 }
                 let dr = rotation_vector(p.pose.rotation * q.pose.rotation.transpose());
                 for a in 0..3 {
-                    add(layout.rotation.start + a, wt * ROTATION_SCALE as f64, dr[a] as f64);
+                    add(
+                        layout.rotation.start + a,
+                        wt * ROTATION_SCALE as f64,
+                        dr[a] as f64,
+                    );
                 }
             }
         }
@@ -411,9 +534,15 @@ pub const ROTATION_SCALE: f32 = 400.0;
 
 /// The temporal prior's distance between a state and a prediction.
 pub fn temporal_distance(p: &FaceParams, q: &FaceParams) -> f32 {
-    let ex: f32 = p.expression.iter().zip(&q.expression).map(|(a, b)| (a - b) * (a - b)).sum();
+    let ex: f32 = p
+        .expression
+        .iter()
+        .zip(&q.expression)
+        .map(|(a, b)| (a - b) * (a - b))
+        .sum();
     let t = (p.pose.t_cm - q.pose.t_cm).length_squared() * TRANSLATION_SCALE;
-    let r = rotation_vector(p.pose.rotation * q.pose.rotation.transpose()).length_squared() * ROTATION_SCALE;
+    let r = rotation_vector(p.pose.rotation * q.pose.rotation.transpose()).length_squared()
+        * ROTATION_SCALE;
     ex + t + r
 }
 
@@ -421,20 +550,32 @@ pub fn temporal_distance(p: &FaceParams, q: &FaceParams) -> f32 {
 pub fn rotation_vector(r: glam::Mat3) -> Vec3 {
     let q = glam::Quat::from_mat3(&r);
     let (axis, angle) = q.to_axis_angle();
-    let angle = if angle > std::f32::consts::PI { angle - std::f32::consts::TAU } else { angle };
+    let angle = if angle > std::f32::consts::PI {
+        angle - std::f32::consts::TAU
+    } else {
+        angle
+    };
     axis * angle
 }
 
 #[inline]
 fn observed(image: &[u8], i: usize) -> Vec3 {
-    Vec3::new(image[3 * i] as f32, image[3 * i + 1] as f32, image[3 * i + 2] as f32) * (1.0 / 255.0)
+    Vec3::new(
+        image[3 * i] as f32,
+        image[3 * i + 1] as f32,
+        image[3 * i + 2] as f32,
+    ) * (1.0 / 255.0)
 }
 
 /// Huber function: `r^2 / 2` inside `delta`, linear outside.
 #[inline]
 pub fn huber(r: f32, delta: f32) -> f32 {
     let a = r.abs();
-    if a <= delta { 0.5 * r * r } else { delta * (a - 0.5 * delta) }
+    if a <= delta {
+        0.5 * r * r
+    } else {
+        delta * (a - 0.5 * delta)
+    }
 }
 
 /// IRLS weight of the Huber function.

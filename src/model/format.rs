@@ -303,22 +303,30 @@ pub fn decode(data: &[u8], file: &str) -> Result<FaceModel, FormatError> {
         let n = r.u16("expression name")? as usize;
         let s = r.take(n, "expression name")?;
         expression_names.push(
-            String::from_utf8(s.to_vec()).map_err(|_| invalid("expression name is not UTF-8".into()))?,
+            String::from_utf8(s.to_vec())
+                .map_err(|_| invalid("expression name is not UTF-8".into()))?,
         );
     }
     r.check_count(nt, 7, "triangles")?;
     let mut triangles = Vec::with_capacity(nt);
     for _ in 0..nt {
-        let t = [r.u16("triangles")?, r.u16("triangles")?, r.u16("triangles")?];
+        let t = [
+            r.u16("triangles")?,
+            r.u16("triangles")?,
+            r.u16("triangles")?,
+        ];
         if t.iter().any(|&i| i as usize >= nv) {
-            return Err(invalid(format!("triangle {t:?} indexes past {nv} vertices")));
+            return Err(invalid(format!(
+                "triangle {t:?} indexes past {nv} vertices"
+            )));
         }
         triangles.push(t);
     }
     let mut tri_material = Vec::with_capacity(nt);
     for _ in 0..nt {
         let b = r.u8("materials")?;
-        tri_material.push(Material::from_u8(b).ok_or_else(|| invalid(format!("unknown material {b}")))?);
+        tri_material
+            .push(Material::from_u8(b).ok_or_else(|| invalid(format!("unknown material {b}")))?);
     }
     r.check_count(nv, 8, "uv")?;
     let uv = (0..nv).map(|_| r.v2("uv")).collect::<Result<Vec<_>, _>>()?;
@@ -327,7 +335,9 @@ pub fn decode(data: &[u8], file: &str) -> Result<FaceModel, FormatError> {
         let first = r.u32("eye")?;
         let count = r.u32("eye")?;
         if first as usize + count as usize > nv {
-            return Err(invalid(format!("eye range {first}+{count} past {nv} vertices")));
+            return Err(invalid(format!(
+                "eye range {first}+{count} past {nv} vertices"
+            )));
         }
         Ok(Eye {
             first,
@@ -343,21 +353,33 @@ pub fn decode(data: &[u8], file: &str) -> Result<FaceModel, FormatError> {
     for _ in 0..nl {
         let triangle = r.u32("landmarks")?;
         if triangle as usize >= nt {
-            return Err(invalid(format!("landmark triangle {triangle} past {nt} triangles")));
+            return Err(invalid(format!(
+                "landmark triangle {triangle} past {nt} triangles"
+            )));
         }
-        let bary = [r.f32("landmarks")?, r.f32("landmarks")?, r.f32("landmarks")?];
+        let bary = [
+            r.f32("landmarks")?,
+            r.f32("landmarks")?,
+            r.f32("landmarks")?,
+        ];
         landmarks.push(SurfacePoint { triangle, bary });
     }
     let uv_min = r.v2("texture")?;
     let uv_max = r.v2("texture")?;
     if !(uv_max.x > uv_min.x && uv_max.y > uv_min.y) {
-        return Err(invalid(format!("texture rectangle {uv_min}..{uv_max} is empty")));
+        return Err(invalid(format!(
+            "texture rectangle {uv_min}..{uv_max} is empty"
+        )));
     }
     let ntexel = tw * th;
     let texels = r.v3s(ntexel, "texture mean")?;
     r.check_count(ntex, 8, "texture sigma")?;
-    let sigma = (0..ntex).map(|_| r.f32("texture sigma")).collect::<Result<Vec<_>, _>>()?;
-    let explained = (0..ntex).map(|_| r.f32("texture explained")).collect::<Result<Vec<_>, _>>()?;
+    let sigma = (0..ntex)
+        .map(|_| r.f32("texture sigma"))
+        .collect::<Result<Vec<_>, _>>()?;
+    let explained = (0..ntex)
+        .map(|_| r.f32("texture explained"))
+        .collect::<Result<Vec<_>, _>>()?;
     r.check_count(ntex, ntexel * 3 + 8, "texture modes")?;
     let mut tex_modes = Vec::with_capacity(ntex);
     for _ in 0..ntex {
@@ -367,12 +389,16 @@ pub fn decode(data: &[u8], file: &str) -> Result<FaceModel, FormatError> {
         tex_modes.push(
             bytes
                 .chunks_exact(3)
-                .map(|b| Vec3::new(b[0] as f32, b[1] as f32, b[2] as f32) * scale + Vec3::splat(off))
+                .map(|b| {
+                    Vec3::new(b[0] as f32, b[1] as f32, b[2] as f32) * scale + Vec3::splat(off)
+                })
                 .collect(),
         );
     }
     r.check_count(nv, 4, "source index")?;
-    let source_index = (0..nv).map(|_| r.u32("source index")).collect::<Result<Vec<_>, _>>()?;
+    let source_index = (0..nv)
+        .map(|_| r.u32("source index"))
+        .collect::<Result<Vec<_>, _>>()?;
     if r.pos != payload.len() {
         return Err(invalid(format!(
             "{} payload bytes left over (expected none)",

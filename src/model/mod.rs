@@ -11,7 +11,7 @@ pub mod format;
 pub mod params;
 
 use glam::{Mat3, Vec2, Vec3};
-pub use params::{rotation_angle_deg, Euler, FaceParams, Gaze, Light, Pose, FACE_CENTRE, FRONTAL};
+pub use params::{Euler, FACE_CENTRE, FRONTAL, FaceParams, Gaze, Light, Pose, rotation_angle_deg};
 
 /// The number of vertices of the reduced tracking model.
 pub const N_VERTICES: usize = 735;
@@ -208,7 +208,13 @@ impl FaceModel {
 
     /// Vertex positions (model cm) for the given weights, written into `out` (resized to the
     /// vertex count; no allocation once it has that size). Missing weights count as zero.
-    pub fn shape(&self, identity: &[f32], expression: &[f32], gaze_deg: &Gaze, out: &mut Vec<Vec3>) {
+    pub fn shape(
+        &self,
+        identity: &[f32],
+        expression: &[f32],
+        gaze_deg: &Gaze,
+        out: &mut Vec<Vec3>,
+    ) {
         out.clear();
         out.extend_from_slice(&self.mean);
         add_modes(&self.identity, identity, out);

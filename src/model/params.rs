@@ -63,7 +63,10 @@ impl Pose {
         let inc = Mat3::from_axis_angle(w.normalize(), w.length());
         let centre_cam = self.apply(FACE_CENTRE);
         let rotation = inc * self.rotation;
-        Pose { rotation, t_cm: centre_cam - rotation * FACE_CENTRE }
+        Pose {
+            rotation,
+            t_cm: centre_cam - rotation * FACE_CENTRE,
+        }
     }
 
     /// Maps a model point to camera coordinates.
@@ -154,7 +157,12 @@ pub struct FaceParams {
 
 impl FaceParams {
     /// The mean face, frontal, `distance_cm` in front of the camera, default light.
-    pub fn neutral(n_identity: usize, n_expression: usize, n_texture: usize, distance_cm: f32) -> Self {
+    pub fn neutral(
+        n_identity: usize,
+        n_expression: usize,
+        n_texture: usize,
+        distance_cm: f32,
+    ) -> Self {
         FaceParams {
             identity: vec![0.0; n_identity],
             expression: vec![0.0; n_expression],
@@ -175,10 +183,24 @@ mod tests {
 
     #[test]
     fn euler_round_trip() {
-        for &(y, p, r) in &[(0.0, 0.0, 0.0), (30.0, -10.0, 5.0), (-45.0, 20.0, -15.0), (80.0, 5.0, 40.0)] {
-            let e = Euler { yaw: y, pitch: p, roll: r };
+        for &(y, p, r) in &[
+            (0.0, 0.0, 0.0),
+            (30.0, -10.0, 5.0),
+            (-45.0, 20.0, -15.0),
+            (80.0, 5.0, 40.0),
+        ] {
+            let e = Euler {
+                yaw: y,
+                pitch: p,
+                roll: r,
+            };
             let back = euler_from_rotation(rotation_from_euler(e));
-            assert!((back.yaw - y).abs() < 1e-3 && (back.pitch - p).abs() < 1e-3 && (back.roll - r).abs() < 1e-3, "{e:?} -> {back:?}");
+            assert!(
+                (back.yaw - y).abs() < 1e-3
+                    && (back.pitch - p).abs() < 1e-3
+                    && (back.roll - r).abs() < 1e-3,
+                "{e:?} -> {back:?}"
+            );
         }
     }
 
@@ -189,17 +211,35 @@ mod tests {
         // Frontal: the face looks at the camera (-z in camera).
         assert!((fwd(Euler::default()) - Vec3::new(0.0, 0.0, -1.0)).length() < 1e-6);
         // +yaw: toward the subject's left = image right = camera +x.
-        assert!(fwd(Euler { yaw: 20.0, ..Default::default() }).x > 0.1);
+        assert!(
+            fwd(Euler {
+                yaw: 20.0,
+                ..Default::default()
+            })
+            .x > 0.1
+        );
         // +pitch: nose down = camera +y.
-        assert!(fwd(Euler { pitch: 20.0, ..Default::default() }).y > 0.1);
+        assert!(
+            fwd(Euler {
+                pitch: 20.0,
+                ..Default::default()
+            })
+            .y > 0.1
+        );
         // +roll: top of the head (model +y) toward the image's left = camera -x.
-        let up = rotation_from_euler(Euler { roll: 20.0, ..Default::default() }) * Vec3::Y;
+        let up = rotation_from_euler(Euler {
+            roll: 20.0,
+            ..Default::default()
+        }) * Vec3::Y;
         assert!(up.x < -0.1);
     }
 
     #[test]
     fn rotation_angle_of_known_rotation() {
-        let a = rotation_from_euler(Euler { yaw: 10.0, ..Default::default() });
+        let a = rotation_from_euler(Euler {
+            yaw: 10.0,
+            ..Default::default()
+        });
         assert!((rotation_angle_deg(a, FRONTAL) - 10.0).abs() < 1e-2);
     }
 }

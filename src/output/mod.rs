@@ -1,4 +1,4 @@
 pub mod avi;
 pub mod overlay;
-pub mod sheet;
 pub mod record;
+pub mod sheet;

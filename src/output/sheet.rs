@@ -13,7 +13,12 @@ pub const COLUMNS: u32 = 5;
 
 /// The tiles, in reading order, with the caption README gives each.
 pub fn tiles(model: &FaceModel) -> Vec<(String, FaceParams)> {
-    let base = FaceParams::neutral(model.identity.len(), model.expression.len(), model.texture.modes.len(), 42.0);
+    let base = FaceParams::neutral(
+        model.identity.len(),
+        model.expression.len(),
+        model.texture.modes.len(),
+        42.0,
+    );
     let mut out = vec![("mean face".to_string(), base.clone())];
     for k in 0..3.min(model.identity.len()) {
         for s in [3.0f32, -3.0] {
@@ -32,9 +37,15 @@ pub fn tiles(model: &FaceModel) -> Vec<(String, FaceParams)> {
         (label.to_string(), p)
     };
     out.push(expr(&["jawOpen"], "jawOpen"));
-    out.push(expr(&["mouthSmile_L", "mouthSmile_R"], "mouthSmile_L + mouthSmile_R"));
+    out.push(expr(
+        &["mouthSmile_L", "mouthSmile_R"],
+        "mouthSmile_L + mouthSmile_R",
+    ));
     out.push(expr(&["eyeBlink_L"], "eyeBlink_L"));
-    out.push(expr(&["browInnerUp_L", "browInnerUp_R"], "browInnerUp_L + browInnerUp_R"));
+    out.push(expr(
+        &["browInnerUp_L", "browInnerUp_R"],
+        "browInnerUp_L + browInnerUp_R",
+    ));
     let mut gaze = base.clone();
     gaze.gaze_deg = [[25.0, 0.0], [25.0, 0.0]];
     out.push(("gaze 25 deg to the subject's left".to_string(), gaze));
@@ -46,7 +57,13 @@ pub fn tiles(model: &FaceModel) -> Vec<(String, FaceParams)> {
         }
     }
     let mut yaw = base.clone();
-    yaw.pose = Pose::from_euler(Euler { yaw: 45.0, ..Default::default() }, base.pose.t_cm);
+    yaw.pose = Pose::from_euler(
+        Euler {
+            yaw: 45.0,
+            ..Default::default()
+        },
+        base.pose.t_cm,
+    );
     out.push(("yaw 45 deg".to_string(), yaw));
     out
 }
@@ -76,13 +93,22 @@ pub fn render_sheet(model: &FaceModel) -> Result<(u32, u32, Vec<u8>), RenderErro
             uv: &model.uv,
             albedo: &model.albedo,
         };
-        renderer.render(&mesh, &tex, &cam, &p.pose, &p.light, Vec3::splat(0.93), &mut target)?;
+        renderer.render(
+            &mesh,
+            &tex,
+            &cam,
+            &p.pose,
+            &p.light,
+            Vec3::splat(0.93),
+            &mut target,
+        )?;
         crate::render::to_rgb8(&target, &mut rgb);
         let (tx, ty) = ((i as u32 % COLUMNS) * TILE_W, (i as u32 / COLUMNS) * TILE_H);
         for y in 0..TILE_H {
             let src = (y * TILE_W * 3) as usize;
             let dst = (((ty + y) * w + tx) * 3) as usize;
-            sheet[dst..dst + (TILE_W * 3) as usize].copy_from_slice(&rgb[src..src + (TILE_W * 3) as usize]);
+            sheet[dst..dst + (TILE_W * 3) as usize]
+                .copy_from_slice(&rgb[src..src + (TILE_W * 3) as usize]);
         }
     }
     Ok((w, h, sheet))

@@ -312,7 +312,12 @@ pub fn landmarks(
     px: &mut [Vec2],
     visible: &mut [bool],
 ) {
-    for (k, l) in model.landmarks.iter().enumerate().take(px.len().min(visible.len())) {
+    for (k, l) in model
+        .landmarks
+        .iter()
+        .enumerate()
+        .take(px.len().min(visible.len()))
+    {
         let x = pose.apply(model.surface_point(l, shape));
         let p = cam.project(x);
         px[k] = p;

@@ -12,7 +12,7 @@ mod motion;
 
 use crate::capture::avi::AviError;
 use crate::model::{self, FaceModel, FaceParams, Pose, Texture};
-use crate::output::avi::{encode_jpeg_rgb8, AviWriter};
+use crate::output::avi::{AviWriter, encode_jpeg_rgb8};
 use crate::output::record::FrameRecord;
 use crate::render::{Camera, MeshRef, RenderError, Renderer, Target};
 use glam::{Vec2, Vec3};
@@ -39,7 +39,10 @@ pub enum SynthError {
     #[error("--focal-px {0}: expected a positive focal length in pixels")]
     Focal(f32),
     #[error("{}: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error(transparent)]
     Avi(#[from] AviError),
     #[error("render: {0}")]
@@ -125,7 +128,9 @@ impl SynthConfig {
         if !(focal_px.is_finite() && focal_px > 0.0) {
             return Err(SynthError::Focal(focal_px));
         }
-        let noise = a.noise.unwrap_or(if a.preset == Preset::Hard { 0.02 } else { 0.0 });
+        let noise = a
+            .noise
+            .unwrap_or(if a.preset == Preset::Hard { 0.02 } else { 0.0 });
         if !(0.0..=1.0).contains(&noise) {
             return Err(SynthError::Noise(noise));
         }
@@ -179,8 +184,12 @@ pub fn run(args: &SynthArgs) -> Result<(), SynthError> {
 
 /// A random person from the model's priors (weights N(0,1), clamped to +-2.5 sd).
 pub fn random_person(model: &FaceModel, rng: &mut Rng) -> (Vec<f32>, Vec<f32>) {
-    let id = (0..model.identity.len()).map(|_| rng.normal().clamp(-2.5, 2.5)).collect();
-    let tex = (0..model.texture.modes.len()).map(|_| rng.normal().clamp(-2.5, 2.5)).collect();
+    let id = (0..model.identity.len())
+        .map(|_| rng.normal().clamp(-2.5, 2.5))
+        .collect();
+    let tex = (0..model.texture.modes.len())
+        .map(|_| rng.normal().clamp(-2.5, 2.5))
+        .collect();
     (id, tex)
 }
 
@@ -227,16 +236,42 @@ pub fn generate(
             uv: &model.uv,
             albedo: &model.albedo,
         };
-        renderer.render(&mesh, &texture, &cam, &p.pose, &p.light, Vec3::ZERO, &mut target)?;
+        renderer.render(
+            &mesh,
+            &texture,
+            &cam,
+            &p.pose,
+            &p.light,
+            Vec3::ZERO,
+            &mut target,
+        )?;
         crate::render::composite_rgb8(&target, &background, &mut rgb);
         if cfg.noise > 0.0 {
             let s = cfg.noise * 255.0;
             for v in rgb.iter_mut() {
-                *v = (*v as f32 + s * noise_rng.normal()).round().clamp(0.0, 255.0) as u8;
+                *v = (*v as f32 + s * noise_rng.normal())
+                    .round()
+                    .clamp(0.0, 255.0) as u8;
             }
         }
-        crate::render::landmarks(model, &shape, &p.pose, &cam, &target, &mut lm_px, &mut lm_vis);
-        let rec = FrameRecord::from_params(f as u64, f as f64 / FPS as f64, &cam, model, &p, &lm_px, &lm_vis);
+        crate::render::landmarks(
+            model,
+            &shape,
+            &p.pose,
+            &cam,
+            &target,
+            &mut lm_px,
+            &mut lm_vis,
+        );
+        let rec = FrameRecord::from_params(
+            f as u64,
+            f as f64 / FPS as f64,
+            &cam,
+            model,
+            &p,
+            &lm_px,
+            &lm_vis,
+        );
         sink(&rgb, &rec)?;
     }
     Ok(())

@@ -1,7 +1,7 @@
 //! The scripted motion of a synthetic clip: smooth random trajectories (sums of sinusoids with
 //! random frequencies and phases), expression events that rise and fall a few at a time, blinks.
 
-use super::{Preset, LID_PITCH_FULL_DEG, LID_YAW_FULL_DEG};
+use super::{LID_PITCH_FULL_DEG, LID_YAW_FULL_DEG, Preset};
 use crate::model::{Euler, FaceModel, Gaze, Light};
 use glam::Vec3;
 use std::f32::consts::TAU;
@@ -54,7 +54,12 @@ impl Smooth {
         Smooth { terms, amplitude }
     }
     pub fn at(&self, frame: f32) -> f32 {
-        self.amplitude * self.terms.iter().map(|(w, om, ph)| w * (om * frame + ph).sin()).sum::<f32>()
+        self.amplitude
+            * self
+                .terms
+                .iter()
+                .map(|(w, om, ph)| w * (om * frame + ph).sin())
+                .sum::<f32>()
     }
 }
 
@@ -155,8 +160,20 @@ impl Script {
             base_light,
             events: Vec::new(),
             lids: [
-                ["eyeLookOut_L", "eyeLookIn_L", "eyeLookDown_L", "eyeLookUp_L"].map(|n| idx(model, n)),
-                ["eyeLookIn_R", "eyeLookOut_R", "eyeLookDown_R", "eyeLookUp_R"].map(|n| idx(model, n)),
+                [
+                    "eyeLookOut_L",
+                    "eyeLookIn_L",
+                    "eyeLookDown_L",
+                    "eyeLookUp_L",
+                ]
+                .map(|n| idx(model, n)),
+                [
+                    "eyeLookIn_R",
+                    "eyeLookOut_R",
+                    "eyeLookDown_R",
+                    "eyeLookUp_R",
+                ]
+                .map(|n| idx(model, n)),
             ],
             still,
         };
@@ -275,15 +292,27 @@ impl Script {
 
 /// A fixed background: a smooth two-colour gradient with a few soft blobs (RGB8).
 pub fn background(width: u32, height: u32, rng: &mut Rng) -> Vec<u8> {
-    let c0 = Vec3::new(rng.range(0.2, 0.7), rng.range(0.2, 0.7), rng.range(0.2, 0.7));
-    let c1 = Vec3::new(rng.range(0.2, 0.7), rng.range(0.2, 0.7), rng.range(0.2, 0.7));
+    let c0 = Vec3::new(
+        rng.range(0.2, 0.7),
+        rng.range(0.2, 0.7),
+        rng.range(0.2, 0.7),
+    );
+    let c1 = Vec3::new(
+        rng.range(0.2, 0.7),
+        rng.range(0.2, 0.7),
+        rng.range(0.2, 0.7),
+    );
     let blobs: Vec<(f32, f32, f32, Vec3)> = (0..6)
         .map(|_| {
             (
                 rng.range(0.0, width as f32),
                 rng.range(0.0, height as f32),
                 rng.range(0.05, 0.25) * width as f32,
-                Vec3::new(rng.range(-0.2, 0.2), rng.range(-0.2, 0.2), rng.range(-0.2, 0.2)),
+                Vec3::new(
+                    rng.range(-0.2, 0.2),
+                    rng.range(-0.2, 0.2),
+                    rng.range(-0.2, 0.2),
+                ),
             )
         })
         .collect();

@@ -1,0 +1,86 @@
+//! One iteration of the per-frame tracking set (pose, 53 expressions, gaze, light; identity and
+//! texture held) at 640x480: render, residual, Jacobian, normal equations, solve, and the render
+//! and energy of the candidate step. Inputs from a fixed seed.
+use criterion::{Criterion, criterion_group, criterion_main};
+use facetrack::fit::params::ParamSet;
+use facetrack::fit::solve::{FitOptions, Fitter};
+use facetrack::model::{self, Euler, FaceParams, Pose};
+use facetrack::render::Camera;
+use facetrack::synth::{Preset, SynthConfig, generate};
+use glam::Vec3;
+
+fn bench(c: &mut Criterion) {
+    let m = model::embedded().expect("model");
+    let cfg = SynthConfig {
+        preset: Preset::Pose,
+        frames: 1,
+        seed: 4711,
+        width: 640,
+        height: 480,
+        focal_px: 640.0,
+        noise: 0.01,
+        jpeg_quality: 90,
+    };
+    let mut frame = None;
+    generate(&m, &cfg, |rgb, rec| {
+        frame = Some((rgb.to_vec(), rec.clone()));
+        Ok(())
+    })
+    .expect("synth");
+    let (rgb, rec) = frame.expect("one frame");
+    let cam = Camera::new(640, 480, None);
+    let pose = rec.pose.expect("pose");
+    let truth = Pose {
+        rotation: pose.rotation(),
+        t_cm: Vec3::from(pose.t_cm),
+    };
+    let mut start = FaceParams::neutral(
+        m.identity.len(),
+        m.expression.len(),
+        m.texture.modes.len(),
+        50.0,
+    );
+    start.identity = rec.identity.clone().expect("identity");
+    start.texture = rec.texture.clone().expect("texture");
+    let e = truth.euler();
+    start.pose = Pose::from_euler(
+        Euler {
+            yaw: e.yaw + 2.0,
+            pitch: e.pitch - 1.0,
+            roll: e.roll,
+        },
+        truth.t_cm + Vec3::new(0.3, 0.0, 0.5),
+    );
+    let mut fitter = Fitter::new(&m, &cam);
+    let samples: usize = std::env::var("SAMPLES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(FitOptions::default().samples);
+    let opts = FitOptions {
+        max_iterations: 1,
+        samples,
+        ..FitOptions::default()
+    };
+    let grid = fitter
+        .grid_for(&m, &cam, &start, opts.samples, 0.15)
+        .expect("render")
+        .expect("face on screen");
+    let set = ParamSet::tracking();
+    let r = fitter
+        .fit(&m, &cam, &rgb, &start, &set, &grid, &opts)
+        .expect("fit");
+    eprintln!(
+        "tracking-set iteration: {} covered sample pixels (grid stride {}), {} rejected steps",
+        r.covered, grid.stride, r.rejected
+    );
+    c.bench_function("fit/tracking_set_iteration_640x480", |b| {
+        b.iter(|| {
+            fitter
+                .fit(&m, &cam, &rgb, &start, &set, &grid, &opts)
+                .expect("fit")
+        })
+    });
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -1,0 +1,201 @@
+//! `facetrack fit` through the real command, and the AAAAM start against the 3D refinement alone.
+mod common;
+use facetrack::aaaam::{Database, perturb};
+use facetrack::fit::image::{ImageFitConfig, ImageFitter};
+use facetrack::fit::params::ParamSet;
+use facetrack::fit::pyramid::Phase;
+use facetrack::model::{self, FaceParams, Pose, rotation_angle_deg};
+use facetrack::output::record::FrameRecord;
+use facetrack::render::Camera;
+use facetrack::synth::{Preset, Rng, SynthConfig, generate};
+use glam::{Vec2, Vec3};
+use std::path::PathBuf;
+use std::process::Command;
+
+fn facetrack(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_facetrack"))
+        .args(args)
+        .output()
+        .expect("run facetrack")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("ft-fit-{}-{name}", std::process::id()))
+}
+
+#[test]
+fn fit_a_shipped_frame_and_report_the_schema() {
+    let clip = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/recordings/synth_pose_s7001.mjpeg.avi"
+    );
+    let gt = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/recordings/synth_pose_s7001.gt.jsonl"
+    );
+    let overlay = tmp("overlay.png");
+    let out = facetrack(&[
+        "fit",
+        clip,
+        "--frame",
+        "0",
+        "--json",
+        "--overlay",
+        overlay.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rec: FrameRecord = serde_json::from_slice(&out.stdout).expect("one JSON record");
+    let truth: FrameRecord =
+        serde_json::from_str(std::fs::read_to_string(gt).unwrap().lines().next().unwrap()).unwrap();
+    let fit = rec.fit.as_ref().expect("fit fields");
+    assert!(
+        fit.residual.unwrap() < 0.01 && fit.confidence > 0.5,
+        "residual {:?}, confidence {}",
+        fit.residual,
+        fit.confidence
+    );
+    assert!(fit.timings_ms.contains_key("total") && fit.iterations > 0);
+    assert_eq!(rec.expression.as_ref().unwrap().len(), 53);
+    let rot = rec.pose.unwrap().angle_to(&truth.pose.unwrap());
+    let (a, b) = (rec.landmarks68_px.unwrap(), truth.landmarks68_px.unwrap());
+    let vis = truth.landmarks68_visible.unwrap();
+    let errs: Vec<f32> = (17..68)
+        .filter(|&k| vis[k])
+        .map(|k| (Vec2::from(a[k]) - Vec2::from(b[k])).length())
+        .collect();
+    let lm = errs.iter().sum::<f32>() / errs.len() as f32;
+    println!("frame 0: rotation error {rot:.2} deg, landmark error {lm:.2} px");
+    assert!(rot < 5.0, "rotation error {rot} deg");
+    assert!(lm < 3.0, "landmark error {lm} px");
+    let img = image::open(&overlay).expect("overlay written").to_rgb8();
+    assert_eq!((img.width(), img.height()), (640, 480));
+    std::fs::remove_file(&overlay).ok();
+}
+
+#[test]
+fn fit_says_no_face_with_exit_code_2_and_names_unreadable_files() {
+    let noise = tmp("noise.png");
+    let mut rng = Rng::new(3);
+    let px: Vec<u8> = (0..320 * 240 * 3)
+        .map(|_| (rng.uniform() * 255.0) as u8)
+        .collect();
+    image::save_buffer(&noise, &px, 320, 240, image::ExtendedColorType::Rgb8).unwrap();
+    let out = facetrack(&["fit", noise.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("no face found in") && err.contains("noise.png"),
+        "{err}"
+    );
+    let bad = tmp("bad.jpg");
+    std::fs::write(&bad, b"this is not a jpeg").unwrap();
+    let out = facetrack(&["fit", bad.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("bad.jpg"));
+    let out = facetrack(&["fit", "/nonexistent/x.png"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/x.png"));
+    std::fs::remove_file(&noise).ok();
+    std::fs::remove_file(&bad).ok();
+}
+
+/// The same set of pose offsets (12 degrees about a random axis, up to 2 % of the depth across
+/// and 5 % along): the 3D refinement alone (pose and light, coarse to fine) against the AAAAM
+/// start followed by the same refinement. Success: rotation error under 2.5 degrees (the mean
+/// identity is fitted to a random person here, which limits the accuracy of a pose-only fit).
+#[test]
+fn aaaam_start_converges_where_refinement_alone_does_not() {
+    let m = model::embedded().unwrap();
+    let cam = Camera::new(640, 480, None);
+    let db = Database::embedded(&m).unwrap();
+    assert!(!db.entries.is_empty(), "no AAAAM database is embedded");
+    let mut f = ImageFitter::new(&m, &cam, ImageFitConfig::default(), db).unwrap();
+    let cfg = SynthConfig {
+        preset: Preset::Easy,
+        frames: 60,
+        seed: 301,
+        width: 640,
+        height: 480,
+        focal_px: 640.0,
+        noise: 0.0,
+        jpeg_quality: 90,
+    };
+    let mut rng = Rng::new(9);
+    let mut mean_shape = Vec::new();
+    m.shape(&[], &[], &[[0.0; 2]; 2], &mut mean_shape);
+    let pl = ParamSet {
+        identity: 0,
+        expression: false,
+        gaze: false,
+        pose: true,
+        light: true,
+        texture: 0,
+    };
+    let phases = vec![
+        Phase {
+            level: 2,
+            set: pl.clone(),
+            iterations: 15,
+        },
+        Phase {
+            level: 1,
+            set: pl.clone(),
+            iterations: 10,
+        },
+        Phase {
+            level: 0,
+            set: pl.clone(),
+            iterations: 10,
+        },
+    ];
+    let mag = 12f32.to_radians();
+    let (mut ok_refine, mut ok_aaaam, mut n) = (0, 0, 0);
+    generate(&m, &cfg, |rgb, rec| {
+        if rec.frame % 5 != 0 {
+            return Ok(());
+        }
+        let pose = rec.pose.unwrap();
+        let truth = Pose {
+            rotation: pose.rotation(),
+            t_cm: Vec3::from(pose.t_cm),
+        };
+        for _ in 0..2 {
+            let dir = Vec3::new(rng.normal(), rng.normal(), rng.normal()).normalize();
+            let d = [
+                dir.x * mag,
+                dir.y * mag,
+                dir.z * mag,
+                rng.range(-1.0, 1.0) * 0.02,
+                rng.range(-1.0, 1.0) * 0.02,
+                rng.range(-1.0, 1.0) * 0.05,
+            ];
+            let mut start = FaceParams::neutral(
+                m.identity.len(),
+                m.expression.len(),
+                m.texture.modes.len(),
+                50.0,
+            );
+            start.pose = perturb(&truth, &d);
+            let a = f.fit_from(&m, rgb, &start, &phases).unwrap().unwrap();
+            f.aaaam_start(&m, &mean_shape, rgb, &mut start);
+            let b = f.fit_from(&m, rgb, &start, &phases).unwrap().unwrap();
+            n += 1;
+            ok_refine +=
+                (rotation_angle_deg(a.params.pose.rotation, truth.rotation) < 2.5) as usize;
+            ok_aaaam += (rotation_angle_deg(b.params.pose.rotation, truth.rotation) < 2.5) as usize;
+        }
+        Ok(())
+    })
+    .unwrap();
+    println!(
+        "from 12-degree offsets: refinement alone converged {ok_refine}/{n}, AAAAM start + refinement {ok_aaaam}/{n}"
+    );
+    assert!(
+        ok_aaaam > ok_refine,
+        "AAAAM {ok_aaaam}/{n} vs refinement alone {ok_refine}/{n}"
+    );
+}
