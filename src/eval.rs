@@ -96,9 +96,10 @@ pub fn eval_synth(
             if let Some(ex) = &rec.expression {
                 for (j, name) in model.expression_names.iter().enumerate() {
                     if let Some(&w) = ex.get(name)
-                        && w > 0.1 {
-                            f.expression_abs_err.push((p.expression[j] - w).abs());
-                        }
+                        && w > 0.1
+                    {
+                        f.expression_abs_err.push((p.expression[j] - w).abs());
+                    }
                 }
             }
         }

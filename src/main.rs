@@ -216,12 +216,13 @@ fn cmd_fit(a: &FitArgs) -> Result<(), Exit> {
     use facetrack::fit::image::{ImageFitConfig, ImageFitter};
     let (w, h, mut rgb) = load_picture(&a.image, a.frame)?;
     if let Some(f) = a.focal_px
-        && !(f.is_finite() && f > 0.0) {
-            return Err(Exit(
-                1,
-                format!("--focal-px {f}: expected a positive focal length in pixels"),
-            ));
-        }
+        && !(f.is_finite() && f > 0.0)
+    {
+        return Err(Exit(
+            1,
+            format!("--focal-px {f}: expected a positive focal length in pixels"),
+        ));
+    }
     let m = model::embedded()?;
     let db = aaaam::Database::embedded(&m)?;
     let cam = facetrack::render::Camera::new(w, h, a.focal_px);

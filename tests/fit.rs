@@ -103,7 +103,7 @@ fn fit_says_no_face_with_exit_code_2_and_names_unreadable_files() {
     std::fs::remove_file(&bad).ok();
 }
 
-/// The same set of pose offsets (12 degrees about a random axis, up to 2 % of the depth across
+/// The same set of pose offsets (18 degrees about a random axis, up to 2 % of the depth across
 /// and 5 % along): the 3D refinement alone (pose and light, coarse to fine) against the AAAAM
 /// start followed by the same refinement. Success: rotation error under 2.5 degrees (the mean
 /// identity is fitted to a random person here, which limits the accuracy of a pose-only fit).
@@ -152,7 +152,9 @@ fn aaaam_start_converges_where_refinement_alone_does_not() {
             iterations: 10,
         },
     ];
-    let mag = 12f32.to_radians();
+    // FT_MAG overrides the offset for measuring (README quotes 12, 18 and 24 degrees).
+    let mag_deg = std::env::var("FT_MAG").ok().and_then(|v| v.parse::<f32>().ok()).unwrap_or(18.0);
+    let mag = mag_deg.to_radians();
     let (mut ok_refine, mut ok_aaaam, mut n) = (0, 0, 0);
     generate(&m, &cfg, |rgb, rec| {
         if rec.frame % 5 != 0 {
@@ -192,7 +194,7 @@ fn aaaam_start_converges_where_refinement_alone_does_not() {
     })
     .unwrap();
     println!(
-        "from 12-degree offsets: refinement alone converged {ok_refine}/{n}, AAAAM start + refinement {ok_aaaam}/{n}"
+        "from {mag_deg}-degree offsets: refinement alone converged {ok_refine}/{n}, AAAAM start + refinement {ok_aaaam}/{n}"
     );
     assert!(
         ok_aaaam > ok_refine,

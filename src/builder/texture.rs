@@ -519,7 +519,11 @@ fn reject_outliers(samples: &mut [Vec<Option<Vec3>>], gains: &[f32], n_train: us
                 }
             }
         }
-        if chan[0].len() < 3 {
+        if chan[0].len() < MIN_SEEN {
+            // Too few to judge: drop them (the mean will not use this texel either).
+            for s in samples.iter_mut() {
+                s[t] = None;
+            }
             continue;
         }
         let med = Vec3::from(chan.each_mut().map(|c| {
@@ -528,9 +532,10 @@ fn reject_outliers(samples: &mut [Vec<Option<Vec3>>], gains: &[f32], n_train: us
         }));
         for (s, g) in samples.iter_mut().zip(gains) {
             if let Some(v) = s[t]
-                && (v * *g - med).length() > limit {
-                    s[t] = None;
-                }
+                && (v * *g - med).length() > limit
+            {
+                s[t] = None;
+            }
         }
     }
 }
@@ -548,9 +553,13 @@ fn masked_mean(samples: &[Vec<Option<Vec3>>], gains: &[f32], n: usize) -> Vec<Op
     }
     sum.iter()
         .zip(&cnt)
-        .map(|(s, &c)| (c > 0).then(|| *s / c as f32))
+        .map(|(s, &c)| (c as usize >= MIN_SEEN).then(|| *s / c as f32))
         .collect()
 }
+
+/// A texel of the mean needs this many photos that saw it; rarer ones are filled (a few
+/// glimpses of the far side of a cheek are more often background than skin).
+pub const MIN_SEEN: usize = 5;
 
 /// Fills texels without data smoothly (pull-push): average the known texels into ever coarser
 /// 2x2 blocks, then fill each unknown texel from the coarsest level that has data for it,

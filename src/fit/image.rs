@@ -25,7 +25,7 @@ pub const START_YAWS: [f32; 5] = [-30.0, -15.0, 0.0, 15.0, 30.0];
 pub const START_PITCHES: [f32; 3] = [-15.0, 0.0, 15.0];
 pub const START_ROLLS: [f32; 3] = [-12.0, 0.0, 12.0];
 /// How many of the scored starts are fitted.
-pub const KEEP_STARTS: usize = 3;
+pub const KEEP_STARTS: usize = 6;
 
 #[derive(Debug, Error)]
 pub enum FitError {
@@ -291,14 +291,32 @@ impl ImageFitter {
             }
         }
         scored.sort_by(|a, b| a.0.total_cmp(&b.0));
+        // Each coarse fit lays its own grid over its own render, so the results are compared
+        // by their energy on the common grid over the box.
+        let mut best_score = f32::INFINITY;
         for (_, mut start) in scored.into_iter().take(KEEP_STARTS) {
             self.aaaam_start(model, &mean_shape, rgb, &mut start);
-            if let Some(r) = self
+            let Some(r) = self
                 .pyramid
                 .fit(model, &start, first, &self.config.solver, 0.25)?
-                && best.as_ref().is_none_or(|b| r.energy < b.energy) {
-                    best = Some(r);
-                }
+            else {
+                continue;
+            };
+            let (cam_top, img_top, fitter_top) = self.pyramid.level(top);
+            let (cam_top, img_top) = (*cam_top, img_top.to_vec());
+            let score = fitter_top.energy(
+                model,
+                &cam_top,
+                &img_top,
+                &r.params,
+                &first[0].set,
+                &grid,
+                &self.config.solver,
+            )?;
+            if score < best_score {
+                best_score = score;
+                best = Some(r);
+            }
         }
         let t_coarse = t1.elapsed().as_secs_f64() * 1e3;
         let Some(coarse) = best else { return Ok(None) };
