@@ -153,7 +153,10 @@ fn aaaam_start_converges_where_refinement_alone_does_not() {
         },
     ];
     // FT_MAG overrides the offset for measuring (README quotes 12, 18 and 24 degrees).
-    let mag_deg = std::env::var("FT_MAG").ok().and_then(|v| v.parse::<f32>().ok()).unwrap_or(18.0);
+    let mag_deg = std::env::var("FT_MAG")
+        .ok()
+        .and_then(|v| v.parse::<f32>().ok())
+        .unwrap_or(18.0);
     let mag = mag_deg.to_radians();
     let (mut ok_refine, mut ok_aaaam, mut n) = (0, 0, 0);
     generate(&m, &cfg, |rgb, rec| {

@@ -143,6 +143,10 @@ pub struct Fitter {
     rows: Vec<f32>,
     nz: Vec<u16>,
     h: Vec<f64>,
+    /// `J^T W J` as accumulated (f32, before symmetrising).
+    hf: Vec<f32>,
+    /// The sparse (expression, gaze) columns of the current pixel.
+    sparse: Vec<u16>,
     g: Vec<f64>,
     a: nalgebra::DMatrix<f64>,
     candidate: FaceParams,
@@ -168,6 +172,8 @@ impl Fitter {
             rows: Vec::new(),
             nz: Vec::new(),
             h: Vec::new(),
+            hf: Vec::new(),
+            sparse: Vec::new(),
             g: Vec::new(),
             a: nalgebra::DMatrix::zeros(0, 0),
             candidate: FaceParams::neutral(0, 0, 0, 50.0),
@@ -356,8 +362,10 @@ impl Fitter {
             // The target holds the render of `cur` here (from evaluate).
             self.scratch
                 .prepare(model, &cur, self.renderer.vertices_cam(), &layout);
-            self.h.clear();
-            self.h.resize(n * n, 0.0);
+            self.hf.clear();
+            self.hf.resize(n * n, 0.0);
+            let dense1 = layout.identity.clone();
+            let dense2 = layout.rotation.start..n;
             self.g.clear();
             self.g.resize(n, 0.0);
             {
@@ -384,15 +392,44 @@ impl Fitter {
                             continue;
                         }
                         let r = self.target.color[i] - observed(image, i);
+                        // Columns of identity, pose, light and texture are dense (present on
+                        // nearly every pixel) and contiguous: their block is accumulated with
+                        // contiguous loops (zeros where a pixel lacks them); expression and
+                        // gaze columns are sparse and scattered. Each unordered pair is added
+                        // once per pixel, on either side of the diagonal (summed below).
+                        self.sparse.clear();
+                        self.sparse.extend(self.nz.iter().copied().filter(|&c| {
+                            let c = c as usize;
+                            layout.expression.contains(&c) || layout.gaze.contains(&c)
+                        }));
                         for c in 0..3 {
-                            let wt = huber_weight(r[c], opts.huber) as f64 * inv_s2 / n_grid;
+                            let wt =
+                                (huber_weight(r[c], opts.huber) as f64 * inv_s2 / n_grid) as f32;
                             let row = &self.rows[c * n..(c + 1) * n];
-                            for (ia, &a) in self.nz.iter().enumerate() {
-                                let ja = row[a as usize] as f64 * wt;
-                                self.g[a as usize] += ja * r[c] as f64;
-                                let hrow = &mut self.h[a as usize * n..(a as usize + 1) * n];
-                                for &b in &self.nz[ia..] {
-                                    hrow[b as usize] += ja * row[b as usize] as f64;
+                            for &a in &self.nz {
+                                self.g[a as usize] += (row[a as usize] * wt * r[c]) as f64;
+                            }
+                            for a in dense1.clone().chain(dense2.clone()) {
+                                let ja = row[a] * wt;
+                                if ja == 0.0 {
+                                    continue;
+                                }
+                                let hrow = &mut self.hf[a * n..(a + 1) * n];
+                                if a < dense1.end {
+                                    axpy(&mut hrow[a..dense1.end], &row[a..dense1.end], ja);
+                                    axpy(&mut hrow[dense2.clone()], &row[dense2.clone()], ja);
+                                } else {
+                                    axpy(&mut hrow[a..n], &row[a..n], ja);
+                                }
+                            }
+                            for (is, &sc) in self.sparse.iter().enumerate() {
+                                let sc = sc as usize;
+                                let js = row[sc] * wt;
+                                let hrow = &mut self.hf[sc * n..(sc + 1) * n];
+                                axpy(&mut hrow[dense1.clone()], &row[dense1.clone()], js);
+                                axpy(&mut hrow[dense2.clone()], &row[dense2.clone()], js);
+                                for &t in &self.sparse[is..] {
+                                    hrow[t as usize] += js * row[t as usize];
                                 }
                             }
                         }
@@ -404,6 +441,8 @@ impl Fitter {
                     }
                 }
             }
+            self.h.clear();
+            self.h.extend(self.hf.iter().map(|&v| v as f64));
             // Symmetrise (the loop filled h[a][b] for b listed after a, which may be either side).
             for a in 0..n {
                 for b in a + 1..n {
@@ -565,6 +604,14 @@ fn observed(image: &[u8], i: usize) -> Vec3 {
         image[3 * i + 1] as f32,
         image[3 * i + 2] as f32,
     ) * (1.0 / 255.0)
+}
+
+/// `y += a * x` over two equal-length slices (vectorises).
+#[inline]
+fn axpy(y: &mut [f32], x: &[f32], a: f32) {
+    for (y, x) in y.iter_mut().zip(x) {
+        *y += a * x;
+    }
 }
 
 /// Huber function: `r^2 / 2` inside `delta`, linear outside.
