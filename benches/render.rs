@@ -196,5 +196,57 @@ fn bench_render(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_render);
+/// The embedded 735-vertex model (mean face, mean texture, default light), frontal and turned,
+/// 50 cm in front of a 640 px focal length camera.
+fn bench_model(c: &mut Criterion) {
+    let m = facetrack::model::embedded().expect("embedded model");
+    let cam = Camera::new(640, 480, None);
+    let mut shape = Vec::new();
+    m.shape(&[], &[], &[[0.0; 2]; 2], &mut shape);
+    let mesh = MeshRef {
+        positions: &shape,
+        triangles: &m.triangles,
+        tri_material: &m.tri_material,
+        uv: &m.uv,
+        albedo: &m.albedo,
+    };
+    let tex = m.texture.mean.clone();
+    let light = Light::default();
+    let mut r = Renderer::new();
+    let mut t = Target::new(640, 480);
+    let mut g = c.benchmark_group("render_model");
+    for (name, yaw) in [
+        ("640x480_model_frontal", 0.0f32),
+        ("640x480_model_yaw30", 30.0),
+    ] {
+        let pose = Pose::from_euler(
+            Euler {
+                yaw,
+                ..Default::default()
+            },
+            Vec3::new(0.0, 0.0, 50.0),
+        );
+        r.render(&mesh, &tex, &cam, &pose, &light, Vec3::ZERO, &mut t)
+            .expect("render");
+        let covered = t.tri_id.iter().filter(|&&v| v != u32::MAX).count();
+        eprintln!("{name}: {covered} covered pixels");
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                r.render(
+                    black_box(&mesh),
+                    &tex,
+                    &cam,
+                    &pose,
+                    &light,
+                    Vec3::ZERO,
+                    &mut t,
+                )
+                .expect("render")
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench_render, bench_model);
 criterion_main!(benches);
