@@ -31,6 +31,8 @@ fn analytic_jacobian_matches_finite_differences() {
         *w = 0.1 + 0.3 * rng.uniform();
     }
     p.gaze_deg = [[8.0, -4.0], [6.0, -3.0]];
+    // The lid shapes follow the gaze in the fitter (and in every step of the reference).
+    m.set_lids_from_gaze(&p.gaze_deg, &mut p.expression);
     p.pose = Pose::from_euler(
         Euler {
             yaw: 17.0,

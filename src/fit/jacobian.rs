@@ -34,6 +34,8 @@ pub struct JacobianScratch {
     rot: Mat3,
     /// The face centre (the pivot of rotation increments) in camera coordinates.
     pivot_cam: Vec3,
+    /// Derivatives of the lid weights by gaze yaw and pitch, per eye and lid shape.
+    lid_d: [[[f32; 2]; 4]; 2],
     /// Camera-space derivatives of the unit vertex normals by each free shape mode,
     /// `[slot * n_vertices + v]`; slots are the free identity modes, then the expressions.
     dnormal: Vec<Vec3>,
@@ -68,6 +70,7 @@ impl JacobianScratch {
             eye_of,
             rot: Mat3::IDENTITY,
             pivot_cam: Vec3::ZERO,
+            lid_d: [[[0.0; 2]; 4]; 2],
             dnormal: Vec::new(),
             n_identity_slots: 0,
             with_expression: false,
@@ -85,6 +88,7 @@ impl JacobianScratch {
     ) {
         self.rot = p.pose.rotation;
         self.pivot_cam = p.pose.apply(crate::model::FACE_CENTRE);
+        self.lid_d = p.gaze_deg.map(crate::model::lid_weight_derivatives);
         self.prepare_normals(model, vertices_cam, layout);
         let deg = std::f32::consts::PI / 180.0;
         for (e, eye) in model.eyes.iter().enumerate() {
@@ -352,6 +356,9 @@ pub fn pixel_jacobian(
     }
     if !layout.expression.is_empty() {
         for &j in &s.tri_expr[ti as usize] {
+            if layout.is_lid(j as usize) {
+                continue; // driven by the gaze (below)
+            }
             let mk = blend(&model.expression[j as usize]);
             let dn = dnorm(s.n_identity_slots + j as usize);
             put(
@@ -361,13 +368,51 @@ pub fn pixel_jacobian(
         }
     }
     if !layout.gaze.is_empty() {
+        // Columns: left yaw, left pitch, right yaw, right pitch. The eyeball turns (eye pixels)
+        // and the lid shapes follow (face pixels around the eyes).
+        let mut cols = [[0.0f32; 3]; 4];
+        let mut any = false;
         let eye = s.eye_of[i0];
         if eye > 0 {
             for a in 0..2 {
                 let dq =
                     s.gaze_dp[i0][a] * b[0] + s.gaze_dp[i1][a] * b[1] + s.gaze_dp[i2][a] * b[2];
-                let col = layout.gaze.start + 2 * (eye as usize - 1) + a;
-                put(col, [didq[0].dot(dq), didq[1].dot(dq), didq[2].dot(dq)]);
+                cols[2 * (eye as usize - 1) + a] =
+                    [didq[0].dot(dq), didq[1].dot(dq), didq[2].dot(dq)];
+            }
+            any = true;
+        }
+        if let Some(lids) = layout.lids {
+            for &j in &s.tri_expr[ti as usize] {
+                for (e, idx) in lids.iter().enumerate() {
+                    for (k, &lj) in idx.iter().enumerate() {
+                        if lj != j as usize {
+                            continue;
+                        }
+                        let d = s.lid_d[e][k];
+                        if d == [0.0, 0.0] {
+                            continue;
+                        }
+                        let mk = blend(&model.expression[lj]);
+                        let dn = if s.with_expression {
+                            dnorm(s.n_identity_slots + lj)
+                        } else {
+                            Vec3::ZERO
+                        };
+                        let dv = [0, 1, 2].map(|c| u[c].dot(mk) + pdn[c].dot(dn));
+                        for (a, &da) in d.iter().enumerate() {
+                            for c in 0..3 {
+                                cols[2 * e + a][c] += da * dv[c];
+                            }
+                        }
+                        any = true;
+                    }
+                }
+            }
+        }
+        if any {
+            for (q, col) in cols.into_iter().enumerate() {
+                put(layout.gaze.start + q, col);
             }
         }
     }

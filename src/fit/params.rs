@@ -52,6 +52,18 @@ pub struct Layout {
     pub light: Range<usize>,
     pub texture: Range<usize>,
     pub n: usize,
+    /// Expression indices of the lid shapes that follow the gaze ([`crate::model::LID_NAMES`]):
+    /// never free on their own; set from the gaze after every step.
+    pub lids: Option<[[usize; 4]; 2]>,
+}
+
+impl Layout {
+    /// Whether expression `j` is a lid shape driven by the gaze.
+    #[inline]
+    pub fn is_lid(&self, j: usize) -> bool {
+        self.lids
+            .is_some_and(|l| l.iter().flatten().any(|&k| k == j))
+    }
 }
 
 impl Layout {
@@ -82,6 +94,7 @@ impl Layout {
             light,
             texture,
             n: at,
+            lids: model.lid_indices(),
         }
     }
 }
@@ -109,13 +122,22 @@ pub fn apply_step(p: &FaceParams, layout: &Layout, delta: &[f32], out: &mut Face
         out.identity[k] += delta[i];
     }
     for (k, i) in layout.expression.clone().enumerate() {
-        out.expression[k] = (out.expression[k] + delta[i]).clamp(0.0, 1.0);
+        if !layout.is_lid(k) {
+            out.expression[k] = (out.expression[k] + delta[i]).clamp(0.0, 1.0);
+        }
     }
     if !layout.gaze.is_empty() {
         let g = layout.gaze.start;
         for e in 0..2 {
             out.gaze_deg[e][0] = (out.gaze_deg[e][0] + delta[g + 2 * e]).clamp(-45.0, 45.0);
             out.gaze_deg[e][1] = (out.gaze_deg[e][1] + delta[g + 2 * e + 1]).clamp(-40.0, 40.0);
+        }
+    }
+    if let Some(lids) = layout.lids {
+        for (e, idx) in lids.iter().enumerate() {
+            for (&j, w) in idx.iter().zip(crate::model::lid_weights(out.gaze_deg[e])) {
+                out.expression[j] = w;
+            }
         }
     }
     if !layout.rotation.is_empty() {

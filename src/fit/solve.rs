@@ -5,14 +5,16 @@
 //!
 //! ```text
 //! E = (1 / N_grid) * [ sum_{covered samples} sum_c rho(r_c) / sigma^2  +  N_uncovered * c_out ]
-//!     + (1 / N_prior) * [ |w_id|^2 + |w_tex|^2 + expression_prior * |w_expr|^2 + temporal ]
+//!     + (1 / N_prior) * [ |w_id|^2 + |w_tex|^2 + expression_prior * |w_expr|^2
+//!                         + |gaze / GAZE_SD_DEG|^2 + temporal ]
 //! ```
 //!
 //! with `r = rendered - observed` (colours in [0, 1]), `rho` the Huber function (hair, hands and
 //! glasses do not drag the fit), `c_out` the cost of a grid pixel the model does not cover (so that
 //! shrinking the face away from the image is no way to lower the error), Mahalanobis priors on
-//! identity and texture (weights are unit variance), and an optional temporal prior toward a
-//! predicted state. A step solves `(H + eps * (diag(H) + I)) delta = -g` with the Gauss-Newton
+//! identity and texture (weights are unit variance), a Gaussian prior on the gaze, and an optional
+//! temporal prior toward a predicted state. The lid shapes (eyeLook*) are not free: they follow
+//! the gaze (`crate::model::lid_weights`), so they have no prior of their own. A step solves `(H + eps * (diag(H) + I)) delta = -g` with the Gauss-Newton
 //! `H = J^T W J` built without materialising `J` (pixel by pixel, over the non-zero columns), and
 //! is accepted only if it lowers `E`; otherwise `eps` grows tenfold and the step is retried. So the
 //! fit never returns a worse estimate than its start.
@@ -261,7 +263,21 @@ impl Fitter {
             .map(|w| w * w)
             .sum::<f32>();
         if !layout.expression.is_empty() {
-            e += opts.expression_prior * p.expression.iter().map(|w| w * w).sum::<f32>();
+            e += opts.expression_prior
+                * p.expression
+                    .iter()
+                    .enumerate()
+                    .filter(|(j, _)| !layout.is_lid(*j))
+                    .map(|(_, w)| w * w)
+                    .sum::<f32>();
+        }
+        if !layout.gaze.is_empty() {
+            e += p
+                .gaze_deg
+                .iter()
+                .flatten()
+                .map(|g| (g / GAZE_SD_DEG).powi(2))
+                .sum::<f32>();
         }
         if let Some((q, wt)) = &opts.temporal {
             e += wt * temporal_distance(p, q);
@@ -516,7 +532,13 @@ impl Fitter {
             add(i, 1.0, p.texture[k] as f64);
         }
         for (k, i) in layout.expression.clone().enumerate() {
-            add(i, opts.expression_prior as f64, p.expression[k] as f64);
+            if !layout.is_lid(k) {
+                add(i, opts.expression_prior as f64, p.expression[k] as f64);
+            }
+        }
+        for (k, i) in layout.gaze.clone().enumerate() {
+            let sd2 = (GAZE_SD_DEG * GAZE_SD_DEG) as f64;
+            add(i, 1.0 / sd2, p.gaze_deg[k / 2][k % 2] as f64);
         }
         if let Some((q, wt)) = &opts.temporal {
             let wt = *wt as f64;
@@ -566,6 +588,9 @@ impl Fitter {
         Some(())
     }
 }
+
+/// Standard deviation of the gaze prior (each angle), degrees.
+pub const GAZE_SD_DEG: f32 = 15.0;
 
 /// Temporal prior scales: squared cm and squared radians count as this many squared weights.
 pub const TRANSLATION_SCALE: f32 = 1.0;

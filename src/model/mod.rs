@@ -44,6 +44,51 @@ impl Material {
     }
 }
 
+/// The eyeLook* blendshapes, which only move the lids, follow the gaze: per eye (the subject's
+/// left first) the shapes toward +yaw, toward -yaw, down (+pitch) and up (-pitch).
+pub const LID_NAMES: [[&str; 4]; 2] = [
+    [
+        "eyeLookOut_L",
+        "eyeLookIn_L",
+        "eyeLookDown_L",
+        "eyeLookUp_L",
+    ],
+    [
+        "eyeLookIn_R",
+        "eyeLookOut_R",
+        "eyeLookDown_R",
+        "eyeLookUp_R",
+    ],
+];
+/// Gaze yaw at which the eyeLookIn/Out lid shapes reach 1, degrees.
+pub const LID_YAW_FULL_DEG: f32 = 30.0;
+/// Gaze pitch at which the eyeLookUp/Down lid shapes reach 1, degrees.
+pub const LID_PITCH_FULL_DEG: f32 = 25.0;
+
+/// The lid weights of one eye's gaze `[yaw, pitch]` (degrees), in [`LID_NAMES`] order:
+/// `|yaw| / LID_YAW_FULL_DEG` on the side it looks to, `|pitch| / LID_PITCH_FULL_DEG`, in [0, 1].
+pub fn lid_weights(gaze: [f32; 2]) -> [f32; 4] {
+    let (y, p) = (gaze[0] / LID_YAW_FULL_DEG, gaze[1] / LID_PITCH_FULL_DEG);
+    [
+        y.clamp(0.0, 1.0),
+        (-y).clamp(0.0, 1.0),
+        p.clamp(0.0, 1.0),
+        (-p).clamp(0.0, 1.0),
+    ]
+}
+
+/// Derivatives of [`lid_weights`] by yaw and by pitch (per degree), one-sided at 0.
+pub fn lid_weight_derivatives(gaze: [f32; 2]) -> [[f32; 2]; 4] {
+    let (y, p) = (gaze[0] / LID_YAW_FULL_DEG, gaze[1] / LID_PITCH_FULL_DEG);
+    let (dy, dp) = (1.0 / LID_YAW_FULL_DEG, 1.0 / LID_PITCH_FULL_DEG);
+    [
+        [if (0.0..1.0).contains(&y) { dy } else { 0.0 }, 0.0],
+        [if (-1.0..0.0).contains(&y) { -dy } else { 0.0 }, 0.0],
+        [0.0, if (0.0..1.0).contains(&p) { dp } else { 0.0 }],
+        [0.0, if (-1.0..0.0).contains(&p) { -dp } else { 0.0 }],
+    ]
+}
+
 /// A point on the mesh: a triangle and barycentric weights of its three corners.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SurfacePoint {
@@ -199,6 +244,30 @@ pub struct FaceModel {
 impl FaceModel {
     pub fn n_vertices(&self) -> usize {
         self.mean.len()
+    }
+
+    /// Expression indices of [`LID_NAMES`], if the model has them all.
+    pub fn lid_indices(&self) -> Option<[[usize; 4]; 2]> {
+        let mut out = [[0usize; 4]; 2];
+        for (e, names) in LID_NAMES.iter().enumerate() {
+            for (k, n) in names.iter().enumerate() {
+                out[e][k] = self.expression_index(n)?;
+            }
+        }
+        Some(out)
+    }
+
+    /// Sets the lid blendshapes of `expression` from the gaze ([`lid_weights`]).
+    pub fn set_lids_from_gaze(&self, gaze_deg: &Gaze, expression: &mut [f32]) {
+        if let Some(lids) = self.lid_indices() {
+            for (e, idx) in lids.iter().enumerate() {
+                for (&j, w) in idx.iter().zip(lid_weights(gaze_deg[e])) {
+                    if let Some(v) = expression.get_mut(j) {
+                        *v = w;
+                    }
+                }
+            }
+        }
     }
 
     /// Index of an expression by its ICT name.

@@ -3,10 +3,11 @@
 //! with sensor noise, JPEG-encoded into an MJPEG AVI at 30 fps, and the exact parameters and
 //! landmarks of every frame as JSON lines (see `output::record`).
 //!
-//! Gaze moves the eyeballs (model parameters) and, with them, ICT's lid shapes: for each eye,
-//! `eyeLookOut`/`eyeLookIn` = |gaze yaw| / [`LID_YAW_FULL_DEG`] on the side it looks to,
-//! `eyeLookDown`/`eyeLookUp` = |gaze pitch| / [`LID_PITCH_FULL_DEG`], clamped to [0, 1]
-//! (+yaw looks toward the subject's left: out for the left eye, in for the right eye).
+//! Gaze moves the eyeballs (model parameters) and, with them, ICT's lid shapes, as the fitter
+//! models it too ([`crate::model::lid_weights`]): for each eye, `eyeLookOut`/`eyeLookIn` =
+//! |gaze yaw| / 30 deg on the side it looks to, `eyeLookDown`/`eyeLookUp` = |gaze pitch| / 25 deg,
+//! clamped to [0, 1] (+yaw looks toward the subject's left: out for the left eye, in for the
+//! right eye).
 
 mod motion;
 
@@ -21,10 +22,6 @@ use std::io::Write;
 use std::path::PathBuf;
 use thiserror::Error;
 
-/// Gaze yaw at which the eyeLookIn/Out lid shapes reach 1.
-pub const LID_YAW_FULL_DEG: f32 = 30.0;
-/// Gaze pitch at which the eyeLookUp/Down lid shapes reach 1.
-pub const LID_PITCH_FULL_DEG: f32 = 25.0;
 /// Frames per second of the synthetic clips.
 pub const FPS: u32 = 30;
 

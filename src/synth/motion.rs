@@ -1,7 +1,7 @@
 //! The scripted motion of a synthetic clip: smooth random trajectories (sums of sinusoids with
 //! random frequencies and phases), expression events that rise and fall a few at a time, blinks.
 
-use super::{LID_PITCH_FULL_DEG, LID_YAW_FULL_DEG, Preset};
+use super::Preset;
 use crate::model::{Euler, FaceModel, Gaze, Light};
 use glam::Vec3;
 use std::f32::consts::TAU;
@@ -159,22 +159,7 @@ impl Script {
             diffuse: Smooth::new(rng, if preset == Preset::Hard { 0.15 } else { 0.0 }, 50.0),
             base_light,
             events: Vec::new(),
-            lids: [
-                [
-                    "eyeLookOut_L",
-                    "eyeLookIn_L",
-                    "eyeLookDown_L",
-                    "eyeLookUp_L",
-                ]
-                .map(|n| idx(model, n)),
-                [
-                    "eyeLookIn_R",
-                    "eyeLookOut_R",
-                    "eyeLookDown_R",
-                    "eyeLookUp_R",
-                ]
-                .map(|n| idx(model, n)),
-            ],
+            lids: crate::model::LID_NAMES.map(|eye| eye.map(|n| idx(model, n))),
             still,
         };
         if still {
@@ -251,15 +236,9 @@ impl Script {
         }
         let (gy, gp) = (self.gaze_yaw.at(x), self.gaze_pitch.at(x));
         let gaze = [[gy, gp], [gy, gp]];
-        // Lids follow the gaze: [toward +yaw, toward -yaw, down, up] per eye.
-        for lids in &self.lids {
-            let amounts = [
-                (gy / LID_YAW_FULL_DEG).clamp(0.0, 1.0),
-                (-gy / LID_YAW_FULL_DEG).clamp(0.0, 1.0),
-                (gp / LID_PITCH_FULL_DEG).clamp(0.0, 1.0),
-                (-gp / LID_PITCH_FULL_DEG).clamp(0.0, 1.0),
-            ];
-            for (&j, a) in lids.iter().zip(amounts) {
+        // Lids follow the gaze.
+        for (e, lids) in self.lids.iter().enumerate() {
+            for (&j, a) in lids.iter().zip(crate::model::lid_weights(gaze[e])) {
                 if let Some(v) = expression.get_mut(j) {
                     *v = (*v + a).min(1.0);
                 }
