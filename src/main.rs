@@ -73,6 +73,9 @@ struct SolverArgs {
     /// Identity modes fitted.
     #[arg(long)]
     identity: Option<usize>,
+    /// Texture modes fitted.
+    #[arg(long)]
+    texture: Option<usize>,
     /// AAAAM iterations (0: no AAAAM start).
     #[arg(long)]
     aaaam_iterations: Option<usize>,
@@ -92,6 +95,9 @@ impl SolverArgs {
         }
         if let Some(v) = self.identity {
             c.identity = v;
+        }
+        if let Some(v) = self.texture {
+            c.texture = v;
         }
         if let Some(v) = self.aaaam_iterations {
             c.aaaam_iterations = v;
