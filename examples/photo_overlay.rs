@@ -25,13 +25,7 @@ fn main() {
         );
         let mut shape = Vec::new();
         model.shape_of(&fit.params, &mut shape);
-        let mesh = MeshRef {
-            positions: &shape,
-            triangles: &model.triangles,
-            tri_material: &model.tri_material,
-            uv: &model.uv,
-            albedo: &model.albedo,
-        };
+        let mesh = MeshRef::of(&model, &shape);
         let mut t = Target::new(photo.width, photo.height);
         Renderer::new()
             .render(

@@ -196,13 +196,7 @@ fn renders_of_the_model_change_with_blink_gaze_and_open_mouth() {
     let mut render = |p: &FaceParams| -> Vec<Vec3> {
         m.shape_of(p, &mut shape);
         m.texture.instance(&p.texture, &mut tex);
-        let mesh = MeshRef {
-            positions: &shape,
-            triangles: &m.triangles,
-            tri_material: &m.tri_material,
-            uv: &m.uv,
-            albedo: &m.albedo,
-        };
+        let mesh = MeshRef::of(&m, &shape);
         r.render(&mesh, &tex, &cam, &p.pose, &p.light, Vec3::ZERO, &mut t)
             .unwrap();
         t.color.clone()

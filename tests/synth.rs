@@ -105,13 +105,7 @@ fn synth_video_matches_its_ground_truth() {
         let p = params_of(&m, rec);
         m.shape_of(&p, &mut shape);
         m.texture.instance(&p.texture, &mut tex);
-        let mesh = MeshRef {
-            positions: &shape,
-            triangles: &m.triangles,
-            tri_material: &m.tri_material,
-            uv: &m.uv,
-            albedo: &m.albedo,
-        };
+        let mesh = MeshRef::of(&m, &shape);
         r.render(
             &mesh,
             &tex,

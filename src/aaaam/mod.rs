@@ -22,7 +22,7 @@
 //! reduced-rank through the ridge term instead.
 
 use crate::model::{Euler, FaceModel, FaceParams, Pose, SurfacePoint};
-use crate::render::{Camera, MeshRef, NO_TRIANGLE, RenderError, Renderer, Target};
+use crate::render::{Camera, NO_TRIANGLE, RenderError, Renderer, Target};
 use crate::synth::Rng;
 use glam::{Vec2, Vec3};
 
@@ -169,16 +169,8 @@ fn render(
     bg: &[u8],
     out: &mut Vec<u8>,
 ) -> Result<(), RenderError> {
-    model.shape_of(p, shape);
     model.texture.instance(&p.texture, tex);
-    let mesh = MeshRef {
-        positions: shape,
-        triangles: &model.triangles,
-        tri_material: &model.tri_material,
-        uv: &model.uv,
-        albedo: &model.albedo,
-    };
-    r.render(&mesh, tex, cam, &p.pose, &p.light, Vec3::ZERO, t)?;
+    r.render_face(model, p, shape, tex, cam, Vec3::ZERO, t)?;
     crate::render::composite_rgb8(t, bg, out);
     Ok(())
 }

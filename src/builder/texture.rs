@@ -13,7 +13,7 @@ use crate::fit::landmarks::{
     LandmarkFit, LandmarkFitOptions, LandmarkTarget, fit_landmarks, initial_pose,
 };
 use crate::model::{FaceModel, FaceParams, Material, SurfacePoint, Texture};
-use crate::render::{Camera, MeshRef, Renderer, Target};
+use crate::render::{Camera, Renderer, Target};
 use glam::{Vec2, Vec3};
 
 /// Number of people (the last ids in sorted order) left out of the texture PCA.
@@ -252,22 +252,14 @@ pub fn sample_photo(
     let cam = photo_camera(photo.width, photo.height);
     let fit = fit_photo(model, &cam, targets);
     let mut shape = Vec::new();
-    model.shape_of(&fit.params, &mut shape);
-    let mesh = MeshRef {
-        positions: &shape,
-        triangles: &model.triangles,
-        tri_material: &model.tri_material,
-        uv: &model.uv,
-        albedo: &model.albedo,
-    };
     let mut target = Target::new(photo.width, photo.height);
     Renderer::new()
-        .render(
-            &mesh,
+        .render_face(
+            model,
+            &fit.params,
+            &mut shape,
             &model.texture.mean,
             &cam,
-            &fit.params.pose,
-            &fit.params.light,
             Vec3::ZERO,
             &mut target,
         )

@@ -16,7 +16,7 @@
 
 use super::params::{Layout, apply_step, light_angles, light_direction};
 use crate::model::{FaceModel, FaceParams, Material, Texture};
-use crate::render::{Camera, MeshRef, NO_TRIANGLE, RenderError, Renderer, Target};
+use crate::render::{Camera, NO_TRIANGLE, RenderError, Renderer, Target};
 use glam::{Mat3, Vec2, Vec3};
 
 /// A threshold (cm) under which a blendshape is taken not to move a vertex.
@@ -476,15 +476,7 @@ pub fn render_shape(
     shape: &mut Vec<Vec3>,
     texture: &Texture,
 ) -> Result<(), RenderError> {
-    model.shape_of(p, shape);
-    let mesh = MeshRef {
-        positions: shape,
-        triangles: &model.triangles,
-        tri_material: &model.tri_material,
-        uv: &model.uv,
-        albedo: &model.albedo,
-    };
-    renderer.render(&mesh, texture, cam, &p.pose, &p.light, Vec3::ZERO, target)
+    renderer.render_face(model, p, shape, texture, cam, Vec3::ZERO, target)
 }
 
 /// The reference: central finite differences of the rendered colour at the given pixels, column

@@ -2,7 +2,7 @@
 //! texture modes, and a turned view, all textured and lit, in a grid.
 
 use crate::model::{Euler, FaceModel, FaceParams, Pose, Texture};
-use crate::render::{Camera, MeshRef, RenderError, Renderer, Target};
+use crate::render::{Camera, RenderError, Renderer, Target};
 use glam::Vec3;
 
 /// Tile size of the sheet, pixels.
@@ -84,21 +84,13 @@ pub fn render_sheet(model: &FaceModel) -> Result<(u32, u32, Vec<u8>), RenderErro
         // Centre the face (the model origin is inside the head, the face is in front of it).
         let mut p = p.clone();
         p.pose.t_cm = Vec3::new(0.0, 0.0, 46.0) - p.pose.rotation * crate::model::FACE_CENTRE;
-        model.shape_of(&p, &mut shape);
         model.texture.instance(&p.texture, &mut tex);
-        let mesh = MeshRef {
-            positions: &shape,
-            triangles: &model.triangles,
-            tri_material: &model.tri_material,
-            uv: &model.uv,
-            albedo: &model.albedo,
-        };
-        renderer.render(
-            &mesh,
+        renderer.render_face(
+            model,
+            &p,
+            &mut shape,
             &tex,
             &cam,
-            &p.pose,
-            &p.light,
             Vec3::splat(0.93),
             &mut target,
         )?;

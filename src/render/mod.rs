@@ -71,6 +71,21 @@ pub struct MeshRef<'a> {
 }
 
 /// Why a render was refused (nothing is drawn then).
+impl<'a> MeshRef<'a> {
+    /// The mesh of a face model with the given vertex positions (from [`FaceModel::shape`]).
+    ///
+    /// [`FaceModel::shape`]: crate::model::FaceModel::shape
+    pub fn of(model: &'a crate::model::FaceModel, positions: &'a [Vec3]) -> MeshRef<'a> {
+        MeshRef {
+            positions,
+            triangles: &model.triangles,
+            tri_material: &model.tri_material,
+            uv: &model.uv,
+            albedo: &model.albedo,
+        }
+    }
+}
+
 #[derive(Debug, Error, Clone, PartialEq, Eq)]
 pub enum RenderError {
     #[error(
@@ -197,6 +212,31 @@ impl Renderer {
         );
         out.finish(old_box, region, covered);
         Ok(())
+    }
+
+    /// Renders face parameters `p`: their shape (into the caller's `shape` buffer), lit by
+    /// `p.light` and posed by `p.pose`, with `texture` (an instance of `p.texture`).
+    #[allow(clippy::too_many_arguments)]
+    pub fn render_face(
+        &mut self,
+        model: &crate::model::FaceModel,
+        p: &crate::model::FaceParams,
+        shape: &mut Vec<Vec3>,
+        texture: &Texture,
+        cam: &Camera,
+        background: Vec3,
+        out: &mut Target,
+    ) -> Result<(), RenderError> {
+        model.shape_of(p, shape);
+        self.render(
+            &MeshRef::of(model, shape),
+            texture,
+            cam,
+            &p.pose,
+            &p.light,
+            background,
+            out,
+        )
     }
 
     /// Camera-space vertex positions (cm) of the last render.

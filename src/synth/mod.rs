@@ -15,7 +15,7 @@ use crate::capture::avi::AviError;
 use crate::model::{self, FaceModel, FaceParams, Pose, Texture};
 use crate::output::avi::{AviWriter, encode_jpeg_rgb8};
 use crate::output::record::FrameRecord;
-use crate::render::{Camera, MeshRef, RenderError, Renderer, Target};
+use crate::render::{Camera, RenderError, Renderer, Target};
 use glam::{Vec2, Vec3};
 pub use motion::Rng;
 use std::io::Write;
@@ -225,20 +225,12 @@ pub fn generate(
         };
         // Keep the face centre where the script puts it.
         p.pose.t_cm = s.face_centre_cam - p.pose.rotation * model::FACE_CENTRE;
-        model.shape_of(&p, &mut shape);
-        let mesh = MeshRef {
-            positions: &shape,
-            triangles: &model.triangles,
-            tri_material: &model.tri_material,
-            uv: &model.uv,
-            albedo: &model.albedo,
-        };
-        renderer.render(
-            &mesh,
+        renderer.render_face(
+            model,
+            &p,
+            &mut shape,
             &texture,
             &cam,
-            &p.pose,
-            &p.light,
             Vec3::ZERO,
             &mut target,
         )?;
