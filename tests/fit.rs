@@ -204,3 +204,35 @@ fn aaaam_start_converges_where_refinement_alone_does_not() {
         "AAAAM {ok_aaaam}/{n} vs refinement alone {ok_refine}/{n}"
     );
 }
+
+/// A real photo (a London neutral photo held out of the texture model), through the command: the
+/// 18 README landmarks land within 8 % of the eye-corner distance of the template points.
+#[test]
+fn fit_a_real_photo() {
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let id = "173";
+    let jpg = shared.join(format!("faces-london/neutral/{id}.jpg"));
+    let pts = facetrack::builder::london::read_points(
+        &shared.join(format!("faces-london/neutral/{id}.pts")),
+    )
+    .unwrap();
+    let out = facetrack(&["fit", jpg.to_str().unwrap(), "--json", "--focal-px", "1350"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rec: FrameRecord = serde_json::from_slice(&out.stdout).unwrap();
+    let lm = rec.landmarks68_px.unwrap();
+    let eye = (pts[18] - pts[27]).length();
+    let nme = facetrack::builder::london::FRL_TO_IBUG
+        .iter()
+        .map(|&(frl, ibug)| (Vec2::from(lm[ibug]) - pts[frl]).length())
+        .sum::<f32>()
+        / 18.0
+        / eye;
+    println!("London {id}: NME {:.2} %", 100.0 * nme);
+    assert!(nme < 0.08, "NME {nme}");
+}
