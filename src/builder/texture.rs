@@ -12,7 +12,7 @@ use super::london::{self, FRL_TO_IBUG, Person, Photo};
 use crate::fit::landmarks::{
     LandmarkFit, LandmarkFitOptions, LandmarkTarget, fit_landmarks, initial_pose,
 };
-use crate::model::{FaceModel, FaceParams, Material, SurfacePoint, Texture};
+use crate::model::{FaceModel, FaceParams, Material, SurfacePoint};
 use crate::render::{Camera, Renderer, Target};
 use glam::{Vec2, Vec3};
 
@@ -617,9 +617,4 @@ fn dilate(tex: &mut [Vec3], known: &[bool], w: usize, h: usize) {
         }
     }
     tex.copy_from_slice(&levels[0].2);
-}
-
-/// Used by tests: the texture of a model as an owned copy.
-pub fn mean_texture(model: &FaceModel) -> Texture {
-    model.texture.mean.clone()
 }

@@ -256,7 +256,7 @@ pub fn fit_landmarks(
             let (e_n, rms_n) = energy(rot_n, tr_n, &w_n);
             if e_n < e_cur {
                 let gain = (e_cur - e_n) / e_cur.max(1e-12);
-                rot = orthonormalise(rot_n);
+                rot = super::params::orthonormal(rot_n);
                 tr = tr_n;
                 w = w_n;
                 e_cur = e_n;
@@ -288,11 +288,4 @@ pub fn fit_landmarks(
         rms_px: rms,
         iterations: it,
     }
-}
-
-/// Nearest rotation (Gram-Schmidt), to keep accumulated increments orthonormal.
-pub fn orthonormalise(r: Mat3) -> Mat3 {
-    let x = r.x_axis.normalize();
-    let y = (r.y_axis - x * x.dot(r.y_axis)).normalize();
-    Mat3::from_cols(x, y, x.cross(y))
 }

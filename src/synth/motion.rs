@@ -117,7 +117,6 @@ pub struct Script {
     base_light: Light,
     events: Vec<Event>,
     lids: [[usize; 4]; 2],
-    still: bool,
 }
 
 fn idx(model: &FaceModel, name: &str) -> usize {
@@ -160,7 +159,6 @@ impl Script {
             base_light,
             events: Vec::new(),
             lids: crate::model::LID_NAMES.map(|eye| eye.map(|n| idx(model, n))),
-            still,
         };
         if still {
             return s;
@@ -254,7 +252,6 @@ impl Script {
             diffuse: (b.diffuse + self.diffuse.at(x)).clamp(0.2, 1.0),
             ..b
         };
-        let _ = self.still;
         FrameState {
             euler: Euler {
                 yaw: self.yaw.at(x),
