@@ -82,27 +82,7 @@ fn analytic_jacobian_matches_finite_differences() {
         }
     }
     assert!(pixels.len() > 300, "only {} pixels", pixels.len());
-    let mut step = vec![0.0f32; layout.n];
-    for i in layout.identity.clone() {
-        step[i] = 0.02;
-    }
-    for i in layout.expression.clone() {
-        step[i] = 0.01;
-    }
-    for i in layout.gaze.clone() {
-        step[i] = 0.3;
-    }
-    for i in layout.rotation.clone() {
-        step[i] = 0.001;
-    }
-    for i in layout.translation.clone() {
-        step[i] = 0.01;
-    }
-    let lb = layout.light.start;
-    step[lb..lb + 6].copy_from_slice(&[0.005, 0.005, 0.005, 0.005, 0.005, 0.3]);
-    for i in layout.texture.clone() {
-        step[i] = 0.05;
-    }
+    let step = facetrack::fit::jacobian::reference_steps(&layout);
     let numeric = numeric_pixel_jacobian(&m, &p, &cam, &layout, &pixels, &step).unwrap();
 
     let frame = Frame {

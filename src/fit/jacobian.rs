@@ -531,3 +531,71 @@ pub fn numeric_pixel_jacobian(
     }
     Ok(out)
 }
+
+/// Finite-difference steps per column for the reference (small against each unit's scale).
+pub fn reference_steps(layout: &Layout) -> Vec<f32> {
+    let mut step = vec![0.0f32; layout.n];
+    let mut fill = |r: std::ops::Range<usize>, v: f32| step[r].iter_mut().for_each(|s| *s = v);
+    fill(layout.identity.clone(), 0.02);
+    fill(layout.expression.clone(), 0.01);
+    fill(layout.gaze.clone(), 0.3);
+    fill(layout.rotation.clone(), 0.001);
+    fill(layout.translation.clone(), 0.01);
+    fill(layout.light.clone(), 0.005);
+    fill(layout.texture.clone(), 0.05);
+    if !layout.light.is_empty() {
+        step[layout.light.end - 1] = 0.3; // shininess
+    }
+    step
+}
+
+/// The median and the largest relative difference (over columns with signal) between the
+/// analytic Jacobian of `frame` and the finite-difference reference at `pixels`, and the column
+/// of the largest. Used by the `check-jacobian` feature on every solver iteration. A parameter on
+/// its bound (a light scalar at 0, shininess at its limit) makes the reference one-sided, which
+/// reads as a difference of 1.0 for that column.
+pub fn check_against_reference(
+    frame: &Frame,
+    layout: &Layout,
+    scratch: &JacobianScratch,
+    pixels: &[(u32, u32)],
+) -> Result<(f32, f32, usize), RenderError> {
+    let step = reference_steps(layout);
+    let numeric =
+        numeric_pixel_jacobian(frame.model, frame.params, frame.cam, layout, pixels, &step)?;
+    let mut rows = vec![0.0f32; 3 * layout.n];
+    let mut nz = Vec::new();
+    let mut num = vec![0.0f64; layout.n];
+    let mut den = vec![0.0f64; layout.n];
+    for (k, &(x, y)) in pixels.iter().enumerate() {
+        rows.fill(0.0);
+        if !pixel_jacobian(frame, layout, scratch, x, y, &mut rows, &mut nz) {
+            continue;
+        }
+        for col in 0..layout.n {
+            if let Some(nv) = numeric[col][k] {
+                for c in 0..3 {
+                    let a = rows[c * layout.n + col] as f64;
+                    num[col] += (a - nv[c] as f64).powi(2);
+                    den[col] += (nv[c] as f64).powi(2);
+                }
+            }
+        }
+    }
+    // Columns whose reference is at rounding level (rms derivative under 0.005) carry no signal.
+    let floor = 2.5e-5 * 3.0 * pixels.len() as f64;
+    let mut worst = (0.0f32, 0);
+    let mut all = Vec::new();
+    for col in 0..layout.n {
+        if den[col] > floor {
+            let rel = (num[col] / den[col]).sqrt() as f32;
+            all.push(rel);
+            if rel > worst.0 {
+                worst = (rel, col);
+            }
+        }
+    }
+    all.sort_by(|a, b| a.total_cmp(b));
+    let median = all.get(all.len() / 2).copied().unwrap_or(0.0);
+    Ok((median, worst.0, worst.1))
+}

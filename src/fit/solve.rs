@@ -457,6 +457,41 @@ impl Fitter {
                     }
                 }
             }
+            #[cfg(feature = "check-jacobian")]
+            {
+                let frame = Frame {
+                    model,
+                    params: &cur,
+                    cam,
+                    texture: &self.texture,
+                    renderer: &self.renderer,
+                    target: &self.target,
+                };
+                let pixels: Vec<(u32, u32)> = (grid.y0..grid.y1)
+                    .step_by(grid.stride as usize * 2)
+                    .flat_map(|y| {
+                        (grid.x0..grid.x1)
+                            .step_by(grid.stride as usize * 2)
+                            .map(move |x| (x, y))
+                    })
+                    .filter(|&(x, y)| {
+                        self.target.tri_id[y as usize * w + x as usize] != NO_TRIANGLE
+                    })
+                    .collect();
+                let (median, worst, col) = super::jacobian::check_against_reference(
+                    &frame,
+                    &layout,
+                    &self.scratch,
+                    &pixels,
+                )?;
+                tracing::info!(
+                    median_relative_difference = median,
+                    worst_relative_difference = worst,
+                    worst_column = col,
+                    pixels = pixels.len(),
+                    "analytic vs finite-difference Jacobian"
+                );
+            }
             self.h.clear();
             self.h.extend(self.hf.iter().map(|&v| v as f64));
             // Symmetrise (the loop filled h[a][b] for b listed after a, which may be either side).
