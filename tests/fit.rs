@@ -127,14 +127,7 @@ fn aaaam_start_converges_where_refinement_alone_does_not() {
     let mut rng = Rng::new(9);
     let mut mean_shape = Vec::new();
     m.shape(&[], &[], &[[0.0; 2]; 2], &mut mean_shape);
-    let pl = ParamSet {
-        identity: 0,
-        expression: false,
-        gaze: false,
-        pose: true,
-        light: true,
-        texture: 0,
-    };
+    let pl = ParamSet::pose_light();
     let phases = vec![
         Phase {
             level: 2,

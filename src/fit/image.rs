@@ -154,14 +154,7 @@ impl ImageFitter {
     /// appearance joining level by level.
     pub fn phases(&self) -> Vec<Phase> {
         let top = self.pyramid.n_levels() - 1;
-        let pose_light = ParamSet {
-            identity: 0,
-            expression: false,
-            gaze: false,
-            pose: true,
-            light: true,
-            texture: 0,
-        };
+        let pose_light = ParamSet::pose_light();
         let all = |id: usize, tex: usize| ParamSet {
             identity: id,
             expression: true,

@@ -28,6 +28,18 @@ pub struct ParamSet {
 }
 
 impl ParamSet {
+    /// Pose and light only (the first phases of a fit).
+    pub fn pose_light() -> ParamSet {
+        ParamSet {
+            identity: 0,
+            expression: false,
+            gaze: false,
+            pose: true,
+            light: true,
+            texture: 0,
+        }
+    }
+
     /// The per-frame tracking set: pose, all expressions, gaze and light (identity, texture held).
     pub fn tracking() -> ParamSet {
         ParamSet {
