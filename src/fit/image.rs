@@ -253,8 +253,7 @@ impl ImageFitter {
         // Score the rotation grid at the coarsest level over the box's region.
         let top = self.pyramid.n_levels() - 1;
         let scale = 0.5f32.powi(top as i32);
-        let (cam_top, img_top, fitter_top) = self.pyramid.level(top);
-        let (cam_top, img_top) = (*cam_top, img_top.to_vec());
+        let cam_top = self.pyramid.camera(top);
         let grid = super::solve::Grid::around(
             &cam_top,
             face_box.x * scale,
@@ -270,10 +269,9 @@ impl ImageFitter {
                 for &roll in &START_ROLLS {
                     let start =
                         start_from_box(model, &self.cam, &face_box, Euler { yaw, pitch, roll });
-                    let e = fitter_top.energy(
+                    let e = self.pyramid.energy(
+                        top,
                         model,
-                        &cam_top,
-                        &img_top,
                         &start,
                         &first[0].set,
                         &grid,
@@ -295,12 +293,9 @@ impl ImageFitter {
             else {
                 continue;
             };
-            let (cam_top, img_top, fitter_top) = self.pyramid.level(top);
-            let (cam_top, img_top) = (*cam_top, img_top.to_vec());
-            let score = fitter_top.energy(
+            let score = self.pyramid.energy(
+                top,
                 model,
-                &cam_top,
-                &img_top,
                 &r.params,
                 &first[0].set,
                 &grid,

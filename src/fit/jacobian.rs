@@ -463,19 +463,6 @@ pub fn render_params(
     texture: &mut Texture,
 ) -> Result<(), RenderError> {
     model.texture.instance(&p.texture, texture);
-    render_shape(model, p, cam, renderer, target, shape, texture)
-}
-
-/// Renders `p` with a texture instance already made from `p.texture`.
-pub fn render_shape(
-    model: &FaceModel,
-    p: &FaceParams,
-    cam: &Camera,
-    renderer: &mut Renderer,
-    target: &mut Target,
-    shape: &mut Vec<Vec3>,
-    texture: &Texture,
-) -> Result<(), RenderError> {
     renderer.render_face(model, p, shape, texture, cam, Vec3::ZERO, target)
 }
 

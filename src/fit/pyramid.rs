@@ -3,7 +3,7 @@
 //! Coarse levels widen the basin of convergence and make early iterations cheap.
 
 use super::params::ParamSet;
-use super::solve::{FitOptions, FitResult, Fitter};
+use super::solve::{FitOptions, FitResult, Fitter, Grid};
 use crate::model::{FaceModel, FaceParams};
 use crate::render::{Camera, RenderError};
 
@@ -76,11 +76,24 @@ impl PyramidFitter {
         &self.levels[0].2
     }
 
-    /// The camera, image and fitter of a level (clamped to the coarsest).
-    pub fn level(&mut self, level: usize) -> (&Camera, &[u8], &mut Fitter) {
+    /// The camera of a level (clamped to the coarsest).
+    pub fn camera(&self, level: usize) -> Camera {
+        self.levels[level.min(self.levels.len() - 1)].0
+    }
+
+    /// The energy of `p` on a level's image over `grid` (for choosing among starts).
+    pub fn energy(
+        &mut self,
+        level: usize,
+        model: &FaceModel,
+        p: &FaceParams,
+        set: &ParamSet,
+        grid: &Grid,
+        opts: &FitOptions,
+    ) -> Result<f32, RenderError> {
         let l = level.min(self.levels.len() - 1);
-        let (c, img, f) = &mut self.levels[l];
-        (c, img, f)
+        let (cam, img, fitter) = &mut self.levels[l];
+        fitter.energy(model, cam, img, p, set, grid, opts)
     }
 
     /// Builds the pyramid of `rgb` (which must match the level-0 camera).

@@ -19,7 +19,7 @@
 //! is accepted only if it lowers `E`; otherwise `eps` grows tenfold and the step is retried. So the
 //! fit never returns a worse estimate than its start.
 
-use super::jacobian::{Frame, JacobianScratch, pixel_jacobian, render_shape};
+use super::jacobian::{Frame, JacobianScratch, pixel_jacobian};
 use super::params::{Layout, ParamSet, apply_step};
 use crate::model::{FaceModel, FaceParams, Texture};
 use crate::render::{Camera, NO_TRIANGLE, RenderError, Renderer, Target};
@@ -241,14 +241,14 @@ impl Fitter {
             model.texture.instance(&p.texture, &mut self.texture);
             self.texture_weights = Some(p.texture.clone());
         }
-        render_shape(
+        self.renderer.render_face(
             model,
             p,
-            cam,
-            &mut self.renderer,
-            &mut self.target,
             &mut self.shape,
             &self.texture,
+            cam,
+            Vec3::ZERO,
+            &mut self.target,
         )
     }
 
@@ -456,41 +456,33 @@ impl Fitter {
                         }
                     }
                 }
-            }
-            #[cfg(feature = "check-jacobian")]
-            {
-                let frame = Frame {
-                    model,
-                    params: &cur,
-                    cam,
-                    texture: &self.texture,
-                    renderer: &self.renderer,
-                    target: &self.target,
-                };
-                let pixels: Vec<(u32, u32)> = (grid.y0..grid.y1)
-                    .step_by(grid.stride as usize * 2)
-                    .flat_map(|y| {
-                        (grid.x0..grid.x1)
-                            .step_by(grid.stride as usize * 2)
-                            .map(move |x| (x, y))
-                    })
-                    .filter(|&(x, y)| {
-                        self.target.tri_id[y as usize * w + x as usize] != NO_TRIANGLE
-                    })
-                    .collect();
-                let (median, worst, col) = super::jacobian::check_against_reference(
-                    &frame,
-                    &layout,
-                    &self.scratch,
-                    &pixels,
-                )?;
-                tracing::info!(
-                    median_relative_difference = median,
-                    worst_relative_difference = worst,
-                    worst_column = col,
-                    pixels = pixels.len(),
-                    "analytic vs finite-difference Jacobian"
-                );
+                #[cfg(feature = "check-jacobian")]
+                {
+                    let pixels: Vec<(u32, u32)> = (grid.y0..grid.y1)
+                        .step_by(grid.stride as usize * 2)
+                        .flat_map(|y| {
+                            (grid.x0..grid.x1)
+                                .step_by(grid.stride as usize * 2)
+                                .map(move |x| (x, y))
+                        })
+                        .filter(|&(x, y)| {
+                            self.target.tri_id[y as usize * w + x as usize] != NO_TRIANGLE
+                        })
+                        .collect();
+                    let (median, worst, col) = super::jacobian::check_against_reference(
+                        &frame,
+                        &layout,
+                        &self.scratch,
+                        &pixels,
+                    )?;
+                    tracing::info!(
+                        median_relative_difference = median,
+                        worst_relative_difference = worst,
+                        worst_column = col,
+                        pixels = pixels.len(),
+                        "analytic vs finite-difference Jacobian"
+                    );
+                }
             }
             self.h.clear();
             self.h.extend(self.hf.iter().map(|&v| v as f64));
