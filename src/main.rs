@@ -239,7 +239,7 @@ fn cmd_fit(a: &FitArgs) -> Result<(), Exit> {
     let p = &fit.fit.params;
     let mut shape = Vec::new();
     m.shape_of(p, &mut shape);
-    let target = fitter.pyramid().finest().target();
+    let target = fitter.pyramid_mut().finest_mut().render_full(&m, &cam, p)?;
     let mut lm = vec![glam::Vec2::ZERO; m.landmarks.len()];
     let mut vis = vec![false; m.landmarks.len()];
     facetrack::render::landmarks(&m, &shape, &p.pose, &cam, target, &mut lm, &mut vis);

@@ -63,7 +63,7 @@ fn analytic_jacobian_matches_finite_differences() {
     let (mut shape, mut tex) = (Vec::new(), m.texture.mean.clone());
     render_params(&m, &p, &cam, &mut r, &mut t, &mut shape, &mut tex).unwrap();
     let mut scratch = JacobianScratch::new(&m);
-    scratch.prepare(&m, &p, r.vertices_cam(), &layout);
+    scratch.prepare(&m, &p, r.vertices_cam(), &t.tri_id, &layout);
     // Pixels: every 3rd covered pixel whose 3x3 neighbourhood is one triangle (no edges).
     let w = cam.width as usize;
     let mut pixels = Vec::new();

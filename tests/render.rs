@@ -942,3 +942,63 @@ fn rgb8_conversion_and_compositing() {
         }
     }
 }
+
+#[test]
+fn window_render_equals_full_render_at_its_pixels() {
+    // The fitter renders only its sample grid through `Camera::window`; it must see what a full
+    // render sees there (coverage, triangle, colour).
+    let cam = Camera::new(160, 120, Some(150.0));
+    let sphere = Mesh::ellipsoid(Vec3::new(4.0, 5.0, 3.0), 14, 20);
+    let mut tex = Texture::new(16, 16, Vec2::ZERO, Vec2::ONE);
+    let mut rng = Lcg(11);
+    for t in &mut tex.texels {
+        *t = Vec3::new(rng.next(), rng.next(), rng.next());
+    }
+    let pose = Pose {
+        rotation: Mat3::from_rotation_y(0.4) * Mat3::from_rotation_x(-0.2),
+        t_cm: Vec3::new(0.5, -0.3, 22.0),
+    };
+    let light = Light {
+        direction_cam: Vec3::new(0.3, -0.4, -0.87).normalize(),
+        ambient: 0.4,
+        diffuse: 0.6,
+        specular: 0.2,
+        shininess: 12.0,
+    };
+    let (full, _) = render(&sphere, &cam, &pose, &light, &tex);
+    let (x0, y0, stride) = (37u32, 21u32, 3u32);
+    let (nx, ny) = ((160 - x0).div_ceil(stride), (120 - y0).div_ceil(stride));
+    let (win, _) = render(
+        &sphere,
+        &cam.window(x0, y0, stride, nx, ny),
+        &pose,
+        &light,
+        &tex,
+    );
+    let (mut same_tri, mut n, mut off, mut worst) = (0, 0, 0, 0.0f32);
+    for j in 0..ny {
+        for i in 0..nx {
+            let a = ((y0 + j * stride) * 160 + x0 + i * stride) as usize;
+            let b = (j * nx + i) as usize;
+            n += 1;
+            if full.tri_id[a] == win.tri_id[b] {
+                same_tri += 1;
+                let d = (full.color[a] - win.color[b]).abs().max_element();
+                off += (d > 1e-3) as usize;
+                worst = worst.max(d);
+            }
+        }
+    }
+    // Snapping to 1/256 of a window pixel may move a few edge pixels to the neighbour triangle.
+    assert!(
+        same_tri * 100 >= n * 99,
+        "{same_tri} of {n} pixels agree on the triangle"
+    );
+    // Both renders snap vertices to 1/256 pixel (of their own pixels): on grazing triangles at the
+    // limb that moves the barycentrics visibly; elsewhere the colours agree.
+    assert!(
+        off * 50 <= n,
+        "{off} of {n} pixels differ by more than 1e-3"
+    );
+    assert!(worst < 0.03, "largest colour difference {worst}");
+}

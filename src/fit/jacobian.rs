@@ -41,6 +41,13 @@ pub struct JacobianScratch {
     dnormal: Vec<Vec3>,
     n_identity_slots: usize,
     with_expression: bool,
+    /// Vertices of the triangles the render covers pixels with (their normal derivatives are
+    /// the ones the Jacobian reads).
+    vertex_seen: Vec<bool>,
+    /// Per-frame scratch of the normal derivatives: unnormalised vertex normals, and per triangle
+    /// its unit normal, twice its area and its corner angles (`None` when degenerate).
+    normal_sum: Vec<Vec3>,
+    tri_geometry: Vec<Option<(Vec3, f32, [f32; 3])>>,
 }
 
 impl JacobianScratch {
@@ -74,18 +81,32 @@ impl JacobianScratch {
             dnormal: Vec::new(),
             n_identity_slots: 0,
             with_expression: false,
+            vertex_seen: Vec::new(),
+            normal_sum: Vec::new(),
+            tri_geometry: Vec::new(),
         }
     }
 
     /// Prepares the per-frame parts (gaze and normal derivatives) from the render of `p`, for the
-    /// shape modes that `layout` frees.
+    /// shape modes that `layout` frees. `tri_id` is the render's triangle buffer: normal
+    /// derivatives are made only for the vertices of the triangles it shows.
     pub fn prepare(
         &mut self,
         model: &FaceModel,
         p: &FaceParams,
         vertices_cam: &[Vec3],
+        tri_id: &[u32],
         layout: &Layout,
     ) {
+        self.vertex_seen.clear();
+        self.vertex_seen.resize(model.n_vertices(), false);
+        for &t in tri_id {
+            if t != NO_TRIANGLE {
+                for v in model.triangles[t as usize] {
+                    self.vertex_seen[v as usize] = true;
+                }
+            }
+        }
         self.rot = p.pose.rotation;
         self.pivot_cam = p.pose.apply(crate::model::FACE_CENTRE);
         self.lid_d = p.gaze_deg.map(crate::model::lid_weight_derivatives);
@@ -123,9 +144,18 @@ impl JacobianScratch {
             return;
         }
         // Unnormalised angle-weighted vertex normals, as the renderer builds them.
-        let mut sum = vec![Vec3::ZERO; nv];
-        let mut tris = Vec::with_capacity(model.triangles.len());
+        let mut sum = std::mem::take(&mut self.normal_sum);
+        let mut tris = std::mem::take(&mut self.tri_geometry);
+        sum.clear();
+        sum.resize(nv, Vec3::ZERO);
+        tris.clear();
+        let seen = &self.vertex_seen;
         for t in &model.triangles {
+            // A seen vertex's normal sums only triangles that have it as a corner.
+            if !t.iter().any(|&v| seen[v as usize]) {
+                tris.push(None);
+                continue;
+            }
             let [a, b, c] = t.map(|v| vc[v as usize]);
             let cr = (b - a).cross(c - a);
             let l = cr.length();
@@ -172,7 +202,7 @@ impl JacobianScratch {
             }
         }
         for slot in 0..slots {
-            for v in 0..nv {
+            for v in (0..nv).filter(|&v| seen[v]) {
                 let s = sum[v];
                 let len = s.length();
                 let d = &mut dn[slot * nv + v];
@@ -185,6 +215,8 @@ impl JacobianScratch {
             }
         }
         self.dnormal = dn;
+        self.normal_sum = sum;
+        self.tri_geometry = tris;
     }
 }
 

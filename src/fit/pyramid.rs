@@ -71,9 +71,9 @@ impl PyramidFitter {
         self.levels.len()
     }
 
-    /// The fitter of level 0 (its target holds the last full-resolution render).
-    pub fn finest(&self) -> &Fitter {
-        &self.levels[0].2
+    /// The fitter of level 0 (full resolution).
+    pub fn finest_mut(&mut self) -> &mut Fitter {
+        &mut self.levels[0].2
     }
 
     /// The camera of a level (clamped to the coarsest).

@@ -128,9 +128,16 @@ impl Grid {
         }
     }
 
+    /// Grid points across and down.
+    pub fn dims(&self) -> (u32, u32) {
+        (
+            (self.x1 - self.x0).div_ceil(self.stride),
+            (self.y1 - self.y0).div_ceil(self.stride),
+        )
+    }
+
     fn count(&self) -> usize {
-        let nx = (self.x1 - self.x0).div_ceil(self.stride);
-        let ny = (self.y1 - self.y0).div_ceil(self.stride);
+        let (nx, ny) = self.dims();
         (nx * ny) as usize
     }
 }
@@ -138,11 +145,20 @@ impl Grid {
 /// Reusable buffers of the fit (no allocation per iteration once sized).
 pub struct Fitter {
     renderer: Renderer,
+    /// The render at the grid points only (through `grid_cam`).
     target: Target,
+    /// The camera of the grid points (see [`Camera::window`]).
+    grid_cam: Camera,
+    /// The observed colours at the grid points.
+    obs: Vec<Vec3>,
+    /// A full-size render (for laying out grids and for overlays).
+    full: Target,
     shape: Vec<Vec3>,
     texture: Texture,
     scratch: JacobianScratch,
     rows: Vec<f32>,
+    /// `rows` times each channel's residual weight.
+    wrows: Vec<f32>,
     nz: Vec<u16>,
     h: Vec<f64>,
     /// `J^T W J` as accumulated (f32, before symmetrising).
@@ -167,11 +183,15 @@ impl Fitter {
     pub fn new(model: &FaceModel, cam: &Camera) -> Fitter {
         Fitter {
             renderer: Renderer::new(),
-            target: Target::new(cam.width, cam.height),
+            target: Target::new(0, 0),
+            grid_cam: *cam,
+            obs: Vec::new(),
+            full: Target::new(cam.width, cam.height),
             shape: Vec::new(),
             texture: model.texture.mean.clone(),
             scratch: JacobianScratch::new(model),
             rows: Vec::new(),
+            wrows: Vec::new(),
             nz: Vec::new(),
             h: Vec::new(),
             hf: Vec::new(),
@@ -184,9 +204,27 @@ impl Fitter {
         }
     }
 
-    /// The target of the last render (the fitted state's after [`Fitter::fit`]).
-    pub fn target(&self) -> &Target {
-        &self.target
+    /// Renders `p` at the full size of `cam` (for overlays and landmark visibility).
+    pub fn render_full(
+        &mut self,
+        model: &FaceModel,
+        cam: &Camera,
+        p: &FaceParams,
+    ) -> Result<&Target, RenderError> {
+        self.update_texture(model, p);
+        if (self.full.width, self.full.height) != (cam.width, cam.height) {
+            self.full.resize(cam.width, cam.height);
+        }
+        self.renderer.render_face(
+            model,
+            p,
+            &mut self.shape,
+            &self.texture,
+            cam,
+            Vec3::ZERO,
+            &mut self.full,
+        )?;
+        Ok(&self.full)
     }
 
     /// The grid for a fit starting at `p`: the bounding box of its render grown by `margin`
@@ -200,12 +238,12 @@ impl Fitter {
         samples: usize,
         margin: f32,
     ) -> Result<Option<Grid>, RenderError> {
-        self.render(model, cam, p)?;
-        let Some((x0, y0, x1, y1)) = self.target.bbox() else {
+        self.render_full(model, cam, p)?;
+        let Some((x0, y0, x1, y1)) = self.full.bbox() else {
             return Ok(None);
         };
         let covered = self
-            .target
+            .full
             .tri_id
             .iter()
             .filter(|&&t| t != NO_TRIANGLE)
@@ -230,23 +268,37 @@ impl Fitter {
         }))
     }
 
-    fn render(
-        &mut self,
-        model: &FaceModel,
-        cam: &Camera,
-        p: &FaceParams,
-    ) -> Result<(), RenderError> {
+    fn update_texture(&mut self, model: &FaceModel, p: &FaceParams) {
         // The texture instance only changes with the texture weights (held while tracking).
         if self.texture_weights.as_deref() != Some(p.texture.as_slice()) {
             model.texture.instance(&p.texture, &mut self.texture);
             self.texture_weights = Some(p.texture.clone());
         }
+    }
+
+    /// Lays the fit over `grid`: its camera, its target size and the observed colours.
+    fn bind(&mut self, cam: &Camera, image: &[u8], grid: &Grid) {
+        let (nx, ny) = grid.dims();
+        self.grid_cam = cam.window(grid.x0, grid.y0, grid.stride, nx, ny);
+        self.target.resize(nx, ny);
+        let w = cam.width as usize;
+        self.obs.clear();
+        for y in (grid.y0..grid.y1).step_by(grid.stride as usize) {
+            for x in (grid.x0..grid.x1).step_by(grid.stride as usize) {
+                self.obs.push(observed(image, y as usize * w + x as usize));
+            }
+        }
+    }
+
+    /// Renders `p` at the grid points (after [`Fitter::bind`]).
+    fn render(&mut self, model: &FaceModel, p: &FaceParams) -> Result<(), RenderError> {
+        self.update_texture(model, p);
         self.renderer.render_face(
             model,
             p,
             &mut self.shape,
             &self.texture,
-            cam,
+            &self.grid_cam,
             Vec3::ZERO,
             &mut self.target,
         )
@@ -298,43 +350,35 @@ impl Fitter {
         opts: &FitOptions,
     ) -> Result<f32, RenderError> {
         let layout = Layout::new(model, set);
-        Ok(self
-            .evaluate(model, cam, image, p, grid, &layout, opts)?
-            .energy)
+        self.bind(cam, image, grid);
+        Ok(self.evaluate(model, p, &layout, opts)?.energy)
     }
 
-    #[allow(clippy::too_many_arguments)]
+    /// The energy of `p` over the bound grid (leaves its render in the target).
     fn evaluate(
         &mut self,
         model: &FaceModel,
-        cam: &Camera,
-        image: &[u8],
         p: &FaceParams,
-        grid: &Grid,
         layout: &Layout,
         opts: &FitOptions,
     ) -> Result<Eval, RenderError> {
-        self.render(model, cam, p)?;
-        let w = cam.width as usize;
+        self.render(model, p)?;
         let inv_s2 = 1.0 / (opts.sigma * opts.sigma);
         let c_out = 3.0 * huber(opts.uncovered_residual, opts.huber) * inv_s2;
         let (mut data, mut sq, mut covered, mut uncovered) = (0.0f64, 0.0f64, 0usize, 0usize);
-        for y in (grid.y0..grid.y1).step_by(grid.stride as usize) {
-            for x in (grid.x0..grid.x1).step_by(grid.stride as usize) {
-                let i = y as usize * w + x as usize;
-                if self.target.tri_id[i] == NO_TRIANGLE {
-                    uncovered += 1;
-                    continue;
-                }
-                let r = self.target.color[i] - observed(image, i);
-                for c in 0..3 {
-                    data += (huber(r[c], opts.huber) * inv_s2) as f64;
-                    sq += (r[c] * r[c]) as f64;
-                }
-                covered += 1;
+        for (i, o) in self.obs.iter().enumerate() {
+            if self.target.tri_id[i] == NO_TRIANGLE {
+                uncovered += 1;
+                continue;
             }
+            let r = self.target.color[i] - *o;
+            for c in 0..3 {
+                data += (huber(r[c], opts.huber) * inv_s2) as f64;
+                sq += (r[c] * r[c]) as f64;
+            }
+            covered += 1;
         }
-        let n = grid.count().max(1) as f64;
+        let n = self.obs.len().max(1) as f64;
         let energy =
             ((data + uncovered as f64 * c_out as f64) / n) as f32 + self.prior(p, layout, opts);
         Ok(Eval {
@@ -360,24 +404,31 @@ impl Fitter {
         let layout = Layout::new(model, set);
         let n = layout.n;
         self.rows.resize(3 * n, 0.0);
+        self.wrows.resize(3 * n, 0.0);
         self.delta.resize(n, 0.0);
         let mut cur = start.clone();
-        let mut ev = self.evaluate(model, cam, image, &cur, grid, &layout, opts)?;
+        self.bind(cam, image, grid);
+        let mut ev = self.evaluate(model, &cur, &layout, opts)?;
         let mut eps = opts.eps as f64;
         let mut iterations = 0;
         let mut converged = false;
         let mut small_steps = 0;
         let mut rejected = 0;
-        let w = cam.width as usize;
         let inv_s2 = 1.0 / (opts.sigma * opts.sigma) as f64;
         let n_grid = grid.count().max(1) as f64;
+        let (nx, ny) = grid.dims();
         while iterations < opts.max_iterations && n > 0 {
             if opts.deadline.is_some_and(|d| Instant::now() >= d) {
                 break;
             }
             // The target holds the render of `cur` here (from evaluate).
-            self.scratch
-                .prepare(model, &cur, self.renderer.vertices_cam(), &layout);
+            self.scratch.prepare(
+                model,
+                &cur,
+                self.renderer.vertices_cam(),
+                &self.target.tri_id,
+                &layout,
+            );
             self.hf.clear();
             self.hf.resize(n * n, 0.0);
             let dense1 = layout.identity.clone();
@@ -388,14 +439,14 @@ impl Fitter {
                 let frame = Frame {
                     model,
                     params: &cur,
-                    cam,
+                    cam: &self.grid_cam,
                     texture: &self.texture,
                     renderer: &self.renderer,
                     target: &self.target,
                 };
-                for y in (grid.y0..grid.y1).step_by(grid.stride as usize) {
-                    for x in (grid.x0..grid.x1).step_by(grid.stride as usize) {
-                        let i = y as usize * w + x as usize;
+                for y in 0..ny {
+                    for x in 0..nx {
+                        let i = (y * nx + x) as usize;
                         if !pixel_jacobian(
                             &frame,
                             &layout,
@@ -407,7 +458,7 @@ impl Fitter {
                         ) {
                             continue;
                         }
-                        let r = self.target.color[i] - observed(image, i);
+                        let r = self.target.color[i] - self.obs[i];
                         // Columns of identity, pose, light and texture are dense (present on
                         // nearly every pixel) and contiguous: their block is accumulated with
                         // contiguous loops (zeros where a pixel lacks them); expression and
@@ -418,56 +469,59 @@ impl Fitter {
                             let c = c as usize;
                             layout.expression.contains(&c) || layout.gaze.contains(&c)
                         }));
-                        for c in 0..3 {
-                            let wt =
-                                (huber_weight(r[c], opts.huber) as f64 * inv_s2 / n_grid) as f32;
-                            let row = &self.rows[c * n..(c + 1) * n];
-                            for &a in &self.nz {
-                                self.g[a as usize] += (row[a as usize] * wt * r[c]) as f64;
+                        // The three channels are summed in one pass over each H row, so
+                        // each entry is loaded and stored once per pixel.
+                        let wt = [0, 1, 2].map(|c| {
+                            (huber_weight(r[c], opts.huber) as f64 * inv_s2 / n_grid) as f32
+                        });
+                        let (r0, r12) = self.rows.split_at(n);
+                        let (r1, r2) = r12.split_at(n);
+                        let (w0, w12) = self.wrows.split_at_mut(n);
+                        let (w1, w2) = w12.split_at_mut(n);
+                        for &a in &self.nz {
+                            let a = a as usize;
+                            (w0[a], w1[a], w2[a]) = (r0[a] * wt[0], r1[a] * wt[1], r2[a] * wt[2]);
+                            self.g[a] += (w0[a] * r[0] + w1[a] * r[1] + w2[a] * r[2]) as f64;
+                        }
+                        let rs = [r0, r1, r2];
+                        for a in dense1.clone().chain(dense2.clone()) {
+                            let ja = [w0[a], w1[a], w2[a]];
+                            if ja == [0.0; 3] {
+                                continue;
                             }
-                            for a in dense1.clone().chain(dense2.clone()) {
-                                let ja = row[a] * wt;
-                                if ja == 0.0 {
-                                    continue;
-                                }
-                                let hrow = &mut self.hf[a * n..(a + 1) * n];
-                                if a < dense1.end {
-                                    axpy(&mut hrow[a..dense1.end], &row[a..dense1.end], ja);
-                                    axpy(&mut hrow[dense2.clone()], &row[dense2.clone()], ja);
-                                } else {
-                                    axpy(&mut hrow[a..n], &row[a..n], ja);
-                                }
+                            let hrow = &mut self.hf[a * n..(a + 1) * n];
+                            if a < dense1.end {
+                                axpy3(&mut hrow[a..dense1.end], rs, a..dense1.end, ja);
+                                axpy3(&mut hrow[dense2.clone()], rs, dense2.clone(), ja);
+                            } else {
+                                axpy3(&mut hrow[a..n], rs, a..n, ja);
                             }
-                            for (is, &sc) in self.sparse.iter().enumerate() {
-                                let sc = sc as usize;
-                                let js = row[sc] * wt;
-                                let hrow = &mut self.hf[sc * n..(sc + 1) * n];
-                                axpy(&mut hrow[dense1.clone()], &row[dense1.clone()], js);
-                                axpy(&mut hrow[dense2.clone()], &row[dense2.clone()], js);
-                                for &t in &self.sparse[is..] {
-                                    hrow[t as usize] += js * row[t as usize];
-                                }
+                        }
+                        for (is, &sc) in self.sparse.iter().enumerate() {
+                            let sc = sc as usize;
+                            let js = [w0[sc], w1[sc], w2[sc]];
+                            let hrow = &mut self.hf[sc * n..(sc + 1) * n];
+                            axpy3(&mut hrow[dense1.clone()], rs, dense1.clone(), js);
+                            axpy3(&mut hrow[dense2.clone()], rs, dense2.clone(), js);
+                            for &t in &self.sparse[is..] {
+                                let t = t as usize;
+                                hrow[t] += js[0] * r0[t] + js[1] * r1[t] + js[2] * r2[t];
                             }
                         }
                         for &a in &self.nz {
                             for c in 0..3 {
                                 self.rows[c * n + a as usize] = 0.0;
+                                self.wrows[c * n + a as usize] = 0.0;
                             }
                         }
                     }
                 }
                 #[cfg(feature = "check-jacobian")]
                 {
-                    let pixels: Vec<(u32, u32)> = (grid.y0..grid.y1)
-                        .step_by(grid.stride as usize * 2)
-                        .flat_map(|y| {
-                            (grid.x0..grid.x1)
-                                .step_by(grid.stride as usize * 2)
-                                .map(move |x| (x, y))
-                        })
-                        .filter(|&(x, y)| {
-                            self.target.tri_id[y as usize * w + x as usize] != NO_TRIANGLE
-                        })
+                    let pixels: Vec<(u32, u32)> = (0..ny)
+                        .step_by(2)
+                        .flat_map(|y| (0..nx).step_by(2).map(move |x| (x, y)))
+                        .filter(|&(x, y)| self.target.tri_id[(y * nx + x) as usize] != NO_TRIANGLE)
                         .collect();
                     let (median, worst, col) = super::jacobian::check_against_reference(
                         &frame,
@@ -503,7 +557,7 @@ impl Fitter {
                 }
                 apply_step(&cur, &layout, &self.delta, &mut self.candidate);
                 let cand = self.candidate.clone();
-                let ev_c = self.evaluate(model, cam, image, &cand, grid, &layout, opts)?;
+                let ev_c = self.evaluate(model, &cand, &layout, opts)?;
                 if ev_c.energy < ev.energy {
                     let gain = (ev.energy - ev_c.energy) / ev.energy.max(1e-12);
                     cur = cand;
@@ -527,7 +581,7 @@ impl Fitter {
             if !accepted {
                 converged = true; // no direction lowers E at any damping: a minimum
                 // Leave the target holding the render of `cur`.
-                self.render(model, cam, &cur)?;
+                self.render(model, &cur)?;
                 break;
             }
             if converged {
@@ -658,11 +712,12 @@ fn observed(image: &[u8], i: usize) -> Vec3 {
     ) * (1.0 / 255.0)
 }
 
-/// `y += a * x` over two equal-length slices (vectorises).
+/// `y += a[0] * x[0][r] + a[1] * x[1][r] + a[2] * x[2][r]` (`y` as long as `r`; vectorises).
 #[inline]
-fn axpy(y: &mut [f32], x: &[f32], a: f32) {
-    for (y, x) in y.iter_mut().zip(x) {
-        *y += a * x;
+fn axpy3(y: &mut [f32], x: [&[f32]; 3], r: std::ops::Range<usize>, a: [f32; 3]) {
+    let (x0, x1, x2) = (&x[0][r.clone()], &x[1][r.clone()], &x[2][r]);
+    for (((y, x0), x1), x2) in y.iter_mut().zip(x0).zip(x1).zip(x2) {
+        *y += a[0] * x0 + a[1] * x1 + a[2] * x2;
     }
 }
 

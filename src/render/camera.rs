@@ -52,6 +52,21 @@ impl Camera {
         Vec3::new((px.x - self.cx) / self.fx, (px.y - self.cy) / self.fy, 1.0)
     }
 
+    /// The camera whose pixel `(i, j)` is this camera's pixel `(x0 + i * stride, y0 + j * stride)`,
+    /// `nx x ny` pixels: the same rays, so a render through it equals this camera's render at those
+    /// pixels (the fitter renders only its sample grid this way).
+    pub fn window(&self, x0: u32, y0: u32, stride: u32, nx: u32, ny: u32) -> Camera {
+        let s = stride.max(1) as f32;
+        Camera {
+            fx: self.fx / s,
+            fy: self.fy / s,
+            cx: (self.cx - x0 as f32) / s,
+            cy: (self.cy - y0 as f32) / s,
+            width: nx,
+            height: ny,
+        }
+    }
+
     /// The number of pixels, `width * height`.
     #[inline]
     pub fn n_pixels(&self) -> usize {
@@ -75,5 +90,18 @@ mod tests {
         let r = c.pixel_ray(q) * 10.0;
         assert!((r - Vec3::new(1.0, -2.0, 10.0)).length() < 1e-5);
         assert_eq!(Camera::new(8, 6, Some(3.0)).fx, 3.0);
+    }
+
+    #[test]
+    fn window_sees_the_same_rays() {
+        let c = Camera::new(640, 480, Some(700.0));
+        let w = c.window(100, 60, 4, 50, 40);
+        let p = Vec3::new(-3.0, 2.0, 40.0);
+        let full = c.project(p);
+        let sub = w.project(p);
+        assert!((full - (Vec2::new(100.0, 60.0) + sub * 4.0)).length() < 1e-3);
+        let r = w.pixel_ray(Vec2::new(7.0, 5.0));
+        let r_full = c.pixel_ray(Vec2::new(128.0, 80.0));
+        assert!((r - r_full).length() < 1e-6, "{r} vs {r_full}");
     }
 }

@@ -56,6 +56,23 @@ impl Target {
         }
     }
 
+    /// Makes this a `width x height` target (cleared at the next render). Keeps the buffers'
+    /// capacity, so a target that only shrinks or regrows does not allocate.
+    pub fn resize(&mut self, width: u32, height: u32) {
+        if (width, height) == (self.width, self.height) {
+            return;
+        }
+        let n = width as usize * height as usize;
+        self.width = width;
+        self.height = height;
+        self.color.resize(n, Vec3::ZERO);
+        self.depth.resize(n, f32::INFINITY);
+        self.tri_id.resize(n, NO_TRIANGLE);
+        self.bary.resize(n, [0.0; 3]);
+        self.covered_box = None;
+        self.invalidate();
+    }
+
     /// The number of pixels.
     #[inline]
     pub fn len(&self) -> usize {
