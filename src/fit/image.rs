@@ -145,9 +145,9 @@ impl ImageFitter {
         &self.cam
     }
 
-    /// The pyramid (its finest level holds the render of the last fit).
-    pub fn pyramid(&self) -> &PyramidFitter {
-        &self.pyramid
+    /// The pyramid of fitters (for rendering the last fit at full size).
+    pub fn pyramid_mut(&mut self) -> &mut PyramidFitter {
+        &mut self.pyramid
     }
 
     /// The phases of a fit from a box: pose and light at the coarsest level, then shape and
@@ -243,6 +243,24 @@ impl ImageFitter {
             return Ok(None);
         };
         let t_detect = t0.elapsed().as_secs_f64() * 1e3;
+        let Some(mut fit) = self.fit_box(model, rgb, face_box)? else {
+            return Ok(None);
+        };
+        fit.timings_ms.insert(0, ("detect", t_detect));
+        fit.timings_ms
+            .push(("total", t0.elapsed().as_secs_f64() * 1e3));
+        Ok(Some(fit))
+    }
+
+    /// Fits the model to the face in `face_box` of `rgb` (which must match the camera):
+    /// the scored rotation grid, the AAAAM start and the coarse-to-fine phases. `Ok(None)`: the
+    /// model could not be placed on screen.
+    pub fn fit_box(
+        &mut self,
+        model: &FaceModel,
+        rgb: &[u8],
+        face_box: FaceBox,
+    ) -> Result<Option<ImageFit>, FitError> {
         let t1 = Instant::now();
         self.pyramid.set_image(rgb);
         let phases = self.phases();
@@ -321,12 +339,7 @@ impl ImageFitter {
             face_box,
             confidence: confidence(fit.residual),
             fit,
-            timings_ms: vec![
-                ("detect", t_detect),
-                ("coarse", t_coarse),
-                ("refine", t_refine),
-                ("total", t0.elapsed().as_secs_f64() * 1e3),
-            ],
+            timings_ms: vec![("coarse", t_coarse), ("refine", t_refine)],
         }))
     }
 }
