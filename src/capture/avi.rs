@@ -338,6 +338,74 @@ pub fn decode_jpeg_rgb8(jpeg: &[u8], out: &mut Vec<u8>) -> Result<(u32, u32), Av
     Ok((width, height))
 }
 
+/// An [`AviReader`] as a [`Source`](super::Source): the stored pictures in order, decoded to
+/// RGB8; `stream_time_s` is [`AviReader::timestamp`].
+pub(super) struct AviSource {
+    reader: AviReader,
+    info: super::SourceInfo,
+    next: usize,
+    /// Reused JPEG bytes of the current picture.
+    jpeg: Vec<u8>,
+}
+
+impl AviSource {
+    /// Opens `name`; [`AviError::Unsupported`] means the file is an AVI but not MJPEG.
+    pub(super) fn open(name: &str) -> Result<AviSource, AviError> {
+        let reader = AviReader::open(Path::new(name))?;
+        let info = super::SourceInfo {
+            name: name.to_string(),
+            width: reader.width(),
+            height: reader.height(),
+            fps: Some(reader.fps()),
+            frames: Some(reader.frame_count()),
+            live: false,
+        };
+        Ok(AviSource {
+            reader,
+            info,
+            next: 0,
+            jpeg: Vec::new(),
+        })
+    }
+}
+
+impl super::Source for AviSource {
+    fn info(&self) -> &super::SourceInfo {
+        &self.info
+    }
+
+    fn read(&mut self, frame: &mut super::Frame) -> Result<bool, super::CaptureError> {
+        let i = self.next;
+        if i >= self.reader.frame_count() {
+            return Ok(false);
+        }
+        self.reader.read_frame(i, &mut self.jpeg)?;
+        let captured = std::time::Instant::now();
+        let name = &self.info.name;
+        let (w, h) = decode_jpeg_rgb8(&self.jpeg, &mut frame.rgb)
+            .map_err(|e| super::CaptureError::frame(name, i as u64, jpeg_error_reason(&e)))?;
+        let (ew, eh) = (self.info.width, self.info.height);
+        if (w, h) != (ew, eh) {
+            return Err(super::CaptureError::frame(
+                name,
+                i as u64,
+                format!("JPEG picture is {w}x{h}, expected {ew}x{eh} as in the AVI header"),
+            ));
+        }
+        frame.set_meta(i as u64, self.reader.timestamp(i), captured, w, h);
+        self.next += 1;
+        Ok(true)
+    }
+}
+
+/// What went wrong in [`decode_jpeg_rgb8`], without its placeholder path.
+pub(super) fn jpeg_error_reason(e: &AviError) -> String {
+    match e {
+        AviError::Unsupported { reason, .. } => reason.clone(),
+        other => other.to_string(),
+    }
+}
+
 /// What [`Parser::parse`] produces.
 struct Parsed {
     width: u32,

@@ -1,1 +1,384 @@
+//! Frames in: every input `facetrack track` can read, behind one trait, [`Source`].
+//!
+//! [`open`] picks the backend from the input's name:
+//!
+//! | input | backend |
+//! |---|---|
+//! | `/dev/videoN` (any path under `/dev/`) | V4L2 camera through the `v4l` crate: 640x480 MJPG preferred, else YUYV; mmap streaming |
+//! | `camera:N` | camera number N through nokhwa (V4L2); only with cargo feature `nokhwa`, otherwise an error saying to rebuild with it |
+//! | a directory | its `png`/`jpg`/`jpeg` images (by extension, case-insensitive), sorted by file name, all of one size |
+//! | `*.y4m` | our YUV4MPEG2 reader: `C420`, `C420jpeg` (default), `C420mpeg2`, `C420paldv`, `C444`; 8 bits |
+//! | `*.avi` holding MJPEG | [`avi::AviReader`] |
+//! | anything else (mp4, mov, mkv, non-MJPEG avi, ...) | an `ffmpeg` subprocess decoding to RGB24 |
+//!
+//! A [`Frame`] is one *stored picture* of the input, in stream order, never a duplicate made to
+//! fill a constant frame rate: AVI dropped-frame placeholders (empty index entries) are not
+//! frames, and ffmpeg runs with `-fps_mode passthrough`. For a live source a frame is one buffer
+//! dequeued from the device. Every frame is converted to packed RGB8.
+//!
+//! Timing ([`Frame::stream_time_s`]): AVI, the picture's time slot over the frame rate; ffmpeg,
+//! the decoded picture's presentation time (from ffmpeg's `showinfo` filter, so variable-rate
+//! files keep their real timing; index over the frame rate only if that log is unavailable);
+//! Y4M, index over the header's `F` rate; image folders (and Y4M with `F0:0`), index over
+//! [`CaptureOptions::default_fps`]; live sources, time since the first frame (driver timestamps
+//! where the device gives them).
+//!
+//! Frame buffers are reused: once a [`Frame`] and a source have seen the first picture, reading
+//! further pictures of the same size allocates no frame or scratch buffers (the JPEG and PNG
+//! decoders' own working memory aside).
+//!
+//! Needs: ffmpeg 5.1 or newer (with ffprobe) on PATH for the ffmpeg inputs, or named by
+//! `FACETRACK_FFMPEG` / `FACETRACK_FFPROBE` ([`CaptureOptions`]); libclang at build time for the
+//! `v4l` crate's bindings.
+
 pub mod avi;
+mod ffmpeg;
+mod folder;
+#[cfg(feature = "nokhwa")]
+mod nokhwa;
+mod v4l2;
+mod y4m;
+mod yuv;
+
+use std::io;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use avi::AviError;
+
+/// One captured frame. The rgb buffer is reused between reads (no allocation per frame once sized).
+#[derive(Debug, Clone)]
+pub struct Frame {
+    /// 0, 1, 2, ... : the stored picture's index in the stream (live: counts frames dequeued).
+    pub seq: u64,
+    /// Presentation time in seconds in the container (live: since the first frame).
+    pub stream_time_s: f64,
+    /// Monotonic time the frame was obtained from the source (live: at dequeue; files: at read).
+    pub captured: Instant,
+    /// Picture width in pixels.
+    pub width: u32,
+    /// Picture height in pixels.
+    pub height: u32,
+    /// RGB8, row-major, len == 3 * width * height.
+    pub rgb: Vec<u8>,
+}
+
+impl Frame {
+    /// A frame with seq 0, size 0x0, an empty buffer and `captured` = now.
+    pub fn empty() -> Frame {
+        Frame {
+            seq: 0,
+            stream_time_s: 0.0,
+            captured: Instant::now(),
+            width: 0,
+            height: 0,
+            rgb: Vec::new(),
+        }
+    }
+
+    /// Sets everything but the pixels.
+    fn set_meta(&mut self, seq: u64, stream_time_s: f64, captured: Instant, w: u32, h: u32) {
+        self.seq = seq;
+        self.stream_time_s = stream_time_s;
+        self.captured = captured;
+        self.width = w;
+        self.height = h;
+    }
+}
+
+/// What a source is, as known when it was opened.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SourceInfo {
+    /// The input as the user named it (path, device, camera:N).
+    pub name: String,
+    /// Picture width in pixels (every frame has this size).
+    pub width: u32,
+    /// Picture height in pixels (every frame has this size).
+    pub height: u32,
+    /// Container / device frame rate if known (`None` for image folders and Y4M `F0:0`; for
+    /// ffmpeg inputs the stream's average rate, which a variable-rate file only approximates).
+    pub fps: Option<f64>,
+    /// Number of stored pictures if known in advance (AVI, image folders, well-formed Y4M files;
+    /// `None` for ffmpeg inputs, whose header counts can be wrong, and for live sources).
+    pub frames: Option<usize>,
+    /// Camera/device (true) or file (false).
+    pub live: bool,
+}
+
+/// A stream of frames: a file, a folder of images or a camera.
+pub trait Source: Send {
+    /// What the source is.
+    fn info(&self) -> &SourceInfo;
+    /// Reads the next stored picture into `frame`, reusing its buffer. Ok(false) at the end of the stream.
+    fn read(&mut self, frame: &mut Frame) -> Result<bool, CaptureError>;
+}
+
+/// Errors of the frame sources. Every message starts with the input (file, image or device) it
+/// concerns and says what was wrong and what was expected.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum CaptureError {
+    /// The input file or folder does not exist.
+    #[error(
+        "{name}: no such file or directory (expected a video file, a folder of images, /dev/videoN or camera:N)"
+    )]
+    NotFound {
+        /// The input as named.
+        name: String,
+    },
+    /// The device does not exist.
+    #[error("{name}: no such device")]
+    NoDevice {
+        /// The device as named.
+        name: String,
+    },
+    /// An I/O operation failed.
+    #[error("{name}: {action}: {source}")]
+    Io {
+        /// The file or device concerned.
+        name: String,
+        /// What was being done.
+        action: String,
+        /// The underlying error.
+        #[source]
+        source: io::Error,
+    },
+    /// The input is malformed, or uses something facetrack does not read.
+    #[error("{name}: {reason}")]
+    Invalid {
+        /// The file, image or device concerned.
+        name: String,
+        /// What was found and what was expected.
+        reason: String,
+    },
+    /// The input kind is not available in this build or on this device.
+    #[error("{name}: {reason}")]
+    Unsupported {
+        /// The input as named.
+        name: String,
+        /// What is missing and how to get it.
+        reason: String,
+    },
+    /// A helper program (ffmpeg, ffprobe) could not be started.
+    #[error("{name}: {program} not found {location} (needed to decode this file; install ffmpeg)")]
+    ToolNotFound {
+        /// The file that needed it.
+        name: String,
+        /// `ffmpeg` or `ffprobe`.
+        program: String,
+        /// "on PATH" or "at /the/configured/path".
+        location: String,
+    },
+    /// A helper program failed.
+    #[error("{name}: {what}: {stderr}")]
+    ToolFailed {
+        /// The file being decoded.
+        name: String,
+        /// What failed, e.g. "ffmpeg stopped with exit status 1 after 10 frames".
+        what: String,
+        /// The program's error output.
+        stderr: String,
+    },
+    /// The MJPEG AVI reader failed (its message names the file).
+    #[error(transparent)]
+    Avi(#[from] AviError),
+    /// One picture could not be decoded or has the wrong size.
+    #[error("{name}: frame {index}: {reason}")]
+    Frame {
+        /// The file or device concerned.
+        name: String,
+        /// The picture's index in the stream.
+        index: u64,
+        /// What was wrong and what was expected.
+        reason: String,
+    },
+}
+
+impl CaptureError {
+    fn io(name: &str, action: impl Into<String>, source: io::Error) -> CaptureError {
+        CaptureError::Io {
+            name: name.to_string(),
+            action: action.into(),
+            source,
+        }
+    }
+
+    fn invalid(name: &str, reason: impl Into<String>) -> CaptureError {
+        CaptureError::Invalid {
+            name: name.to_string(),
+            reason: reason.into(),
+        }
+    }
+
+    fn frame(name: &str, index: u64, reason: impl Into<String>) -> CaptureError {
+        CaptureError::Frame {
+            name: name.to_string(),
+            index,
+            reason: reason.into(),
+        }
+    }
+}
+
+/// Settings of [`open_with`]. [`Default`] is [`CaptureOptions::from_env`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct CaptureOptions {
+    /// The ffmpeg program: `$FACETRACK_FFMPEG` if set, else `ffmpeg` on PATH.
+    pub ffmpeg: PathBuf,
+    /// The ffprobe program: `$FACETRACK_FFPROBE` if set, else `ffprobe` on PATH.
+    pub ffprobe: PathBuf,
+    /// Frame rate assumed for [`Frame::stream_time_s`] when the input has none (image folders,
+    /// Y4M with `F0:0`, ffmpeg inputs without a rate); 30.
+    pub default_fps: f64,
+}
+
+impl CaptureOptions {
+    /// The programs from `FACETRACK_FFMPEG` / `FACETRACK_FFPROBE` (else found on PATH).
+    pub fn from_env() -> CaptureOptions {
+        CaptureOptions::from_lookup(|var| std::env::var_os(var))
+    }
+
+    /// [`from_env`](Self::from_env) with `lookup` for the environment (an empty value counts
+    /// as unset).
+    fn from_lookup(lookup: impl Fn(&str) -> Option<std::ffi::OsString>) -> CaptureOptions {
+        let program = |var: &str, default: &str| {
+            lookup(var)
+                .filter(|v| !v.is_empty())
+                .map_or_else(|| PathBuf::from(default), PathBuf::from)
+        };
+        CaptureOptions {
+            ffmpeg: program("FACETRACK_FFMPEG", "ffmpeg"),
+            ffprobe: program("FACETRACK_FFPROBE", "ffprobe"),
+            default_fps: 30.0,
+        }
+    }
+}
+
+impl Default for CaptureOptions {
+    fn default() -> CaptureOptions {
+        CaptureOptions::from_env()
+    }
+}
+
+/// Opens INPUT: "/dev/videoN" (or any path under /dev/) -> V4L2 via the `v4l` crate;
+/// "camera:N" -> nokhwa (only with cargo feature `nokhwa`, otherwise a clear error saying to rebuild
+/// with `--features nokhwa`); a directory -> folder of images (png/jpg/jpeg, sorted by file name);
+/// *.y4m -> our own Y4M reader; *.avi that is MJPEG -> AviReader; anything else (mp4, mov, non-MJPEG
+/// avi, ...) -> ffmpeg subprocess.
+///
+/// Same as [`open_with`] with [`CaptureOptions::from_env`].
+pub fn open(input: &str) -> Result<Box<dyn Source>, CaptureError> {
+    open_with(input, &CaptureOptions::from_env())
+}
+
+/// [`open`] with explicit options (ffmpeg programs, assumed frame rate).
+pub fn open_with(input: &str, options: &CaptureOptions) -> Result<Box<dyn Source>, CaptureError> {
+    if input.is_empty() {
+        return Err(CaptureError::invalid(
+            "(empty input)",
+            "no input named; expected a video file, a folder of images, /dev/videoN or camera:N",
+        ));
+    }
+    if let Some(index) = input.strip_prefix("camera:") {
+        return open_camera(input, index);
+    }
+    if input.starts_with("/dev/") {
+        return Ok(Box::new(v4l2::V4l2Source::open(input)?));
+    }
+    let path = Path::new(input);
+    let meta = std::fs::metadata(path).map_err(|e| {
+        if e.kind() == io::ErrorKind::NotFound {
+            CaptureError::NotFound {
+                name: input.to_string(),
+            }
+        } else {
+            CaptureError::io(input, "reading file metadata", e)
+        }
+    })?;
+    if meta.is_dir() {
+        return Ok(Box::new(folder::FolderSource::open(
+            input,
+            options.default_fps,
+        )?));
+    }
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    match ext.as_deref() {
+        Some("y4m") => Ok(Box::new(y4m::Y4mSource::open(input, options.default_fps)?)),
+        Some("avi") => match avi::AviSource::open(input) {
+            Ok(source) => Ok(Box::new(source)),
+            // Not MJPEG (the only "unsupported" the header parser reports): let ffmpeg decode it.
+            Err(AviError::Unsupported { .. }) => {
+                Ok(Box::new(ffmpeg::FfmpegSource::open(input, options)?))
+            }
+            Err(e) => Err(e.into()),
+        },
+        _ => Ok(Box::new(ffmpeg::FfmpegSource::open(input, options)?)),
+    }
+}
+
+/// `camera:N`: nokhwa when built with it, else an error saying how to get it.
+fn open_camera(input: &str, index: &str) -> Result<Box<dyn Source>, CaptureError> {
+    let Ok(index) = index.parse::<u32>() else {
+        return Err(CaptureError::invalid(
+            input,
+            format!(
+                "'{index}' is not a camera number; expected camera:N with N = 0, 1, ... (or a device path such as /dev/video0)"
+            ),
+        ));
+    };
+    #[cfg(feature = "nokhwa")]
+    {
+        Ok(Box::new(nokhwa::NokhwaSource::open(input, index)?))
+    }
+    #[cfg(not(feature = "nokhwa"))]
+    {
+        Err(CaptureError::Unsupported {
+            name: input.to_string(),
+            reason: format!(
+                "camera inputs need the `nokhwa` feature, which this build of facetrack lacks; \
+                 rebuild with `cargo build --release --features nokhwa`, or open the V4L2 device \
+                 directly as /dev/video{index}"
+            ),
+        })
+    }
+}
+
+/// Picture area limit for every source (8192 x 8192), so sizes from headers stay sane.
+const MAX_PIXELS: u64 = 1 << 26;
+
+/// `3 * width * height` as usize, or an error naming `name` when the size is zero or too large.
+fn rgb_len(name: &str, width: u32, height: u32) -> Result<usize, CaptureError> {
+    let pixels = u64::from(width) * u64::from(height);
+    if pixels == 0 || pixels > MAX_PIXELS {
+        return Err(CaptureError::invalid(
+            name,
+            format!("picture size {width}x{height}; expected between 1 and {MAX_PIXELS} pixels"),
+        ));
+    }
+    usize::try_from(pixels * 3).map_err(|_| {
+        CaptureError::invalid(
+            name,
+            format!("picture size {width}x{height} does not fit in memory"),
+        )
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn options_from_environment() {
+        let o = CaptureOptions::from_lookup(|var| match var {
+            "FACETRACK_FFMPEG" => Some("/nonexistent".into()),
+            "FACETRACK_FFPROBE" => Some("".into()),
+            _ => None,
+        });
+        assert_eq!(o.ffmpeg, PathBuf::from("/nonexistent"));
+        assert_eq!(o.ffprobe, PathBuf::from("ffprobe"));
+        let o = CaptureOptions::from_lookup(|_| None);
+        assert_eq!((o.ffmpeg.to_str(), o.default_fps), (Some("ffmpeg"), 30.0));
+    }
+}
