@@ -37,6 +37,54 @@ enum Command {
         #[command(subcommand)]
         command: DbCommand,
     },
+    /// Track the face through a camera or a recording: one JSON record per processed frame.
+    Track(TrackArgs),
+    /// Measure the tracker's latency (paced like a camera) or throughput (--fast).
+    Bench(BenchArgs),
+}
+
+/// The clip `track` and `bench` replay when no INPUT is given.
+const DEFAULT_CLIP: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/recordings/synth_pose_s7001.mjpeg.avi"
+);
+
+#[derive(clap::Args)]
+struct TrackArgs {
+    /// /dev/videoN, camera:N (feature nokhwa), an MJPEG AVI, a folder of images, a Y4M file or
+    /// any video ffmpeg reads (default: the shipped clip recordings/synth_pose_s7001.mjpeg.avi).
+    input: Option<String>,
+    /// Write the records here (JSON lines) instead of stdout.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Per-frame time budget from capture to result, ms.
+    #[arg(long, default_value_t = 30.0)]
+    budget_ms: f32,
+    /// Feed a file at its frame rate and keep only the newest frame when behind (cameras
+    /// always are).
+    #[arg(long)]
+    realtime: bool,
+    /// Focal length in pixels (default: the image width).
+    #[arg(long)]
+    focal_px: Option<f32>,
+}
+
+#[derive(clap::Args)]
+struct BenchArgs {
+    /// As for `track` (default: the shipped clip recordings/synth_pose_s7001.mjpeg.avi).
+    input: Option<String>,
+    /// Per-frame time budget, ms.
+    #[arg(long, default_value_t = 30.0)]
+    budget_ms: f32,
+    /// Feed frames as fast as the pipeline takes them and measure throughput.
+    #[arg(long)]
+    fast: bool,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+    /// Focal length in pixels (default: the image width).
+    #[arg(long)]
+    focal_px: Option<f32>,
 }
 
 #[derive(clap::Args)]
@@ -124,6 +172,37 @@ enum EvalCommand {
         max_yaw: f32,
         #[command(flatten)]
         solver: SolverArgs,
+    },
+    /// Track a synthetic clip made on the fly (JPEG-coded like `synth` writes it) and score
+    /// the records against its ground truth.
+    Track {
+        #[arg(long, value_enum, default_value = "pose")]
+        preset: synth::Preset,
+        #[arg(long, default_value_t = 9101)]
+        seed: u64,
+        #[arg(long, default_value_t = 90)]
+        frames: u32,
+        /// Colour noise (default: the preset's).
+        #[arg(long)]
+        noise: Option<f32>,
+        /// Per-frame time budget, ms.
+        #[arg(long, default_value_t = 30.0)]
+        budget_ms: f32,
+        /// Override the temporal prior's weight.
+        #[arg(long)]
+        temporal_weight: Option<f32>,
+        /// Override the number of tracked frames that refine identity and texture.
+        #[arg(long)]
+        person_frames: Option<usize>,
+        /// Override the refinement's sample pixels.
+        #[arg(long)]
+        samples: Option<usize>,
+        /// Override the identity modes estimated.
+        #[arg(long)]
+        identity: Option<usize>,
+        /// Override the texture modes estimated.
+        #[arg(long)]
+        texture: Option<usize>,
     },
     /// Fit the London photos held out of the texture model.
     London {
@@ -377,6 +456,72 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
                 median(r.iter().map(|f| f.ms as f32).collect())
             );
         }
+        EvalCommand::Track {
+            preset,
+            seed,
+            frames,
+            noise,
+            budget_ms,
+            temporal_weight,
+            person_frames,
+            samples,
+            identity,
+            texture,
+        } => {
+            let cfg = synth::SynthConfig::from_args(&synth::SynthArgs {
+                out: PathBuf::new(),
+                gt: PathBuf::new(),
+                preset,
+                frames,
+                seed,
+                size: "640x480".into(),
+                focal_px: None,
+                noise,
+            })?;
+            let (clip, truth) = facetrack::eval::synth_clip(&m, &cfg)?;
+            let source = facetrack::eval::MemorySource::new(
+                "synthetic clip",
+                cfg.width,
+                cfg.height,
+                30.0,
+                clip,
+            );
+            let mut tc = facetrack::pipeline::TrackConfig::from_budget(budget_ms);
+            tc.temporal_weight = temporal_weight.unwrap_or(tc.temporal_weight);
+            tc.person_frames = person_frames.unwrap_or(tc.person_frames);
+            tc.samples = samples.unwrap_or(tc.samples);
+            tc.identity = identity.unwrap_or(tc.identity);
+            tc.texture = texture.unwrap_or(tc.texture);
+            let records = std::sync::Mutex::new(Vec::new());
+            let summary = facetrack::pipeline::run(
+                &m,
+                &db,
+                Box::new(source),
+                &tc,
+                facetrack::pipeline::Feed::Offline,
+                |r| {
+                    records
+                        .lock()
+                        .unwrap_or_else(|e| e.into_inner())
+                        .push(r.clone());
+                    Ok(())
+                },
+            )?;
+            let records = records.into_inner().unwrap_or_else(|e| e.into_inner());
+            let s = facetrack::eval::score_track(&records, &truth);
+            let lat = &summary.capture_to_result_ms;
+            println!(
+                "{} frames, {} tracked ({:.1} %): median rotation error {:.2} deg, median NME {:.2} %, jawOpen MAE {:.3}, rotation jitter (RMS about the mean) {:.3} deg; median capture-to-result {:.1} ms",
+                s.frames,
+                s.tracked,
+                100.0 * s.tracked as f32 / s.frames.max(1) as f32,
+                median(s.rotation_err_deg.clone()),
+                100.0 * median(s.nme.clone()),
+                facetrack::eval::mean(&s.jaw_abs_err),
+                s.jitter_deg,
+                percentile(lat, 50.0)
+            );
+        }
         EvalCommand::London { faces, solver } => {
             let r =
                 eval_london(&m, &faces, solver.config(), db).map_err(|e| Exit(1, e.to_string()))?;
@@ -406,8 +551,127 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
     Ok(())
 }
 
+/// Opens the input and runs the pipeline, handing each record to `sink`.
+fn run_pipeline<S>(
+    input: Option<&str>,
+    budget_ms: f32,
+    focal_px: Option<f32>,
+    feed: facetrack::pipeline::Feed,
+    sink: S,
+) -> Result<facetrack::pipeline::RunSummary, Exit>
+where
+    S: FnMut(&output::record::FrameRecord) -> std::io::Result<()> + Send,
+{
+    let cfg = facetrack::pipeline::TrackConfig {
+        focal_px,
+        ..facetrack::pipeline::TrackConfig::from_budget(budget_ms)
+    };
+    cfg.validate()?;
+    let source = facetrack::capture::open(input.unwrap_or(DEFAULT_CLIP))?;
+    let m = model::embedded()?;
+    let db = aaaam::Database::embedded(&m)?;
+    Ok(facetrack::pipeline::run(&m, &db, source, &cfg, feed, sink)?)
+}
+
+/// Percentile (nearest rank) of unsorted values; 0 for none.
+fn percentile(v: &[f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let k = ((q / 100.0 * s.len() as f64).ceil() as usize).clamp(1, s.len());
+    s[k - 1]
+}
+
 fn run(cli: Cli) -> Result<(), Exit> {
     match cli.command {
+        Command::Track(a) => {
+            use std::io::Write;
+            let feed = if a.realtime {
+                facetrack::pipeline::Feed::Realtime
+            } else {
+                facetrack::pipeline::Feed::Offline
+            };
+            let mut out: Box<dyn Write + Send> = match &a.out {
+                Some(p) => Box::new(std::io::BufWriter::new(
+                    std::fs::File::create(p)
+                        .map_err(|e| format!("{}: cannot create: {e}", p.display()))?,
+                )),
+                None => Box::new(std::io::BufWriter::new(std::io::stdout())),
+            };
+            let result = run_pipeline(a.input.as_deref(), a.budget_ms, a.focal_px, feed, |r| {
+                serde_json::to_writer(&mut out, r)?;
+                out.write_all(b"\n")
+            });
+            // Whatever happened, the records produced so far are written out.
+            out.flush().map_err(|e| format!("writing records: {e}"))?;
+            let s = result?;
+            tracing::info!(
+                records = s.records,
+                tracked = s.tracked,
+                dropped = s.dropped,
+                over_budget = s.over_budget,
+                seconds = s.wall_s,
+                "track done"
+            );
+        }
+        Command::Bench(a) => {
+            let feed = if a.fast {
+                facetrack::pipeline::Feed::Offline
+            } else {
+                facetrack::pipeline::Feed::Realtime
+            };
+            let s = run_pipeline(
+                a.input.as_deref(),
+                a.budget_ms,
+                a.focal_px,
+                feed,
+                |_| Ok(()),
+            )?;
+            let lat = &s.capture_to_result_ms;
+            let stages: serde_json::Map<String, serde_json::Value> = s
+                .stages_ms
+                .iter()
+                .map(|(k, v)| {
+                    (
+                        k.to_string(),
+                        serde_json::json!({"p50": percentile(v, 50.0), "p99": percentile(v, 99.0)}),
+                    )
+                })
+                .collect();
+            let fps = s.records as f64 / s.wall_s.max(1e-9);
+            let report = serde_json::json!({
+                "frames": s.records,
+                "fps": fps,
+                "capture_to_result_ms": {
+                    "p50": percentile(lat, 50.0),
+                    "p90": percentile(lat, 90.0),
+                    "p99": percentile(lat, 99.0),
+                    "max": percentile(lat, 100.0),
+                },
+                "stages_ms": stages,
+                "over_budget": s.over_budget,
+                "dropped": s.dropped,
+                "tracked": s.tracked,
+            });
+            if a.json {
+                println!("{report}");
+            } else {
+                println!(
+                    "{} frames ({} tracked, {} dropped, {} over budget) at {:.1} fps; capture to result p50 {:.1} ms, p90 {:.1} ms, p99 {:.1} ms, max {:.1} ms",
+                    s.records,
+                    s.tracked,
+                    s.dropped,
+                    s.over_budget,
+                    fps,
+                    percentile(lat, 50.0),
+                    percentile(lat, 90.0),
+                    percentile(lat, 99.0),
+                    percentile(lat, 100.0)
+                );
+            }
+        }
         Command::Model { command } => match command {
             ModelCommand::Info { json } => {
                 let m = model::embedded()?;

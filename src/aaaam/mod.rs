@@ -466,17 +466,19 @@ impl Database {
     /// The entry nearest to a rotation: the parameter distance is the angle (degrees) between the
     /// rotation and the entry's state, `rotation_angle_deg(R, R_entry)`.
     pub fn nearest(&self, rotation: glam::Mat3) -> Option<&Aaaam> {
-        self.entries.iter().min_by(|a, b| {
-            let da = crate::model::rotation_angle_deg(
+        self.nearest_index(rotation).map(|i| &self.entries[i])
+    }
+
+    /// The index of [`Database::nearest`]'s entry.
+    pub fn nearest_index(&self, rotation: glam::Mat3) -> Option<usize> {
+        let dist = |a: &Aaaam| {
+            crate::model::rotation_angle_deg(
                 rotation,
                 crate::model::params::rotation_from_euler(a.euler),
-            );
-            let db = crate::model::rotation_angle_deg(
-                rotation,
-                crate::model::params::rotation_from_euler(b.euler),
-            );
-            da.total_cmp(&db)
-        })
+            )
+        };
+        (0..self.entries.len())
+            .min_by(|&a, &b| dist(&self.entries[a]).total_cmp(&dist(&self.entries[b])))
     }
 
     /// Serialises: magic, version, entry count, then per entry: euler (3 f32), point count,

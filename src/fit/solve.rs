@@ -88,6 +88,8 @@ pub struct FitResult {
     pub covered: usize,
     /// Steps tried and rejected (they would have raised E).
     pub rejected: usize,
+    /// When the first step (accepted or not) was done; `None` if the deadline came first.
+    pub first_step_done: Option<Instant>,
 }
 
 /// A rectangular region of interest and the sampling grid over it.
@@ -171,6 +173,8 @@ pub struct Fitter {
     delta: Vec<f32>,
     /// The texture weights `texture` was made from.
     texture_weights: Option<Vec<f32>>,
+    /// The residual of the last state evaluated.
+    last_residual: f32,
 }
 
 struct Eval {
@@ -201,7 +205,14 @@ impl Fitter {
             candidate: FaceParams::neutral(0, 0, 0, 50.0),
             delta: Vec::new(),
             texture_weights: None,
+            last_residual: 0.0,
         }
+    }
+
+    /// The residual (mean squared colour error per covered sample and channel) of the state
+    /// last evaluated (by [`Fitter::energy`] or a step of [`Fitter::fit`]).
+    pub fn last_residual(&self) -> f32 {
+        self.last_residual
     }
 
     /// Renders `p` at the full size of `cam` (for overlays and landmark visibility).
@@ -381,9 +392,10 @@ impl Fitter {
         let n = self.obs.len().max(1) as f64;
         let energy =
             ((data + uncovered as f64 * c_out as f64) / n) as f32 + self.prior(p, layout, opts);
+        self.last_residual = (sq / (3 * covered.max(1)) as f64) as f32;
         Ok(Eval {
             energy,
-            residual: (sq / (3 * covered.max(1)) as f64) as f32,
+            residual: self.last_residual,
             covered,
         })
     }
@@ -414,6 +426,7 @@ impl Fitter {
         let mut converged = false;
         let mut small_steps = 0;
         let mut rejected = 0;
+        let mut first_step_done = None;
         let inv_s2 = 1.0 / (opts.sigma * opts.sigma) as f64;
         let n_grid = grid.count().max(1) as f64;
         let (nx, ny) = grid.dims();
@@ -578,6 +591,7 @@ impl Fitter {
                 eps = (eps * 10.0).min(1e7);
                 rejected += 1;
             }
+            first_step_done.get_or_insert_with(Instant::now);
             if !accepted {
                 converged = true; // no direction lowers E at any damping: a minimum
                 // Leave the target holding the render of `cur`.
@@ -596,6 +610,7 @@ impl Fitter {
             converged,
             covered: ev.covered,
             rejected,
+            first_step_done,
         })
     }
 

@@ -2,3 +2,4 @@ pub mod avi;
 pub mod overlay;
 pub mod record;
 pub mod sheet;
+pub mod track;

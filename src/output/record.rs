@@ -130,6 +130,24 @@ pub struct FitFields {
 }
 
 impl FrameRecord {
+    /// The record of a frame with no face reported: every face field `null`.
+    pub fn without_face(frame: u64, t: f64, cam: &Camera) -> Self {
+        FrameRecord {
+            frame,
+            t,
+            camera: cam.into(),
+            pose: None,
+            identity: None,
+            expression: None,
+            gaze_deg: None,
+            light: None,
+            texture: None,
+            landmarks68_px: None,
+            landmarks68_visible: None,
+            fit: None,
+        }
+    }
+
     /// The record of a face with parameters `p`, its landmarks projected with `cam`.
     pub fn from_params(
         frame: u64,

@@ -1,0 +1,76 @@
+//! Records of tracked frames: the face fields from an estimate, with the landmarks projected and
+//! their visibility taken from a full-size render of it (buffers reused from frame to frame).
+
+use super::record::{FitFields, FrameRecord};
+use crate::model::{FaceModel, FaceParams, Texture};
+use crate::render::{Camera, RenderError, Renderer, Target, landmarks};
+use glam::{Vec2, Vec3};
+
+/// Makes [`FrameRecord`]s; owns the render buffers the landmark visibility needs.
+pub struct RecordMaker {
+    renderer: Renderer,
+    target: Target,
+    shape: Vec<Vec3>,
+    texture: Texture,
+    texture_weights: Vec<f32>,
+    px: Vec<Vec2>,
+    visible: Vec<bool>,
+}
+
+impl RecordMaker {
+    pub fn new(model: &FaceModel) -> RecordMaker {
+        RecordMaker {
+            renderer: Renderer::new(),
+            target: Target::new(0, 0),
+            shape: Vec::new(),
+            texture: model.texture.mean.clone(),
+            texture_weights: vec![0.0; model.texture.modes.len()],
+            px: vec![Vec2::ZERO; model.landmarks.len()],
+            visible: vec![false; model.landmarks.len()],
+        }
+    }
+
+    /// The record of frame `frame` at time `t`: face fields from `params` (all `null` without),
+    /// plus `fit`.
+    pub fn record(
+        &mut self,
+        model: &FaceModel,
+        cam: &Camera,
+        frame: u64,
+        t: f64,
+        params: Option<&FaceParams>,
+        fit: FitFields,
+    ) -> Result<FrameRecord, RenderError> {
+        let Some(p) = params else {
+            let mut r = FrameRecord::without_face(frame, t, cam);
+            r.fit = Some(fit);
+            return Ok(r);
+        };
+        if self.texture_weights != p.texture {
+            model.texture.instance(&p.texture, &mut self.texture);
+            self.texture_weights.clone_from(&p.texture);
+        }
+        self.target.resize(cam.width, cam.height);
+        self.renderer.render_face(
+            model,
+            p,
+            &mut self.shape,
+            &self.texture,
+            cam,
+            Vec3::ZERO,
+            &mut self.target,
+        )?;
+        landmarks(
+            model,
+            &self.shape,
+            &p.pose,
+            cam,
+            &self.target,
+            &mut self.px,
+            &mut self.visible,
+        );
+        let mut r = FrameRecord::from_params(frame, t, cam, model, p, &self.px, &self.visible);
+        r.fit = Some(fit);
+        Ok(r)
+    }
+}

@@ -1,0 +1,141 @@
+//! The tracking pipeline: threaded stages joined by bounded channels.
+//!
+//! ```text
+//! capture (read + decode) --> lookup (AAAAM by distance; detector) --> refine (Tracker) --> output
+//!      ^                                                                  |
+//!      +------------------- frame buffers returned (ring buffer) ---------+
+//! ```
+//!
+//! Each frame carries its sequence number and a monotonic capture timestamp: for a camera the
+//! moment it was dequeued, for a file the moment it is handed to the pipeline. Live and realtime,
+//! its deadline is that timestamp plus the budget. In offline replay the frame's budget starts
+//! when the refinement stage takes it, so queueing behind earlier frames does not eat it (its
+//! `capture_to_result` still counts the queueing). Offline replay processes every frame (the capture
+//! stage waits for room); live and `--realtime` input keeps only the newest frame when the tracker
+//! falls behind, and counts the frames it drops (they get no record). Dropping the source (its
+//! end, or an error) ends the pipeline: every stage finishes what it holds, so every result is
+//! flushed, and an error is returned after the records before it were written.
+//!
+//! The lookup stage picks, for each frame, the AAAAM nearest the latest estimate by the
+//! parameter distance of [`crate::aaaam::Database::nearest`] (the angle between rotations), and
+//! runs the face detector when the tracker is not tracking (and every
+//! [`TrackConfig::detect_every`] frames while it is, as a check).
+
+mod stages;
+pub mod tracker;
+
+pub use stages::{Feed, RunSummary, run};
+pub use tracker::{Hints, Step, TrackState, Tracker};
+
+use thiserror::Error;
+
+/// Settings of the tracker. Defaults are documented on each field; [`TrackConfig::from_budget`]
+/// sets the knobs that trade speed for accuracy from one per-frame time budget.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrackConfig {
+    /// Per-frame time budget from capture to the refined estimate, ms (default 30).
+    pub budget_ms: f32,
+    /// Target number of sample pixels of the refinement (default 1200; 800 under a 15 ms budget).
+    pub samples: usize,
+    /// Accepted refinement steps per frame at most (default 8).
+    pub max_iterations: usize,
+    /// Refinement convergence: stop when three steps in a row each lower the energy by less than
+    /// this fraction (default 1e-3).
+    pub tolerance: f32,
+    /// Weight of the temporal prior toward the constant-velocity prediction (default 10).
+    pub temporal_weight: f32,
+    /// Tracked frames over which identity and texture are refined; then they are held
+    /// (default 10).
+    pub person_frames: usize,
+    /// Identity modes estimated (default 30).
+    pub identity: usize,
+    /// Texture modes estimated (default 20).
+    pub texture: usize,
+    /// Acquisition succeeds at this confidence (default 0.5).
+    pub acquire_confidence: f32,
+    /// Tracking is lost under this confidence (default 0.3).
+    pub lost_confidence: f32,
+    /// While tracking, run the detector as a check every this many frames (default 10; 0: never).
+    pub detect_every: usize,
+    /// The AAAAM coarse update runs when the predicted rotation moves more than this, degrees
+    /// (default 4)...
+    pub aaaam_motion_deg: f32,
+    /// ... or when the residual at the prediction exceeds the last frame's by this factor
+    /// (default 10).
+    pub residual_jump: f32,
+    /// Focal length in pixels (default: the image width).
+    pub focal_px: Option<f32>,
+}
+
+impl Default for TrackConfig {
+    fn default() -> Self {
+        TrackConfig::from_budget(30.0)
+    }
+}
+
+/// A setting out of its range.
+#[derive(Debug, Error, PartialEq)]
+#[error("{name} = {value}: expected {expected}")]
+pub struct ConfigError {
+    pub name: &'static str,
+    pub value: String,
+    pub expected: &'static str,
+}
+
+impl TrackConfig {
+    /// The preset for a per-frame budget in ms: fewer sample pixels under 15 ms.
+    pub fn from_budget(budget_ms: f32) -> TrackConfig {
+        TrackConfig {
+            budget_ms,
+            samples: if budget_ms < 15.0 { 800 } else { 1200 },
+            max_iterations: 8,
+            tolerance: 1e-3,
+            temporal_weight: 10.0,
+            person_frames: 10,
+            identity: 30,
+            texture: 20,
+            acquire_confidence: 0.5,
+            lost_confidence: 0.3,
+            detect_every: 10,
+            aaaam_motion_deg: 4.0,
+            residual_jump: 2.0,
+            focal_px: None,
+        }
+    }
+
+    /// Checks every setting's range.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let err = |name, value: f32, expected| {
+            Err(ConfigError {
+                name,
+                value: value.to_string(),
+                expected,
+            })
+        };
+        if !(self.budget_ms.is_finite() && self.budget_ms > 0.0) {
+            return err(
+                "budget_ms",
+                self.budget_ms,
+                "a positive number of milliseconds",
+            );
+        }
+        if self.samples < 50 {
+            return err("samples", self.samples as f32, "at least 50");
+        }
+        if !(0.0..=1.0).contains(&self.acquire_confidence) {
+            return err("acquire_confidence", self.acquire_confidence, "in [0, 1]");
+        }
+        if !(0.0..=1.0).contains(&self.lost_confidence) {
+            return err("lost_confidence", self.lost_confidence, "in [0, 1]");
+        }
+        if self.temporal_weight.is_nan() || self.temporal_weight < 0.0 {
+            return err("temporal_weight", self.temporal_weight, "0 or more");
+        }
+        if let Some(f) = self.focal_px
+            && !(f.is_finite() && f > 0.0)
+        {
+            return err("focal_px", f, "a positive focal length in pixels");
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,442 @@
+//! The stages on their threads and the channels between them (see the module doc of
+//! [`super`]).
+
+use super::TrackConfig;
+use super::tracker::{Hints, Step, TrackState, Tracker};
+use crate::aaaam::Database;
+use crate::capture::{CaptureError, Frame, Source};
+use crate::fit::detect::{DetectError, Detector, FaceBox};
+use crate::fit::image::FitError;
+use crate::model::FaceModel;
+use crate::output::record::{FitFields, FrameRecord};
+use crate::output::track::RecordMaker;
+use crate::render::{Camera, RenderError};
+use crossbeam_channel::{Receiver, Sender, TrySendError, bounded};
+use ringbuf::HeapRb;
+use ringbuf::traits::{Consumer, Producer, Split};
+use std::collections::BTreeMap;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+use thiserror::Error;
+
+/// How frames are fed to the tracker.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Feed {
+    /// Every frame, as fast as the pipeline takes them (the capture stage waits for room).
+    Offline,
+    /// Files at their container frame rate, as a camera would deliver them; only the newest
+    /// frame is kept when the tracker falls behind. Live sources are always fed this way.
+    Realtime,
+}
+
+#[derive(Debug, Error)]
+pub enum PipelineError {
+    #[error(transparent)]
+    Capture(#[from] CaptureError),
+    #[error(transparent)]
+    Fit(#[from] FitError),
+    #[error(transparent)]
+    Detect(#[from] DetectError),
+    #[error("render: {0}")]
+    Render(#[from] RenderError),
+    #[error(transparent)]
+    Config(#[from] super::ConfigError),
+    #[error("writing records: {0}")]
+    Output(std::io::Error),
+    #[error("{0}: frame {1} is {2}x{3}, expected {4}x{5} like the first frame")]
+    FrameSize(String, u64, u32, u32, u32, u32),
+    #[error("the {0} stage panicked")]
+    Panic(&'static str),
+}
+
+/// What a run did.
+#[derive(Clone, Debug, Default)]
+pub struct RunSummary {
+    /// Records produced (one per processed frame).
+    pub records: usize,
+    /// Frames with state `tracking`.
+    pub tracked: usize,
+    /// Frames dropped to keep up (live and realtime feed only); they have no record.
+    pub dropped: usize,
+    /// Frames whose first refinement step could not finish before the deadline.
+    pub over_budget: usize,
+    /// Wall time of the run, seconds.
+    pub wall_s: f64,
+    /// Per record: capture timestamp to finished record, ms.
+    pub capture_to_result_ms: Vec<f64>,
+    /// Per stage, per record: time spent, ms.
+    pub stages_ms: BTreeMap<&'static str, Vec<f64>>,
+}
+
+struct Captured {
+    frame: Frame,
+    capture_ms: f64,
+}
+
+struct Job {
+    cap: Captured,
+    aaaam: Option<usize>,
+    detection: Option<Option<FaceBox>>,
+    lookup_ms: f64,
+}
+
+struct Done {
+    seq: u64,
+    t: f64,
+    captured: Instant,
+    cam: Camera,
+    step: Step,
+    timings: Vec<(&'static str, f64)>,
+}
+
+/// The refinement stage's state as the lookup stage sees it.
+#[derive(Clone, Copy)]
+struct Shared {
+    state: TrackState,
+    rotation: Option<glam::Mat3>,
+}
+
+/// Spare frame buffers in flight at most (the ring that returns them to capture).
+const POOL: usize = 8;
+
+/// Runs the pipeline on `source` until it ends, handing each record to `sink` in frame order.
+/// Returns the first error after every record before it was handed over.
+pub fn run<S>(
+    model: &FaceModel,
+    db: &Database,
+    source: Box<dyn Source>,
+    cfg: &TrackConfig,
+    feed: Feed,
+    sink: S,
+) -> Result<RunSummary, PipelineError>
+where
+    S: FnMut(&FrameRecord) -> std::io::Result<()> + Send,
+{
+    cfg.validate()?;
+    let keep_newest = feed == Feed::Realtime || source.info().live;
+    let (to_lookup, lookup_rx) =
+        bounded::<Result<Captured, PipelineError>>(if keep_newest { 1 } else { 4 });
+    let stale_rx = lookup_rx.clone();
+    let (to_refine, refine_rx) = bounded::<Result<Job, PipelineError>>(1);
+    let (to_output, output_rx) = bounded::<Result<Done, PipelineError>>(64);
+    let (mut pool_in, mut pool_out) = HeapRb::<Frame>::new(POOL).split();
+    let shared = Mutex::new(Shared {
+        state: TrackState::Acquiring,
+        rotation: None,
+    });
+    let dropped = AtomicUsize::new(0);
+    let t_start = Instant::now();
+    let result = std::thread::scope(|sc| {
+        let capture = sc.spawn(|| {
+            capture_stage(
+                source,
+                keep_newest,
+                feed == Feed::Realtime,
+                to_lookup,
+                stale_rx,
+                &mut pool_out,
+                &dropped,
+            )
+        });
+        let lookup = sc.spawn(|| lookup_stage(db, cfg, &shared, lookup_rx, to_refine));
+        let refine = sc.spawn(|| {
+            refine_stage(
+                model,
+                db,
+                cfg,
+                keep_newest,
+                &shared,
+                refine_rx,
+                to_output,
+                &mut pool_in,
+            )
+        });
+        let out = output_stage(model, output_rx, sink);
+        let mut panicked = None;
+        for (stage, h) in [("capture", capture), ("lookup", lookup), ("refine", refine)] {
+            if h.join().is_err() {
+                panicked.get_or_insert(stage);
+            }
+        }
+        match panicked {
+            Some(stage) => Err(PipelineError::Panic(stage)),
+            None => Ok(out),
+        }
+    });
+    let (mut summary, error) = result?;
+    if let Some(e) = error {
+        return Err(e);
+    }
+    summary.dropped = dropped.load(Ordering::Relaxed);
+    summary.wall_s = t_start.elapsed().as_secs_f64();
+    Ok(summary)
+}
+
+fn ms_since(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+fn capture_stage(
+    mut source: Box<dyn Source>,
+    keep_newest: bool,
+    paced: bool,
+    tx: Sender<Result<Captured, PipelineError>>,
+    stale: Receiver<Result<Captured, PipelineError>>,
+    pool: &mut impl Consumer<Item = Frame>,
+    dropped: &AtomicUsize,
+) {
+    let live = source.info().live;
+    let mut spare: Option<Frame> = None;
+    let mut clock: Option<(Instant, f64)> = None;
+    let (w0, h0) = (source.info().width, source.info().height);
+    let name = source.info().name.clone();
+    loop {
+        let mut frame = spare
+            .take()
+            .or_else(|| pool.try_pop())
+            .unwrap_or_else(Frame::empty);
+        let t = Instant::now();
+        match source.read(&mut frame) {
+            Ok(true) => {}
+            Ok(false) => return, // dropping the sender ends the pipeline
+            Err(e) => {
+                let _ = tx.send(Err(e.into()));
+                return;
+            }
+        }
+        if (frame.width, frame.height) != (w0, h0) {
+            let _ = tx.send(Err(PipelineError::FrameSize(
+                name.clone(),
+                frame.seq,
+                frame.width,
+                frame.height,
+                w0,
+                h0,
+            )));
+            return;
+        }
+        let capture_ms = ms_since(t);
+        if paced && !live {
+            let (t0, s0) = *clock.get_or_insert((Instant::now(), frame.stream_time_s));
+            let due = t0 + Duration::from_secs_f64((frame.stream_time_s - s0).max(0.0));
+            let now = Instant::now();
+            if due > now {
+                std::thread::sleep(due - now);
+            }
+        }
+        if !live {
+            frame.captured = Instant::now(); // handed to the pipeline
+        }
+        let msg = Ok(Captured { frame, capture_ms });
+        if keep_newest {
+            match tx.try_send(msg) {
+                Ok(()) => {}
+                Err(TrySendError::Full(msg)) => {
+                    // The tracker is behind: replace the waiting frame by this newer one.
+                    if let Ok(Ok(old)) = stale.try_recv() {
+                        dropped.fetch_add(1, Ordering::Relaxed);
+                        spare = Some(old.frame);
+                    }
+                    if tx.send(msg).is_err() {
+                        return;
+                    }
+                }
+                Err(TrySendError::Disconnected(_)) => return,
+            }
+        } else if tx.send(msg).is_err() {
+            return;
+        }
+    }
+}
+
+fn lookup_stage(
+    db: &Database,
+    cfg: &TrackConfig,
+    shared: &Mutex<Shared>,
+    rx: Receiver<Result<Captured, PipelineError>>,
+    tx: Sender<Result<Job, PipelineError>>,
+) {
+    let mut detector = None;
+    for msg in rx {
+        let cap = match msg {
+            Ok(c) => c,
+            Err(e) => {
+                let _ = tx.send(Err(e));
+                return;
+            }
+        };
+        let t = Instant::now();
+        let s = *shared.lock().unwrap_or_else(|e| e.into_inner());
+        let aaaam = s.rotation.and_then(|r| db.nearest_index(r));
+        let check = cfg.detect_every > 0 && cap.frame.seq % cfg.detect_every as u64 == 0;
+        let detection = if s.state != TrackState::Tracking || check {
+            let d = match &mut detector {
+                Some(d) => d,
+                None => match Detector::new(Default::default()) {
+                    Ok(d) => detector.insert(d),
+                    Err(e) => {
+                        let _ = tx.send(Err(e.into()));
+                        return;
+                    }
+                },
+            };
+            match d.best(&cap.frame.rgb, cap.frame.width, cap.frame.height) {
+                Ok(b) => Some(b),
+                Err(e) => {
+                    let _ = tx.send(Err(e.into()));
+                    return;
+                }
+            }
+        } else {
+            None
+        };
+        let job = Job {
+            cap,
+            aaaam,
+            detection,
+            lookup_ms: ms_since(t),
+        };
+        if tx.send(Ok(job)).is_err() {
+            return;
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn refine_stage(
+    model: &FaceModel,
+    db: &Database,
+    cfg: &TrackConfig,
+    keep_newest: bool,
+    shared: &Mutex<Shared>,
+    rx: Receiver<Result<Job, PipelineError>>,
+    tx: Sender<Result<Done, PipelineError>>,
+    pool: &mut impl Producer<Item = Frame>,
+) {
+    let mut tracker: Option<(Camera, Tracker)> = None;
+    let budget = Duration::from_secs_f64(cfg.budget_ms as f64 / 1e3);
+    for msg in rx {
+        let job = match msg {
+            Ok(j) => j,
+            Err(e) => {
+                let _ = tx.send(Err(e));
+                return;
+            }
+        };
+        let f = &job.cap.frame;
+        let (cam, tr) = match &mut tracker {
+            Some(t) => t,
+            None => {
+                let cam = Camera::new(f.width, f.height, cfg.focal_px);
+                match Tracker::new(model, &cam, cfg, db.clone()) {
+                    Ok(t) => tracker.insert((cam, t)),
+                    Err(e) => {
+                        let _ = tx.send(Err(e.into()));
+                        return;
+                    }
+                }
+            }
+        };
+        let hints = Hints {
+            detection: job.detection,
+            aaaam: job.aaaam.map(|i| &db.entries[i]),
+        };
+        let t = Instant::now();
+        // Offline, the budget runs from the moment this stage takes the frame, so that queueing
+        // behind earlier frames does not eat it; live, from its capture.
+        let deadline = if keep_newest { f.captured } else { t } + budget;
+        let step = match tr.step(model, &f.rgb, hints, deadline) {
+            Ok(s) => s,
+            Err(e) => {
+                let _ = tx.send(Err(e.into()));
+                return;
+            }
+        };
+        let refine_ms = ms_since(t);
+        *shared.lock().unwrap_or_else(|e| e.into_inner()) = Shared {
+            state: tr.state(),
+            rotation: tr.estimate().map(|p| p.pose.rotation),
+        };
+        let mut timings = vec![
+            ("capture", job.cap.capture_ms),
+            ("lookup", job.lookup_ms),
+            ("refine", refine_ms),
+        ];
+        timings.extend(step.timings_ms.iter().filter(|(k, _)| *k != "refine"));
+        let done = Done {
+            seq: f.seq,
+            t: f.stream_time_s,
+            captured: f.captured,
+            cam: *cam,
+            step,
+            timings,
+        };
+        let _ = pool.try_push(job.cap.frame); // back to capture (dropped if the ring is full)
+        if tx.send(Ok(done)).is_err() {
+            return;
+        }
+    }
+}
+
+fn output_stage<S>(
+    model: &FaceModel,
+    rx: Receiver<Result<Done, PipelineError>>,
+    mut sink: S,
+) -> (RunSummary, Option<PipelineError>)
+where
+    S: FnMut(&FrameRecord) -> std::io::Result<()>,
+{
+    let mut maker = RecordMaker::new(model);
+    let mut s = RunSummary::default();
+    let mut first_error = None;
+    for msg in rx {
+        let d = match msg {
+            Ok(d) => d,
+            Err(e) => {
+                first_error.get_or_insert(e);
+                continue; // the stages behind it have stopped; drain what is left
+            }
+        };
+        if first_error.is_some() {
+            continue;
+        }
+        let t = Instant::now();
+        let mut timings: BTreeMap<String, f64> =
+            d.timings.iter().map(|(k, v)| (k.to_string(), *v)).collect();
+        let fit = FitFields {
+            state: Some(d.step.state.as_str().to_string()),
+            confidence: d.step.confidence,
+            residual: d.step.residual,
+            iterations: d.step.iterations,
+            over_budget: Some(d.step.over_budget),
+            timings_ms: BTreeMap::new(),
+        };
+        let mut rec = match maker.record(model, &d.cam, d.seq, d.t, d.step.params.as_ref(), fit) {
+            Ok(r) => r,
+            Err(e) => {
+                first_error.get_or_insert(e.into());
+                continue;
+            }
+        };
+        let output_ms = ms_since(t);
+        let latency = ms_since(d.captured);
+        timings.insert("output".into(), output_ms);
+        timings.insert("capture_to_result".into(), latency);
+        if let Some(f) = &mut rec.fit {
+            f.timings_ms = timings;
+        }
+        if let Err(e) = sink(&rec) {
+            first_error.get_or_insert(PipelineError::Output(e));
+            continue;
+        }
+        s.records += 1;
+        s.tracked += (d.step.state == TrackState::Tracking) as usize;
+        s.over_budget += d.step.over_budget as usize;
+        s.capture_to_result_ms.push(latency);
+        for (k, v) in d.timings.iter().chain([("output", output_ms)].iter()) {
+            s.stages_ms.entry(k).or_default().push(*v);
+        }
+    }
+    (s, first_error)
+}
