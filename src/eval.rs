@@ -209,3 +209,163 @@ pub fn median(mut v: Vec<f32>) -> f32 {
     v.sort_by(|a, b| a.total_cmp(b));
     v[v.len() / 2]
 }
+
+/// Frames held in memory as a file-like source (for measuring the tracker on clips made on the
+/// fly).
+pub struct MemorySource {
+    info: crate::capture::SourceInfo,
+    frames: Vec<Vec<u8>>,
+    next: usize,
+}
+
+impl MemorySource {
+    /// RGB8 frames of one size at `fps`, named `name` in errors and records.
+    pub fn new(name: &str, width: u32, height: u32, fps: f64, frames: Vec<Vec<u8>>) -> Self {
+        MemorySource {
+            info: crate::capture::SourceInfo {
+                name: name.to_string(),
+                width,
+                height,
+                fps: Some(fps),
+                frames: Some(frames.len()),
+                live: false,
+            },
+            frames,
+            next: 0,
+        }
+    }
+}
+
+impl crate::capture::Source for MemorySource {
+    fn info(&self) -> &crate::capture::SourceInfo {
+        &self.info
+    }
+
+    fn read(
+        &mut self,
+        frame: &mut crate::capture::Frame,
+    ) -> Result<bool, crate::capture::CaptureError> {
+        let Some(rgb) = self.frames.get(self.next) else {
+            return Ok(false);
+        };
+        frame.rgb.clear();
+        frame.rgb.extend_from_slice(rgb);
+        frame.seq = self.next as u64;
+        frame.stream_time_s = self.next as f64 / self.info.fps.unwrap_or(30.0);
+        frame.captured = std::time::Instant::now();
+        frame.width = self.info.width;
+        frame.height = self.info.height;
+        self.next += 1;
+        Ok(true)
+    }
+}
+
+/// A synthetic clip as the tracker would read it from the AVI `facetrack synth` writes: each
+/// frame JPEG-encoded at the preset's quality and decoded again; with its ground truth.
+pub fn synth_clip(
+    model: &FaceModel,
+    cfg: &SynthConfig,
+) -> Result<(Vec<Vec<u8>>, Vec<FrameRecord>), crate::synth::SynthError> {
+    let (mut frames, mut truth) = (Vec::new(), Vec::new());
+    let mut jpeg = Vec::new();
+    generate(model, cfg, |rgb, rec| {
+        crate::output::avi::encode_jpeg_rgb8(
+            rgb,
+            cfg.width,
+            cfg.height,
+            cfg.jpeg_quality,
+            &mut jpeg,
+        )?;
+        let mut out = Vec::new();
+        crate::capture::avi::decode_jpeg_rgb8(&jpeg, &mut out)?;
+        frames.push(out);
+        truth.push(rec.clone());
+        Ok(())
+    })?;
+    Ok((frames, truth))
+}
+
+/// How well tracker records match the ground truth of a clip.
+#[derive(Clone, Debug, Default)]
+pub struct TrackScore {
+    pub frames: usize,
+    pub tracked: usize,
+    /// Per tracked frame: the angle of `R_est R_true^T`, degrees.
+    pub rotation_err_deg: Vec<f32>,
+    /// Per tracked frame: mean pixel distance over the visible points 17-67 over the true
+    /// distance between points 36 and 45.
+    pub nme: Vec<f32>,
+    /// Per tracked frame: |jawOpen_est - jawOpen_true|.
+    pub jaw_abs_err: Vec<f32>,
+    /// RMS angle between each tracked frame's rotation and their mean rotation, degrees.
+    pub jitter_deg: f32,
+}
+
+/// Scores records against the ground truth, matched by frame number.
+pub fn score_track(records: &[FrameRecord], truth: &[FrameRecord]) -> TrackScore {
+    let mut s = TrackScore {
+        frames: records.len(),
+        ..TrackScore::default()
+    };
+    let mut rotations = Vec::new();
+    for r in records {
+        let tracked = r.fit.as_ref().and_then(|f| f.state.as_deref()) == Some("tracking");
+        let Some(t) = truth.iter().find(|t| t.frame == r.frame) else {
+            continue;
+        };
+        let (Some(pe), Some(pt)) = (&r.pose, &t.pose) else {
+            continue;
+        };
+        if !tracked {
+            continue;
+        }
+        s.tracked += 1;
+        rotations.push(pe.rotation());
+        s.rotation_err_deg.push(pe.angle_to(pt));
+        if let (Some(le), Some(lt), Some(vis)) =
+            (&r.landmarks68_px, &t.landmarks68_px, &t.landmarks68_visible)
+        {
+            let d = Vec2::from(lt[36]).distance(Vec2::from(lt[45]));
+            let (mut e, mut n) = (0.0, 0);
+            for k in 17..68 {
+                if vis[k] {
+                    e += Vec2::from(le[k]).distance(Vec2::from(lt[k]));
+                    n += 1;
+                }
+            }
+            if n > 0 && d > 0.0 {
+                s.nme.push(e / n as f32 / d);
+            }
+        }
+        if let (Some(ee), Some(et)) = (&r.expression, &t.expression)
+            && let (Some(a), Some(b)) = (ee.get("jawOpen"), et.get("jawOpen"))
+        {
+            s.jaw_abs_err.push((a - b).abs());
+        }
+    }
+    if !rotations.is_empty() {
+        let q =
+            rotations
+                .iter()
+                .map(glam::Quat::from_mat3)
+                .fold(glam::Vec4::ZERO, |acc, q| {
+                    // Same hemisphere as the first, so the average is meaningful.
+                    let q0 = glam::Quat::from_mat3(&rotations[0]);
+                    let q = if q.dot(q0) < 0.0 { -q } else { q };
+                    acc + glam::Vec4::from(q)
+                });
+        let mean = glam::Mat3::from_quat(glam::Quat::from_vec4(q).normalize());
+        let ms: f32 = rotations
+            .iter()
+            .map(|r| rotation_angle_deg(*r, mean).powi(2))
+            .sum::<f32>()
+            / rotations.len() as f32;
+        s.jitter_deg = ms.sqrt();
+    }
+    s
+}
+
+/// The mean of a sample (NaN for none).
+pub fn mean(v: &[f32]) -> f32 {
+    v.iter().sum::<f32>() / v.len() as f32
+}

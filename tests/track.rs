@@ -1,0 +1,262 @@
+//! `facetrack track` and `facetrack bench` through the real command and the real pipeline:
+//! accuracy on the shipped synthetic clips, acquisition and loss on the real recordings in
+//! ../shared, jitter, errors (with the records before them written out), the bench schema.
+mod common;
+use facetrack::aaaam::Database;
+use facetrack::eval::{TrackScore, score_track};
+use facetrack::model;
+use facetrack::output::record::FrameRecord;
+use facetrack::pipeline::{Feed, TrackConfig, run};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn facetrack(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_facetrack"))
+        .args(args)
+        .output()
+        .expect("run facetrack")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("ft-track-{}-{name}", std::process::id()))
+}
+
+fn recording(name: &str) -> String {
+    format!("{}/recordings/{name}", env!("CARGO_MANIFEST_DIR"))
+}
+
+fn read_records(path: &Path) -> Vec<FrameRecord> {
+    std::fs::read_to_string(path)
+        .expect("records")
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("a record"))
+        .collect()
+}
+
+fn state(r: &FrameRecord) -> &str {
+    r.fit
+        .as_ref()
+        .and_then(|f| f.state.as_deref())
+        .unwrap_or("none")
+}
+
+/// Tracks `input` offline through the library pipeline, returning the records in order.
+fn track(input: &str) -> Vec<FrameRecord> {
+    let m = model::embedded().expect("model");
+    let db = Database::embedded(&m).expect("db");
+    let source = facetrack::capture::open(input).expect("open");
+    let records = std::sync::Mutex::new(Vec::new());
+    run(
+        &m,
+        &db,
+        source,
+        &TrackConfig::default(),
+        Feed::Offline,
+        |r| {
+            records.lock().unwrap().push(r.clone());
+            Ok(())
+        },
+    )
+    .expect("run");
+    records.into_inner().unwrap()
+}
+
+fn median(mut v: Vec<f32>) -> f32 {
+    v.sort_by(f32::total_cmp);
+    v[v.len() / 2]
+}
+
+fn report(name: &str, s: &TrackScore) {
+    eprintln!(
+        "{name}: {}/{} tracked, median rotation {:.2} deg, median NME {:.2} %, jawOpen MAE {:.3}, jitter {:.3} deg",
+        s.tracked,
+        s.frames,
+        median(s.rotation_err_deg.clone()),
+        100.0 * median(s.nme.clone()),
+        s.jaw_abs_err.iter().sum::<f32>() / s.jaw_abs_err.len().max(1) as f32,
+        s.jitter_deg
+    );
+}
+
+#[test]
+fn track_the_shipped_pose_clip_from_the_command_line() {
+    let out_path = tmp("pose.jsonl");
+    let out = facetrack(&[
+        "track",
+        &recording("synth_pose_s7001.mjpeg.avi"),
+        "--out",
+        out_path.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let records = read_records(&out_path);
+    let truth = read_records(Path::new(&recording("synth_pose_s7001.gt.jsonl")));
+    // Offline replay: one record per stored picture, in order.
+    assert_eq!(records.len(), truth.len());
+    for (k, r) in records.iter().enumerate() {
+        assert_eq!(r.frame, k as u64);
+        let f = r.fit.as_ref().expect("fit fields");
+        for key in ["capture_to_result", "lookup", "refine", "capture", "output"] {
+            assert!(f.timings_ms.contains_key(key), "frame {k} lacks {key}");
+        }
+        assert!(f.over_budget.is_some());
+        if state(r) == "tracking" {
+            assert!(r.pose.is_some() && r.landmarks68_px.is_some() && r.expression.is_some());
+        } else {
+            assert!(r.pose.is_none() && r.landmarks68_px.is_none() && r.identity.is_none());
+        }
+    }
+    // The frame on which acquisition succeeds is already tracking.
+    assert_eq!(state(&records[0]), "tracking");
+    let s = score_track(&records, &truth);
+    report("synth_pose_s7001", &s);
+    assert!(
+        s.tracked * 100 >= s.frames * 98,
+        "{} of {}",
+        s.tracked,
+        s.frames
+    );
+    assert!(median(s.rotation_err_deg.clone()) < 3.0);
+    assert!(median(s.nme.clone()) < 0.03);
+    let jaw = s.jaw_abs_err.iter().sum::<f32>() / s.jaw_abs_err.len() as f32;
+    assert!(jaw < 0.1, "jawOpen MAE {jaw}");
+    let _ = std::fs::remove_file(out_path);
+}
+
+#[test]
+fn the_still_clip_is_tracked_steadily() {
+    let records = track(&recording("synth_still_s7003.mjpeg.avi"));
+    let truth = read_records(Path::new(&recording("synth_still_s7003.gt.jsonl")));
+    let s = score_track(&records, &truth);
+    report("synth_still_s7003", &s);
+    assert_eq!(s.tracked, s.frames);
+    assert!(s.jitter_deg < 0.2, "rotation jitter {} deg", s.jitter_deg);
+}
+
+#[test]
+fn real_recordings_acquire_lose_and_never_invent_a_face() {
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let clip = |n: &str| {
+        shared
+            .join("recordings")
+            .join(n)
+            .to_str()
+            .unwrap()
+            .to_string()
+    };
+    let tracked = |r: &[FrameRecord]| -> Vec<u64> {
+        r.iter()
+            .filter(|r| state(r) == "tracking")
+            .map(|r| r.frame)
+            .collect()
+    };
+
+    let r = track(&clip("single_face.mjpeg.avi"));
+    assert_eq!(r.len(), 72);
+    let t = tracked(&r);
+    for f in 3..72 {
+        assert!(t.contains(&f), "single_face frame {f} not tracked");
+    }
+
+    let r = track(&clip("face_noface.mjpeg.avi"));
+    assert_eq!(r.len(), 169);
+    let t = tracked(&r);
+    assert!(t.iter().all(|&f| f < 75), "face_noface tracked {t:?}");
+    assert!(t.len() >= 60, "face_noface tracked only {} frames", t.len());
+    // After the loss the tracker goes back to acquiring by itself.
+    assert!(r[80..].iter().all(|r| state(r) == "acquiring"));
+
+    let r = track(&clip("noface_face.mjpeg.avi"));
+    assert_eq!(r.len(), 169);
+    let t = tracked(&r);
+    assert!(t.iter().all(|&f| f >= 96), "noface_face tracked {t:?}");
+    for f in 106..168 {
+        assert!(t.contains(&f), "noface_face frame {f} not tracked");
+    }
+
+    let r = track(&clip("no_face.mjpeg.avi"));
+    assert_eq!(r.len(), 95);
+    assert!(tracked(&r).is_empty());
+}
+
+#[test]
+fn a_bad_frame_mid_stream_fails_after_writing_the_records_before_it() {
+    // Copy the shipped clip and spoil frame 5's JPEG data (keeping its start marker).
+    let src = std::fs::read(recording("synth_easy_s7002.mjpeg.avi")).unwrap();
+    let mut bad = src.clone();
+    let starts: Vec<usize> = (0..src.len() - 8)
+        .filter(|&i| &src[i..i + 4] == b"00dc" && src[i + 8..i + 10] == [0xFF, 0xD8])
+        .collect();
+    assert!(starts.len() > 6, "found {} frames", starts.len());
+    let at = starts[5] + 8;
+    for b in &mut bad[at + 2..at + 400] {
+        *b = 0x00;
+    }
+    bad[at + 2] = 0xFF; // an invalid marker right after SOI
+    bad[at + 3] = 0x01;
+    let input = tmp("bad.avi");
+    std::fs::write(&input, &bad).unwrap();
+    let out_path = tmp("bad.jsonl");
+    let out = facetrack(&[
+        "track",
+        input.to_str().unwrap(),
+        "--out",
+        out_path.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("bad.avi"), "{stderr}");
+    let records = read_records(&out_path);
+    assert_eq!(records.len(), 5, "the five frames before the bad one");
+    let _ = std::fs::remove_file(input);
+    let _ = std::fs::remove_file(out_path);
+}
+
+#[test]
+fn missing_inputs_are_named() {
+    let out = facetrack(&["track", "/nonexistent/clip.avi"]);
+    assert!(!out.status.success());
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains("/nonexistent/clip.avi"), "{e}");
+    let out = facetrack(&["track", "/dev/video99"]);
+    assert!(!out.status.success());
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains("/dev/video99"), "{e}");
+    let out = facetrack(&["bench", "--budget-ms=-3"]);
+    assert!(!out.status.success());
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains("budget"), "{e}");
+}
+
+#[test]
+fn bench_reports_latency_percentiles_as_json() {
+    let out = facetrack(&["bench", &recording("synth_still_s7003.mjpeg.avi"), "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    let frames = v["frames"].as_u64().unwrap();
+    let dropped = v["dropped"].as_u64().unwrap();
+    // Paced like a camera: every frame is either processed or counted as dropped.
+    assert_eq!(frames + dropped, 30);
+    let lat = &v["capture_to_result_ms"];
+    let (p50, p90, p99, max) = (
+        lat["p50"].as_f64().unwrap(),
+        lat["p90"].as_f64().unwrap(),
+        lat["p99"].as_f64().unwrap(),
+        lat["max"].as_f64().unwrap(),
+    );
+    assert!(0.0 < p50 && p50 <= p90 && p90 <= p99 && p99 <= max, "{lat}");
+    for stage in ["capture", "lookup", "refine", "output"] {
+        assert!(v["stages_ms"][stage]["p50"].is_number(), "{stage}: {v}");
+    }
+    assert!(v["fps"].as_f64().unwrap() > 0.0);
+    assert!(v["over_budget"].is_number());
+}
