@@ -52,13 +52,18 @@ fn bench(c: &mut Criterion) {
         truth.t_cm + Vec3::new(0.3, 0.0, 0.5),
     );
     let mut fitter = Fitter::new(&m, &cam);
+    // The tracker's own settings under a 12 ms budget (its sample count, no expression normals);
+    // SAMPLES=N overrides the count.
+    let preset = facetrack::pipeline::TrackConfig::from_budget(12.0);
     let samples: usize = std::env::var("SAMPLES")
         .ok()
         .and_then(|v| v.parse().ok())
-        .unwrap_or(FitOptions::default().samples);
+        .unwrap_or(preset.samples);
     let opts = FitOptions {
         max_iterations: 1,
         samples,
+        expression_normals: false,
+        expression_prior: preset.expression_prior,
         ..FitOptions::default()
     };
     let grid = fitter

@@ -344,16 +344,15 @@ pub fn score_track(records: &[FrameRecord], truth: &[FrameRecord]) -> TrackScore
         }
     }
     if !rotations.is_empty() {
-        let q =
-            rotations
-                .iter()
-                .map(glam::Quat::from_mat3)
-                .fold(glam::Vec4::ZERO, |acc, q| {
-                    // Same hemisphere as the first, so the average is meaningful.
-                    let q0 = glam::Quat::from_mat3(&rotations[0]);
-                    let q = if q.dot(q0) < 0.0 { -q } else { q };
-                    acc + glam::Vec4::from(q)
-                });
+        let q = rotations
+            .iter()
+            .map(glam::Quat::from_mat3)
+            .fold(glam::Vec4::ZERO, |acc, q| {
+                // Same hemisphere as the first, so the average is meaningful.
+                let q0 = glam::Quat::from_mat3(&rotations[0]);
+                let q = if q.dot(q0) < 0.0 { -q } else { q };
+                acc + glam::Vec4::from(q)
+            });
         let mean = glam::Mat3::from_quat(glam::Quat::from_vec4(q).normalize());
         let ms: f32 = rotations
             .iter()

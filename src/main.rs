@@ -200,6 +200,9 @@ enum EvalCommand {
         /// Override the identity modes estimated.
         #[arg(long)]
         identity: Option<usize>,
+        /// Override the tracking expression prior.
+        #[arg(long)]
+        expression_prior: Option<f32>,
         /// Override the texture modes estimated.
         #[arg(long)]
         texture: Option<usize>,
@@ -467,6 +470,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             samples,
             identity,
             texture,
+            expression_prior,
         } => {
             let cfg = synth::SynthConfig::from_args(&synth::SynthArgs {
                 out: PathBuf::new(),
@@ -491,6 +495,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             tc.person_frames = person_frames.unwrap_or(tc.person_frames);
             tc.samples = samples.unwrap_or(tc.samples);
             tc.identity = identity.unwrap_or(tc.identity);
+            tc.expression_prior = expression_prior.unwrap_or(tc.expression_prior);
             tc.texture = texture.unwrap_or(tc.texture);
             let records = std::sync::Mutex::new(Vec::new());
             let summary = facetrack::pipeline::run(

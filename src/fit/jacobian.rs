@@ -41,6 +41,10 @@ pub struct JacobianScratch {
     dnormal: Vec<Vec3>,
     n_identity_slots: usize,
     with_expression: bool,
+    /// Whether expressions turn the normals in the Jacobian (default true; the tracker turns it
+    /// off: over one frame's small steps the shading change of a blendshape is second order,
+    /// and it is 15 % of an iteration).
+    pub expression_normals: bool,
     /// Vertices of the triangles the render covers pixels with (their normal derivatives are
     /// the ones the Jacobian reads).
     vertex_seen: Vec<bool>,
@@ -81,6 +85,7 @@ impl JacobianScratch {
             dnormal: Vec::new(),
             n_identity_slots: 0,
             with_expression: false,
+            expression_normals: true,
             vertex_seen: Vec::new(),
             normal_sum: Vec::new(),
             tri_geometry: Vec::new(),
@@ -131,7 +136,7 @@ impl JacobianScratch {
     fn prepare_normals(&mut self, model: &FaceModel, vc: &[Vec3], layout: &Layout) {
         let nv = model.n_vertices();
         self.n_identity_slots = layout.identity.len();
-        self.with_expression = !layout.expression.is_empty();
+        self.with_expression = !layout.expression.is_empty() && self.expression_normals;
         let slots = self.n_identity_slots
             + if self.with_expression {
                 model.expression.len()
@@ -392,7 +397,11 @@ pub fn pixel_jacobian(
                 continue; // driven by the gaze (below)
             }
             let mk = blend(&model.expression[j as usize]);
-            let dn = dnorm(s.n_identity_slots + j as usize);
+            let dn = if s.with_expression {
+                dnorm(s.n_identity_slots + j as usize)
+            } else {
+                Vec3::ZERO
+            };
             put(
                 layout.expression.start + j as usize,
                 [0, 1, 2].map(|c| u[c].dot(mk) + pdn[c].dot(dn)),

@@ -44,13 +44,18 @@ pub struct FitOptions {
     pub prior_pixels: f32,
     /// Weight of the pull of expression weights toward 0 (default 5).
     pub expression_prior: f32,
-    /// Stop when three accepted steps in a row each lower E by less than this fraction
+    /// Stop when `patience` accepted steps in a row each lower E by less than this fraction
     /// (default 1e-4).
     pub tolerance: f32,
+    /// See `tolerance` (default 3).
+    pub patience: usize,
     /// Initial damping (default 1e-3).
     pub eps: f32,
     /// Temporal prior: a predicted state and the weight of its pose/expression terms.
     pub temporal: Option<(FaceParams, f32)>,
+    /// Whether expressions turn the normals in the Jacobian (default true; see
+    /// [`JacobianScratch::expression_normals`]).
+    pub expression_normals: bool,
     /// Stop before starting a step after this instant.
     pub deadline: Option<Instant>,
 }
@@ -66,8 +71,10 @@ impl Default for FitOptions {
             prior_pixels: 400.0,
             expression_prior: 5.0,
             tolerance: 1e-4,
+            patience: 3,
             eps: 1e-3,
             temporal: None,
+            expression_normals: true,
             deadline: None,
         }
     }
@@ -90,6 +97,8 @@ pub struct FitResult {
     pub rejected: usize,
     /// When the first step (accepted or not) was done; `None` if the deadline came first.
     pub first_step_done: Option<Instant>,
+    /// The residual of the start.
+    pub start_residual: f32,
 }
 
 /// A rectangular region of interest and the sampling grid over it.
@@ -250,6 +259,32 @@ impl Fitter {
         margin: f32,
     ) -> Result<Option<Grid>, RenderError> {
         self.render_full(model, cam, p)?;
+        let Some(bbox) = self.full.bbox() else {
+            return Ok(None);
+        };
+        let covered = self
+            .full
+            .tri_id
+            .iter()
+            .filter(|&&t| t != NO_TRIANGLE)
+            .count();
+        Ok(Some(Self::grid_over(cam, bbox, covered, samples, margin)))
+    }
+
+    /// [`Fitter::grid_for`] from a render at a quarter of the resolution (16 times fewer pixels
+    /// to shade; the box is then known to 4 pixels, well inside the margin): the tracker's
+    /// per-frame layout.
+    pub fn grid_for_quick(
+        &mut self,
+        model: &FaceModel,
+        cam: &Camera,
+        p: &FaceParams,
+        samples: usize,
+        margin: f32,
+    ) -> Result<Option<Grid>, RenderError> {
+        const S: u32 = 4;
+        let coarse = cam.window(0, 0, S, cam.width.div_ceil(S), cam.height.div_ceil(S));
+        self.render_full(model, &coarse, p)?;
         let Some((x0, y0, x1, y1)) = self.full.bbox() else {
             return Ok(None);
         };
@@ -259,7 +294,25 @@ impl Fitter {
             .iter()
             .filter(|&&t| t != NO_TRIANGLE)
             .count()
-            .max(1);
+            * (S * S) as usize;
+        let bbox = (
+            (x0 * S).saturating_sub(S),
+            (y0 * S).saturating_sub(S),
+            (x1 * S + S).min(cam.width),
+            (y1 * S + S).min(cam.height),
+        );
+        Ok(Some(Self::grid_over(cam, bbox, covered, samples, margin)))
+    }
+
+    /// The grid over a covered box `bbox` (half-open) with `covered` pixels.
+    fn grid_over(
+        cam: &Camera,
+        (x0, y0, x1, y1): (u32, u32, u32, u32),
+        covered: usize,
+        samples: usize,
+        margin: f32,
+    ) -> Grid {
+        let covered = covered.max(1);
         let stride = ((covered as f32 / samples.max(1) as f32).sqrt().floor() as u32).max(1);
         let (w, h) = ((x1 - x0) as f32, (y1 - y0) as f32);
         let grow = |a: u32, d: f32, lo: bool, max: u32| -> u32 {
@@ -270,13 +323,13 @@ impl Fitter {
             };
             v.clamp(0.0, max as f32) as u32
         };
-        Ok(Some(Grid {
+        Grid {
             x0: grow(x0, w, true, cam.width),
             y0: grow(y0, h, true, cam.height),
             x1: grow(x1, w, false, cam.width),
             y1: grow(y1, h, false, cam.height),
             stride,
-        }))
+        }
     }
 
     fn update_texture(&mut self, model: &FaceModel, p: &FaceParams) {
@@ -421,6 +474,7 @@ impl Fitter {
         let mut cur = start.clone();
         self.bind(cam, image, grid);
         let mut ev = self.evaluate(model, &cur, &layout, opts)?;
+        let start_residual = ev.residual;
         let mut eps = opts.eps as f64;
         let mut iterations = 0;
         let mut converged = false;
@@ -435,6 +489,7 @@ impl Fitter {
                 break;
             }
             // The target holds the render of `cur` here (from evaluate).
+            self.scratch.expression_normals = opts.expression_normals;
             self.scratch.prepare(
                 model,
                 &cur,
@@ -583,7 +638,7 @@ impl Fitter {
                     } else {
                         0
                     };
-                    if small_steps >= 3 {
+                    if small_steps >= opts.patience.max(1) {
                         converged = true;
                     }
                     break;
@@ -611,6 +666,7 @@ impl Fitter {
             covered: ev.covered,
             rejected,
             first_step_done,
+            start_residual,
         })
     }
 

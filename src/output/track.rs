@@ -1,5 +1,6 @@
 //! Records of tracked frames: the face fields from an estimate, with the landmarks projected and
-//! their visibility taken from a full-size render of it (buffers reused from frame to frame).
+//! their visibility taken from a half-resolution render of it (the depth test needs no more;
+//! buffers reused from frame to frame).
 
 use super::record::{FitFields, FrameRecord};
 use crate::model::{FaceModel, FaceParams, Texture};
@@ -50,13 +51,14 @@ impl RecordMaker {
             model.texture.instance(&p.texture, &mut self.texture);
             self.texture_weights.clone_from(&p.texture);
         }
-        self.target.resize(cam.width, cam.height);
+        let half = cam.window(0, 0, 2, cam.width.div_ceil(2), cam.height.div_ceil(2));
+        self.target.resize(half.width, half.height);
         self.renderer.render_face(
             model,
             p,
             &mut self.shape,
             &self.texture,
-            cam,
+            &half,
             Vec3::ZERO,
             &mut self.target,
         )?;
@@ -64,11 +66,14 @@ impl RecordMaker {
             model,
             &self.shape,
             &p.pose,
-            cam,
+            &half,
             &self.target,
             &mut self.px,
             &mut self.visible,
         );
+        for v in &mut self.px {
+            *v *= 2.0; // half-resolution pixels to the camera's
+        }
         let mut r = FrameRecord::from_params(frame, t, cam, model, p, &self.px, &self.visible);
         r.fit = Some(fit);
         Ok(r)

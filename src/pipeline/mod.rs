@@ -39,11 +39,16 @@ pub struct TrackConfig {
     pub samples: usize,
     /// Accepted refinement steps per frame at most (default 8).
     pub max_iterations: usize,
-    /// Refinement convergence: stop when three steps in a row each lower the energy by less than
-    /// this fraction (default 1e-3).
+    /// Refinement convergence: stop at the first step that lowers the energy by less than this
+    /// fraction (default 2e-3).
     pub tolerance: f32,
+    /// Weight of the pull of expression weights toward 0 in tracking (default 20).
+    pub expression_prior: f32,
     /// Weight of the temporal prior toward the constant-velocity prediction (default 10).
     pub temporal_weight: f32,
+    /// Refinement steps at most that settle an acquired state in the tracker's energy
+    /// (default 15).
+    pub settle_iterations: usize,
     /// Tracked frames over which identity and texture are refined; then they are held
     /// (default 10).
     pub person_frames: usize,
@@ -89,8 +94,10 @@ impl TrackConfig {
             budget_ms,
             samples: if budget_ms < 15.0 { 800 } else { 1200 },
             max_iterations: 8,
-            tolerance: 1e-3,
+            tolerance: 2e-3,
+            expression_prior: 20.0,
             temporal_weight: 10.0,
+            settle_iterations: 15,
             person_frames: 10,
             identity: 30,
             texture: 20,

@@ -78,6 +78,7 @@ struct Job {
     cap: Captured,
     aaaam: Option<usize>,
     detection: Option<Option<FaceBox>>,
+    check: Option<Option<FaceBox>>,
     lookup_ms: f64,
 }
 
@@ -258,6 +259,8 @@ fn lookup_stage(
     tx: Sender<Result<Job, PipelineError>>,
 ) {
     let mut detector = None;
+    let mut check_rgb = Vec::new();
+    let mut pending: Option<Option<FaceBox>> = None;
     for msg in rx {
         let cap = match msg {
             Ok(c) => c,
@@ -269,38 +272,62 @@ fn lookup_stage(
         let t = Instant::now();
         let s = *shared.lock().unwrap_or_else(|e| e.into_inner());
         let aaaam = s.rotation.and_then(|r| db.nearest_index(r));
-        let check = cfg.detect_every > 0 && cap.frame.seq % cfg.detect_every as u64 == 0;
-        let detection = if s.state != TrackState::Tracking || check {
-            let d = match &mut detector {
-                Some(d) => d,
-                None => match Detector::new(Default::default()) {
-                    Ok(d) => detector.insert(d),
-                    Err(e) => {
-                        let _ = tx.send(Err(e.into()));
-                        return;
-                    }
-                },
-            };
-            match d.best(&cap.frame.rgb, cap.frame.width, cap.frame.height) {
+        let tracking = s.state == TrackState::Tracking;
+        let check =
+            tracking && cfg.detect_every > 0 && cap.frame.seq % cfg.detect_every as u64 == 0;
+        let (w, h) = (cap.frame.width, cap.frame.height);
+        // Not tracking: the detector's box is needed now. Tracking: the periodic check runs on
+        // a copy after the frame has gone on, and its answer rides with a later frame.
+        let detection = if tracking {
+            None
+        } else {
+            match detect(&mut detector, &cap.frame.rgb, w, h) {
                 Ok(b) => Some(b),
                 Err(e) => {
-                    let _ = tx.send(Err(e.into()));
+                    let _ = tx.send(Err(e));
                     return;
                 }
             }
-        } else {
-            None
         };
+        if check {
+            check_rgb.clear();
+            check_rgb.extend_from_slice(&cap.frame.rgb);
+        }
         let job = Job {
             cap,
             aaaam,
             detection,
+            check: if tracking { pending.take() } else { None },
             lookup_ms: ms_since(t),
         };
         if tx.send(Ok(job)).is_err() {
             return;
         }
+        pending = None;
+        if check {
+            match detect(&mut detector, &check_rgb, w, h) {
+                Ok(b) => pending = Some(b),
+                Err(e) => {
+                    let _ = tx.send(Err(e));
+                    return;
+                }
+            }
+        }
     }
+}
+
+/// The best face box, with the detector made on first use.
+fn detect(
+    detector: &mut Option<Detector>,
+    rgb: &[u8],
+    w: u32,
+    h: u32,
+) -> Result<Option<FaceBox>, PipelineError> {
+    let d = match detector {
+        Some(d) => d,
+        None => detector.insert(Detector::new(Default::default())?),
+    };
+    Ok(d.best(rgb, w, h)?)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -340,6 +367,7 @@ fn refine_stage(
         };
         let hints = Hints {
             detection: job.detection,
+            check: job.check,
             aaaam: job.aaaam.map(|i| &db.entries[i]),
         };
         let t = Instant::now();

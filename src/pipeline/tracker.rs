@@ -20,7 +20,7 @@ use crate::aaaam::Aaaam;
 use crate::fit::detect::{Detector, FaceBox};
 use crate::fit::image::{FitError, ImageFitConfig, ImageFitter, confidence};
 use crate::fit::params::ParamSet;
-use crate::fit::solve::{FitOptions, Fitter};
+use crate::fit::solve::{FitOptions, FitResult, Fitter};
 use crate::model::{FaceModel, FaceParams, rotation_angle_deg};
 use crate::render::Camera;
 use glam::Vec3;
@@ -49,6 +49,8 @@ impl TrackState {
 pub struct Hints<'a> {
     /// `None`: the detector did not run on this frame; `Some(None)`: it ran and found no face.
     pub detection: Option<Option<FaceBox>>,
+    /// The detector's answer on a recent earlier frame (the periodic check while tracking).
+    pub check: Option<Option<FaceBox>>,
     /// The AAAAM nearest the predicted state.
     pub aaaam: Option<&'a Aaaam>,
 }
@@ -183,14 +185,43 @@ impl Tracker {
         step.confidence = fit.confidence;
         step.iterations = fit.fit.iterations;
         if fit.confidence >= self.cfg.acquire_confidence {
+            // Settle the state in the tracker's own energy (its sampling, its priors), so that
+            // tracking starts at a minimum rather than creeping toward it frame by frame.
+            let mut params = fit.fit.params;
+            let mut residual = fit.fit.residual;
+            if let Some(grid) =
+                self.fitter
+                    .grid_for(model, &self.cam, &params, self.cfg.samples, 0.15)?
+            {
+                let set = ParamSet {
+                    identity: self.cfg.identity,
+                    texture: self.cfg.texture,
+                    ..ParamSet::tracking()
+                };
+                let opts = FitOptions {
+                    samples: self.cfg.samples,
+                    max_iterations: self.cfg.settle_iterations,
+                    expression_prior: self.cfg.expression_prior,
+                    ..FitOptions::default()
+                };
+                let r = self
+                    .fitter
+                    .fit(model, &self.cam, rgb, &params, &set, &grid, &opts)?;
+                step.iterations += r.iterations;
+                residual = r.residual;
+                params = r.params;
+            }
+            step.timings_ms.push(("settle", ms(t)));
+            step.residual = Some(residual);
+            step.confidence = confidence(residual);
             self.state = TrackState::Tracking;
             self.tracked = 1;
             self.misses = 0;
-            self.last_residual = fit.fit.residual;
+            self.last_residual = residual;
             self.prev2 = None;
-            self.prev = Some(fit.fit.params.clone());
+            self.prev = Some(params.clone());
             step.state = TrackState::Tracking;
-            step.params = Some(fit.fit.params);
+            step.params = Some(params);
         }
         Ok(step)
     }
@@ -241,7 +272,7 @@ impl Tracker {
         };
         let grid = self
             .fitter
-            .grid_for(model, &self.cam, &pred, self.cfg.samples, 0.15)?;
+            .grid_for_quick(model, &self.cam, &pred, self.cfg.samples, 0.15)?;
         let Some(grid) = grid else {
             return Ok(self.lose(step)); // the face left the image
         };
@@ -261,35 +292,38 @@ impl Tracker {
             samples: self.cfg.samples,
             max_iterations: self.cfg.max_iterations,
             tolerance: self.cfg.tolerance,
+            patience: 1,
+            expression_normals: false,
+            expression_prior: self.cfg.expression_prior,
             temporal: Some((anchor, self.cfg.temporal_weight)),
             deadline: Some(deadline),
             ..FitOptions::default()
         };
-        // A coarse update by the AAAAM when the motion is large or the residual jumps.
-        let mut start = pred.clone();
+        let mut r = self
+            .fitter
+            .fit(model, &self.cam, rgb, &pred, &set, &grid, &opts)?;
+        // A coarse update by the AAAAM when the motion is large or the residual jumps: refit
+        // from its pose and keep whichever ends lower.
         if let (Some(a), Some(p1)) = (hints.aaaam, &self.prev) {
             let motion = rotation_angle_deg(pred.pose.rotation, p1.pose.rotation);
-            let e_pred = self
-                .fitter
-                .energy(model, &self.cam, rgb, &pred, &set, &grid, &opts)?;
-            let jump = self.residual_at_prediction(e_pred);
+            let jump = r.start_residual > self.cfg.residual_jump * self.last_residual.max(1e-4);
             if motion > self.cfg.aaaam_motion_deg || jump {
                 model.shape_of(&pred, &mut self.shape);
                 let (pose, _) = a.fit(model, &self.shape, &pred.pose, &self.cam, rgb, 5);
                 let mut cand = pred.clone();
                 cand.pose = pose;
-                let e = self
+                let r2 = self
                     .fitter
-                    .energy(model, &self.cam, rgb, &cand, &set, &grid, &opts)?;
-                if e < e_pred {
-                    start = cand;
+                    .fit(model, &self.cam, rgb, &cand, &set, &grid, &opts)?;
+                if r2.energy < r.energy {
+                    r = FitResult {
+                        first_step_done: r.first_step_done,
+                        ..r2
+                    };
                     step.used_aaaam = true;
                 }
             }
         }
-        let r = self
-            .fitter
-            .fit(model, &self.cam, rgb, &start, &set, &grid, &opts)?;
         step.timings_ms.push(("refine", ms(t0)));
         step.over_budget = r.first_step_done.is_none_or(|t| t > deadline);
         step.iterations = r.iterations;
@@ -298,7 +332,7 @@ impl Tracker {
         if step.confidence < self.cfg.lost_confidence || r.covered < self.cfg.samples / 8 {
             return Ok(self.lose(step));
         }
-        if let Some(d) = hints.detection {
+        if let Some(d) = hints.check.or(hints.detection) {
             // The detector's check: a face box around the model's nose, or a miss.
             let nose = {
                 model.shape_of(&r.params, &mut self.shape);
@@ -327,13 +361,6 @@ impl Tracker {
         self.tracked += 1;
         step.params = Some(r.params);
         Ok(step)
-    }
-
-    /// Whether the energy at the prediction says the residual jumped (the fitter's last render
-    /// holds the prediction; its residual is compared with the last frame's).
-    fn residual_at_prediction(&self, _energy: f32) -> bool {
-        let r = self.fitter.last_residual();
-        r > self.cfg.residual_jump * self.last_residual.max(1e-4)
     }
 }
 
