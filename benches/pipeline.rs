@@ -37,7 +37,7 @@ fn bench(c: &mut Criterion) {
             .expect("frame 30"),
     )
     .expect("record");
-    let pose = gt.pose.clone().expect("pose");
+    let pose = gt.pose.expect("pose");
     let truth = Pose {
         rotation: pose.rotation(),
         t_cm: Vec3::from(pose.t_cm),

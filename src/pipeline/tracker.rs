@@ -228,12 +228,19 @@ impl Tracker {
 
     /// The constant-velocity prediction from the last two estimates.
     fn predict(&self) -> Option<FaceParams> {
+        self.predict_with(1.0)
+    }
+
+    /// The last estimate moved on by `k` times the last frame's pose change.
+    fn predict_with(&self, k: f32) -> Option<FaceParams> {
         let p1 = self.prev.as_ref()?;
         let mut q = p1.clone();
         if let Some(p2) = &self.prev2 {
-            let turn = p1.pose.rotation * p2.pose.rotation.transpose();
+            let turn =
+                crate::fit::solve::rotation_vector(p1.pose.rotation * p2.pose.rotation.transpose());
+            let turn = glam::Mat3::from_axis_angle(turn.normalize_or(Vec3::X), turn.length() * k);
             q.pose.rotation = turn * p1.pose.rotation;
-            q.pose.t_cm = p1.pose.t_cm + (p1.pose.t_cm - p2.pose.t_cm);
+            q.pose.t_cm = p1.pose.t_cm + (p1.pose.t_cm - p2.pose.t_cm) * k;
         }
         Some(q)
     }
@@ -285,9 +292,10 @@ impl Tracker {
         } else {
             ParamSet::tracking()
         };
-        // The temporal prior pulls toward the last estimate (a still face stays still); the
-        // constant-velocity prediction is only the start.
-        let anchor = self.prev.clone().unwrap_or_else(|| pred.clone());
+        // The temporal prior pulls toward a damped prediction: half the last frame's motion (a
+        // full constant-velocity anchor makes a still face wander; the last estimate alone makes
+        // a turning head lag).
+        let anchor = self.predict_with(0.5).unwrap_or_else(|| pred.clone());
         let opts = FitOptions {
             samples: self.cfg.samples,
             max_iterations: self.cfg.max_iterations,
