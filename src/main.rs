@@ -646,9 +646,13 @@ fn run(cli: Cli) -> Result<(), Exit> {
                 })
                 .collect();
             let fps = s.records as f64 / s.wall_s.max(1e-9);
+            // Frames per second after the first record: the steady state, without the first
+            // frame's acquisition (which alone takes most of a second).
+            let fps_after_first = s.records.saturating_sub(1) as f64 / s.after_first_s.max(1e-9);
             let report = serde_json::json!({
                 "frames": s.records,
                 "fps": fps,
+                "fps_after_first": fps_after_first,
                 "capture_to_result_ms": {
                     "p50": percentile(lat, 50.0),
                     "p90": percentile(lat, 90.0),
@@ -664,12 +668,13 @@ fn run(cli: Cli) -> Result<(), Exit> {
                 println!("{report}");
             } else {
                 println!(
-                    "{} frames ({} tracked, {} dropped, {} over budget) at {:.1} fps; capture to result p50 {:.1} ms, p90 {:.1} ms, p99 {:.1} ms, max {:.1} ms",
+                    "{} frames ({} tracked, {} dropped, {} over budget) at {:.1} fps ({:.1} after the first); capture to result p50 {:.1} ms, p90 {:.1} ms, p99 {:.1} ms, max {:.1} ms",
                     s.records,
                     s.tracked,
                     s.dropped,
                     s.over_budget,
                     fps,
+                    fps_after_first,
                     percentile(lat, 50.0),
                     percentile(lat, 90.0),
                     percentile(lat, 99.0),

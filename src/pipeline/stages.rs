@@ -63,6 +63,9 @@ pub struct RunSummary {
     pub over_budget: usize,
     /// Wall time of the run, seconds.
     pub wall_s: f64,
+    /// Seconds from the first record to the last (the steady state after the first frame's
+    /// acquisition).
+    pub after_first_s: f64,
     /// Per record: capture timestamp to finished record, ms.
     pub capture_to_result_ms: Vec<f64>,
     /// Per stage, per record: time spent, ms.
@@ -418,6 +421,8 @@ where
     let mut maker = RecordMaker::new(model);
     let mut s = RunSummary::default();
     let mut first_error = None;
+    let mut first_at: Option<Instant> = None;
+    let mut last_at = None;
     for msg in rx {
         let d = match msg {
             Ok(d) => d,
@@ -459,12 +464,18 @@ where
             continue;
         }
         s.records += 1;
+        let now = Instant::now();
+        first_at.get_or_insert(now);
+        last_at = Some(now);
         s.tracked += (d.step.state == TrackState::Tracking) as usize;
         s.over_budget += d.step.over_budget as usize;
         s.capture_to_result_ms.push(latency);
         for (k, v) in d.timings.iter().chain([("output", output_ms)].iter()) {
             s.stages_ms.entry(k).or_default().push(*v);
         }
+    }
+    if let (Some(a), Some(b)) = (first_at, last_at) {
+        s.after_first_s = (b - a).as_secs_f64();
     }
     (s, first_error)
 }
