@@ -44,7 +44,7 @@ pub struct TrackConfig {
     pub tolerance: f32,
     /// Weight of the pull of expression weights toward 0 in tracking (default 20).
     pub expression_prior: f32,
-    /// Weight of the temporal prior toward the constant-velocity prediction (default 10).
+    /// Weight of the temporal prior toward a half-velocity prediction (default 10).
     pub temporal_weight: f32,
     /// Refinement steps at most that settle an acquired state in the tracker's energy
     /// (default 15).

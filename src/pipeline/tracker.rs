@@ -6,8 +6,8 @@
 //!   [`TrackConfig::acquire_confidence`] the frame is already `tracking`; otherwise the tracker
 //!   stays acquiring.
 //! - **Tracking**: a constant-velocity prediction of the pose (expressions, gaze and light carry
-//!   over) is the start and, through the temporal prior, the anchor of a budgeted refinement of
-//!   the tracking set (pose, 53 expressions, gaze, light). Over the first
+//!   over) is the start of a budgeted refinement of the tracking set (pose, 53 expressions, gaze,
+//!   light); the temporal prior pulls toward a half-velocity prediction. Over the first
 //!   [`TrackConfig::person_frames`] tracked frames identity and texture are refined too, then
 //!   held. When the motion is large or the residual jumps, the AAAAM the lookup stage picked
 //!   gives a coarse pose update first (kept only if it lowers the energy).
