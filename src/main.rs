@@ -203,6 +203,12 @@ enum EvalCommand {
         /// Override the tracking expression prior.
         #[arg(long)]
         expression_prior: Option<f32>,
+        /// Let expressions turn the normals in the refinement's Jacobian.
+        #[arg(long)]
+        expression_normals: bool,
+        /// Override the settling steps after acquisition.
+        #[arg(long)]
+        settle_iterations: Option<usize>,
         /// Override the texture modes estimated.
         #[arg(long)]
         texture: Option<usize>,
@@ -471,6 +477,8 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             identity,
             texture,
             expression_prior,
+            expression_normals,
+            settle_iterations,
         } => {
             let cfg = synth::SynthConfig::from_args(&synth::SynthArgs {
                 out: PathBuf::new(),
@@ -496,6 +504,8 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             tc.samples = samples.unwrap_or(tc.samples);
             tc.identity = identity.unwrap_or(tc.identity);
             tc.expression_prior = expression_prior.unwrap_or(tc.expression_prior);
+            tc.expression_normals |= expression_normals;
+            tc.settle_iterations = settle_iterations.unwrap_or(tc.settle_iterations);
             tc.texture = texture.unwrap_or(tc.texture);
             let records = std::sync::Mutex::new(Vec::new());
             let summary = facetrack::pipeline::run(

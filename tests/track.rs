@@ -50,7 +50,9 @@ fn track(input: &str) -> Vec<FrameRecord> {
         &m,
         &db,
         source,
-        &TrackConfig::default(),
+        // A generous budget: the clauses tested are acquisition and loss, and a loaded test
+        // machine must not turn them into a race against the clock.
+        &TrackConfig::from_budget(1000.0),
         Feed::Offline,
         |r| {
             records.lock().unwrap().push(r.clone());
@@ -86,6 +88,9 @@ fn track_the_shipped_pose_clip_from_the_command_line() {
         &recording("synth_pose_s7001.mjpeg.avi"),
         "--out",
         out_path.to_str().unwrap(),
+        // Generous, so that a loaded test machine does not change the numbers checked.
+        "--budget-ms",
+        "1000",
     ]);
     assert!(
         out.status.success(),
@@ -184,6 +189,7 @@ fn real_recordings_acquire_lose_and_never_invent_a_face() {
     for f in 106..168 {
         assert!(t.contains(&f), "noface_face frame {f} not tracked");
     }
+    assert!(!t.contains(&168), "noface_face frame 168 is black");
 
     let r = track(&clip("no_face.mjpeg.avi"));
     assert_eq!(r.len(), 95);
@@ -241,7 +247,7 @@ fn missing_inputs_are_named() {
 
 #[test]
 fn bench_reports_latency_percentiles_as_json() {
-    let out = facetrack(&["bench", &recording("synth_still_s7003.mjpeg.avi"), "--json"]);
+    let out = facetrack(&["bench", &recording("synth_pose_s7001.mjpeg.avi"), "--json"]);
     assert!(
         out.status.success(),
         "{}",
@@ -251,7 +257,10 @@ fn bench_reports_latency_percentiles_as_json() {
     let frames = v["frames"].as_u64().unwrap();
     let dropped = v["dropped"].as_u64().unwrap();
     // Paced like a camera: every frame is either processed or counted as dropped.
-    assert_eq!(frames + dropped, 30);
+    assert_eq!(frames + dropped, 90);
+    // Acquisition runs on its own thread meanwhile (about a second), then the face is tracked.
+    let tracked = v["tracked"].as_u64().unwrap();
+    assert!(tracked >= 30, "{tracked} frames tracked");
     let lat = &v["capture_to_result_ms"];
     let (p50, p90, p99, max) = (
         lat["p50"].as_f64().unwrap(),

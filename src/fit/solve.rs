@@ -56,7 +56,7 @@ pub struct FitOptions {
     /// Whether expressions turn the normals in the Jacobian (default true; see
     /// [`JacobianScratch::expression_normals`]).
     pub expression_normals: bool,
-    /// Stop before starting a step after this instant.
+    /// Do not start a step that, taking as long as the last one, would end after this instant.
     pub deadline: Option<Instant>,
 }
 
@@ -484,8 +484,12 @@ impl Fitter {
         let inv_s2 = 1.0 / (opts.sigma * opts.sigma) as f64;
         let n_grid = grid.count().max(1) as f64;
         let (nx, ny) = grid.dims();
+        // The last step's duration: a step that would end after the deadline is not started
+        // (the first one always is, if the deadline has not passed).
+        let mut step_time = std::time::Duration::ZERO;
         while iterations < opts.max_iterations && n > 0 {
-            if opts.deadline.is_some_and(|d| Instant::now() >= d) {
+            let step_start = Instant::now();
+            if opts.deadline.is_some_and(|d| step_start + step_time >= d) {
                 break;
             }
             // The target holds the render of `cur` here (from evaluate).
@@ -647,6 +651,7 @@ impl Fitter {
                 rejected += 1;
             }
             first_step_done.get_or_insert_with(Instant::now);
+            step_time = step_start.elapsed();
             if !accepted {
                 converged = true; // no direction lowers E at any damping: a minimum
                 // Leave the target holding the render of `cur`.

@@ -42,6 +42,9 @@ impl RecordMaker {
         params: Option<&FaceParams>,
         fit: FitFields,
     ) -> Result<FrameRecord, RenderError> {
+        // Sized on the first record, faceless or not, so the first face pays no allocation.
+        let half = cam.window(0, 0, 2, cam.width.div_ceil(2), cam.height.div_ceil(2));
+        self.target.resize(half.width, half.height);
         let Some(p) = params else {
             let mut r = FrameRecord::without_face(frame, t, cam);
             r.fit = Some(fit);
@@ -51,8 +54,6 @@ impl RecordMaker {
             model.texture.instance(&p.texture, &mut self.texture);
             self.texture_weights.clone_from(&p.texture);
         }
-        let half = cam.window(0, 0, 2, cam.width.div_ceil(2), cam.height.div_ceil(2));
-        self.target.resize(half.width, half.height);
         self.renderer.render_face(
             model,
             p,

@@ -21,6 +21,7 @@
 //! runs the face detector when the tracker is not tracking (and every
 //! [`TrackConfig::detect_every`] frames while it is, as a check).
 
+pub mod acquire;
 mod stages;
 pub mod tracker;
 
@@ -44,13 +45,16 @@ pub struct TrackConfig {
     pub tolerance: f32,
     /// Weight of the pull of expression weights toward 0 in tracking (default 20).
     pub expression_prior: f32,
+    /// Whether expressions turn the normals in the refinement's Jacobian (default false: 15 % of an
+    /// iteration for a second-order effect over one frame's small steps).
+    pub expression_normals: bool,
     /// Weight of the temporal prior toward a half-velocity prediction (default 10).
     pub temporal_weight: f32,
     /// Refinement steps at most that settle an acquired state in the tracker's energy
     /// (default 15).
     pub settle_iterations: usize,
     /// Tracked frames over which identity and texture are refined; then they are held
-    /// (default 10).
+    /// (default 10). Offline only: live and realtime they come from the acquisition's settling.
     pub person_frames: usize,
     /// Identity modes estimated (default 30).
     pub identity: usize,
@@ -60,6 +64,9 @@ pub struct TrackConfig {
     pub acquire_confidence: f32,
     /// Tracking is lost under this confidence (default 0.3).
     pub lost_confidence: f32,
+    /// ... or when the fitted light's ambient + diffuse falls under this (default 0.15: a black
+    /// frame is fitted perfectly by a face in the dark).
+    pub min_light: f32,
     /// While tracking, run the detector as a check every this many frames (default 10; 0: never).
     pub detect_every: usize,
     /// The AAAAM coarse update runs when the predicted rotation moves more than this, degrees
@@ -92,17 +99,19 @@ impl TrackConfig {
     pub fn from_budget(budget_ms: f32) -> TrackConfig {
         TrackConfig {
             budget_ms,
-            samples: if budget_ms < 15.0 { 800 } else { 1200 },
+            samples: if budget_ms < 15.0 { 600 } else { 1200 },
             max_iterations: 8,
             tolerance: 2e-3,
             expression_prior: 20.0,
             temporal_weight: 10.0,
+            expression_normals: false,
             settle_iterations: 15,
             person_frames: 10,
             identity: 30,
             texture: 20,
             acquire_confidence: 0.5,
             lost_confidence: 0.3,
+            min_light: 0.15,
             detect_every: 10,
             aaaam_motion_deg: 4.0,
             residual_jump: 2.0,

@@ -2,6 +2,7 @@
 //! [`super`]).
 
 use super::TrackConfig;
+use super::acquire::{Acquired, Acquirer};
 use super::tracker::{Hints, Step, TrackState, Tracker};
 use crate::aaaam::Database;
 use crate::capture::{CaptureError, Frame, Source};
@@ -101,6 +102,11 @@ struct Shared {
     rotation: Option<glam::Mat3>,
 }
 
+/// The part of the per-frame budget kept back from the refinement for what follows it: the
+/// output stage (its record takes about 0.5 ms, `cargo bench --bench pipeline`) and the hand-overs
+/// between threads (up to a millisecond on a busy two-core machine), ms.
+pub const OUTPUT_RESERVE_MS: f32 = 2.0;
+
 /// Spare frame buffers in flight at most (the ring that returns them to capture).
 const POOL: usize = 8;
 
@@ -143,7 +149,18 @@ where
                 &dropped,
             )
         });
-        let lookup = sc.spawn(|| lookup_stage(db, cfg, &shared, lookup_rx, to_refine));
+        let lookup =
+            sc.spawn(|| lookup_stage(db, cfg, !keep_newest, &shared, lookup_rx, to_refine));
+        // Live and realtime, acquisition runs on its own thread so that frames keep flowing (as
+        // `acquiring` records) while it works; offline the tracker acquires inline.
+        let (acq, acquire) = if keep_newest {
+            let (req_tx, req_rx) = bounded::<AcquireRequest>(1);
+            let (done_tx, done_rx) = bounded::<Result<Option<Acquired>, PipelineError>>(1);
+            let h = sc.spawn(move || acquire_stage(model, db, cfg, req_rx, done_tx));
+            (Some((req_tx, done_rx)), Some(h))
+        } else {
+            (None, None)
+        };
         let refine = sc.spawn(|| {
             refine_stage(
                 model,
@@ -151,6 +168,7 @@ where
                 cfg,
                 keep_newest,
                 &shared,
+                acq,
                 refine_rx,
                 to_output,
                 &mut pool_in,
@@ -162,6 +180,11 @@ where
             if h.join().is_err() {
                 panicked.get_or_insert(stage);
             }
+        }
+        if let Some(h) = acquire
+            && h.join().is_err()
+        {
+            panicked.get_or_insert("acquire");
         }
         match panicked {
             Some(stage) => Err(PipelineError::Panic(stage)),
@@ -257,6 +280,7 @@ fn capture_stage(
 fn lookup_stage(
     db: &Database,
     cfg: &TrackConfig,
+    detect_for_acquisition: bool,
     shared: &Mutex<Shared>,
     rx: Receiver<Result<Captured, PipelineError>>,
     tx: Sender<Result<Job, PipelineError>>,
@@ -281,7 +305,7 @@ fn lookup_stage(
         let (w, h) = (cap.frame.width, cap.frame.height);
         // Not tracking: the detector's box is needed now. Tracking: the periodic check runs on
         // a copy after the frame has gone on, and its answer rides with a later frame.
-        let detection = if tracking {
+        let detection = if tracking || !detect_for_acquisition {
             None
         } else {
             match detect(&mut detector, &cap.frame.rgb, w, h) {
@@ -333,6 +357,69 @@ fn detect(
     Ok(d.best(rgb, w, h)?)
 }
 
+/// A frame for the acquisition stage: its number, size, pixels and the detector's box.
+struct AcquireRequest {
+    seq: u64,
+    width: u32,
+    height: u32,
+    rgb: Vec<u8>,
+    /// `None`: run the detector first.
+    face_box: Option<FaceBox>,
+}
+
+fn acquire_stage(
+    model: &FaceModel,
+    db: &Database,
+    cfg: &TrackConfig,
+    rx: Receiver<AcquireRequest>,
+    tx: Sender<Result<Option<Acquired>, PipelineError>>,
+) {
+    let mut acquirer: Option<((u32, u32), Acquirer)> = None;
+    let mut detector = None;
+    for req in rx {
+        let face_box = match req.face_box {
+            Some(b) => b,
+            None => match detect(&mut detector, &req.rgb, req.width, req.height) {
+                Ok(Some(b)) => b,
+                Ok(None) => {
+                    if tx.send(Ok(None)).is_err() {
+                        return;
+                    }
+                    continue;
+                }
+                Err(e) => {
+                    let _ = tx.send(Err(e));
+                    return;
+                }
+            },
+        };
+        let a = match &mut acquirer {
+            Some((size, a)) if *size == (req.width, req.height) => a,
+            _ => {
+                let cam = Camera::new(req.width, req.height, cfg.focal_px);
+                match Acquirer::new(model, &cam, cfg, db.clone()) {
+                    Ok(a) => &mut acquirer.insert(((req.width, req.height), a)).1,
+                    Err(e) => {
+                        let _ = tx.send(Err(e.into()));
+                        return;
+                    }
+                }
+            }
+        };
+        let result = a
+            .acquire(model, req.seq, &req.rgb, face_box)
+            .map_err(PipelineError::from);
+        if tx.send(result).is_err() {
+            return;
+        }
+    }
+}
+
+type AcquireLink = (
+    Sender<AcquireRequest>,
+    Receiver<Result<Option<Acquired>, PipelineError>>,
+);
+
 #[allow(clippy::too_many_arguments)]
 fn refine_stage(
     model: &FaceModel,
@@ -340,12 +427,16 @@ fn refine_stage(
     cfg: &TrackConfig,
     keep_newest: bool,
     shared: &Mutex<Shared>,
+    acq: Option<AcquireLink>,
     rx: Receiver<Result<Job, PipelineError>>,
     tx: Sender<Result<Done, PipelineError>>,
     pool: &mut impl Producer<Item = Frame>,
 ) {
     let mut tracker: Option<(Camera, Tracker)> = None;
-    let budget = Duration::from_secs_f64(cfg.budget_ms as f64 / 1e3);
+    let mut acquiring = false;
+    // The refinement's share of the budget: what the output stage needs after it is kept back.
+    let refine_budget =
+        Duration::from_secs_f64((cfg.budget_ms - OUTPUT_RESERVE_MS).max(0.5) as f64 / 1e3);
     for msg in rx {
         let job = match msg {
             Ok(j) => j,
@@ -359,7 +450,8 @@ fn refine_stage(
             Some(t) => t,
             None => {
                 let cam = Camera::new(f.width, f.height, cfg.focal_px);
-                match Tracker::new(model, &cam, cfg, db.clone()) {
+                let inline = acq.is_none().then(|| db.clone());
+                match Tracker::new(model, &cam, cfg, inline) {
                     Ok(t) => tracker.insert((cam, t)),
                     Err(e) => {
                         let _ = tx.send(Err(e.into()));
@@ -371,12 +463,30 @@ fn refine_stage(
         let hints = Hints {
             detection: job.detection,
             check: job.check,
+            acquisition_pending: acquiring,
             aaaam: job.aaaam.map(|i| &db.entries[i]),
         };
+        if let Some((_, done)) = &acq
+            && let Ok(result) = done.try_recv()
+        {
+            acquiring = false;
+            match result {
+                Ok(Some(a)) => {
+                    if tr.state() != TrackState::Tracking {
+                        tr.adopt(a);
+                    }
+                }
+                Ok(None) => {}
+                Err(e) => {
+                    let _ = tx.send(Err(e));
+                    return;
+                }
+            }
+        }
         let t = Instant::now();
         // Offline, the budget runs from the moment this stage takes the frame, so that queueing
         // behind earlier frames does not eat it; live, from its capture.
-        let deadline = if keep_newest { f.captured } else { t } + budget;
+        let deadline = if keep_newest { f.captured } else { t } + refine_budget;
         let step = match tr.step(model, &f.rgb, hints, deadline) {
             Ok(s) => s,
             Err(e) => {
@@ -385,6 +495,18 @@ fn refine_stage(
             }
         };
         let refine_ms = ms_since(t);
+        if let (Some(face_box), Some((req, _))) = (step.acquire, &acq)
+            && !acquiring
+        {
+            let r = AcquireRequest {
+                seq: f.seq,
+                width: f.width,
+                height: f.height,
+                rgb: f.rgb.clone(),
+                face_box,
+            };
+            acquiring = req.try_send(r).is_ok();
+        }
         *shared.lock().unwrap_or_else(|e| e.into_inner()) = Shared {
             state: tr.state(),
             rotation: tr.estimate().map(|p| p.pose.rotation),

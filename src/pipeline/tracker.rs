@@ -11,14 +11,15 @@
 //!   [`TrackConfig::person_frames`] tracked frames identity and texture are refined too, then
 //!   held. When the motion is large or the residual jumps, the AAAAM the lookup stage picked
 //!   gives a coarse pose update first (kept only if it lowers the energy).
-//! - **Lost**: the confidence fell under [`TrackConfig::lost_confidence`], the face left the
-//!   image, or the detector (run every [`TrackConfig::detect_every`] frames) twice in a row saw no
+//! - **Lost**: the confidence fell under [`TrackConfig::lost_confidence`], the fitted light went
+//!   dark ([`TrackConfig::min_light`]), the face left the image, or the detector (run every [`TrackConfig::detect_every`] frames) twice in a row saw no
 //!   face where the model is. The next frame acquires again.
 
 use super::TrackConfig;
+use super::acquire::{Acquired, Acquirer};
 use crate::aaaam::Aaaam;
 use crate::fit::detect::{Detector, FaceBox};
-use crate::fit::image::{FitError, ImageFitConfig, ImageFitter, confidence};
+use crate::fit::image::{FitError, confidence};
 use crate::fit::params::ParamSet;
 use crate::fit::solve::{FitOptions, FitResult, Fitter};
 use crate::model::{FaceModel, FaceParams, rotation_angle_deg};
@@ -53,6 +54,8 @@ pub struct Hints<'a> {
     pub check: Option<Option<FaceBox>>,
     /// The AAAAM nearest the predicted state.
     pub aaaam: Option<&'a Aaaam>,
+    /// An acquisition is already in flight elsewhere: an acquiring frame needs no detector.
+    pub acquisition_pending: bool,
 }
 
 /// The tracker's result for one frame.
@@ -69,15 +72,35 @@ pub struct Step {
     pub over_budget: bool,
     /// Whether the AAAAM's coarse update was used.
     pub used_aaaam: bool,
+    /// Acquiring without an inline acquirer and with none pending: the caller should run an
+    /// acquisition (detector and fit) on this frame and hand it back through
+    /// [`Tracker::adopt`]; `Some(b)` when a detector box is already known.
+    pub acquire: Option<Option<FaceBox>>,
     /// Per-part timings, milliseconds (`detect`, `acquire`, `refine`).
     pub timings_ms: Vec<(&'static str, f64)>,
+}
+
+impl Step {
+    fn empty(state: TrackState) -> Step {
+        Step {
+            state,
+            params: None,
+            residual: None,
+            confidence: 0.0,
+            iterations: 0,
+            over_budget: false,
+            used_aaaam: false,
+            acquire: None,
+            timings_ms: Vec::new(),
+        }
+    }
 }
 
 /// The tracker of one camera.
 pub struct Tracker {
     cfg: TrackConfig,
     cam: Camera,
-    acquirer: ImageFitter,
+    acquirer: Option<Acquirer>,
     detector: Detector,
     fitter: Fitter,
     state: TrackState,
@@ -91,20 +114,22 @@ pub struct Tracker {
 }
 
 impl Tracker {
-    /// A tracker for frames of camera `cam`; `db` gives the acquisition its AAAAM start.
+    /// A tracker for frames of camera `cam`. With `inline_db`, it acquires inline (that
+    /// database gives the acquisition its AAAAM start); without, acquiring frames return the
+    /// box to acquire from in [`Step::acquire`] and the caller hands the result to
+    /// [`Tracker::adopt`].
     pub fn new(
         model: &FaceModel,
         cam: &Camera,
         cfg: &TrackConfig,
-        db: crate::aaaam::Database,
+        inline_db: Option<crate::aaaam::Database>,
     ) -> Result<Tracker, FitError> {
-        let acquire_cfg = ImageFitConfig {
-            identity: cfg.identity,
-            texture: cfg.texture,
-            ..ImageFitConfig::default()
+        let acquirer = match inline_db {
+            Some(db) => Some(Acquirer::new(model, cam, cfg, db)?),
+            None => None,
         };
         Ok(Tracker {
-            acquirer: ImageFitter::new(model, cam, acquire_cfg, db)?,
+            acquirer,
             detector: Detector::new(Default::default())?,
             fitter: Fitter::new(model, cam),
             cfg: cfg.clone(),
@@ -154,6 +179,14 @@ impl Tracker {
         deadline: Instant,
     ) -> Result<Step, FitError> {
         let mut timings = Vec::new();
+        if self.acquirer.is_none() {
+            // Acquisition runs elsewhere (detector included), off this frame's budget.
+            let mut step = Step::empty(TrackState::Acquiring);
+            if !hints.acquisition_pending && hints.detection != Some(None) {
+                step.acquire = Some(hints.detection.flatten());
+            }
+            return Ok(step);
+        }
         let detection = match hints.detection {
             Some(d) => d,
             None => {
@@ -171,59 +204,43 @@ impl Tracker {
             iterations: 0,
             over_budget: false,
             used_aaaam: false,
+            acquire: None,
             timings_ms: timings,
         };
         let Some(face_box) = detection else {
             return Ok(step);
         };
-        let t = Instant::now();
-        let fit = self.acquirer.fit_box(model, rgb, face_box)?;
-        step.timings_ms.push(("acquire", ms(t)));
+        let Some(acquirer) = &mut self.acquirer else {
+            return Ok(step);
+        };
+        let acquired = acquirer.acquire(model, 0, rgb, face_box)?;
         step.over_budget = Instant::now() > deadline;
-        let Some(fit) = fit else { return Ok(step) };
-        step.residual = Some(fit.fit.residual);
-        step.confidence = fit.confidence;
-        step.iterations = fit.fit.iterations;
-        if fit.confidence >= self.cfg.acquire_confidence {
-            // Settle the state in the tracker's own energy (its sampling, its priors), so that
-            // tracking starts at a minimum rather than creeping toward it frame by frame.
-            let mut params = fit.fit.params;
-            let mut residual = fit.fit.residual;
-            if let Some(grid) =
-                self.fitter
-                    .grid_for(model, &self.cam, &params, self.cfg.samples, 0.15)?
-            {
-                let set = ParamSet {
-                    identity: self.cfg.identity,
-                    texture: self.cfg.texture,
-                    ..ParamSet::tracking()
-                };
-                let opts = FitOptions {
-                    samples: self.cfg.samples,
-                    max_iterations: self.cfg.settle_iterations,
-                    expression_prior: self.cfg.expression_prior,
-                    ..FitOptions::default()
-                };
-                let r = self
-                    .fitter
-                    .fit(model, &self.cam, rgb, &params, &set, &grid, &opts)?;
-                step.iterations += r.iterations;
-                residual = r.residual;
-                params = r.params;
-            }
-            step.timings_ms.push(("settle", ms(t)));
-            step.residual = Some(residual);
-            step.confidence = confidence(residual);
-            self.state = TrackState::Tracking;
-            self.tracked = 1;
-            self.misses = 0;
-            self.last_residual = residual;
-            self.prev2 = None;
-            self.prev = Some(params.clone());
+        let Some(a) = acquired else { return Ok(step) };
+        step.timings_ms.extend(a.timings_ms.iter().copied());
+        step.residual = Some(a.residual);
+        step.confidence = a.confidence;
+        step.iterations = a.iterations;
+        if self.adopt(a) {
             step.state = TrackState::Tracking;
-            step.params = Some(params);
+            step.params = self.prev.clone();
         }
         Ok(step)
+    }
+
+    /// Takes a finished acquisition (from this tracker or the acquisition stage): tracking
+    /// from it if its confidence reaches [`TrackConfig::acquire_confidence`]. Returns whether it
+    /// did.
+    pub fn adopt(&mut self, a: Acquired) -> bool {
+        if a.confidence < self.cfg.acquire_confidence {
+            return false;
+        }
+        self.state = TrackState::Tracking;
+        self.tracked = 1;
+        self.misses = 0;
+        self.last_residual = a.residual;
+        self.prev2 = None;
+        self.prev = Some(a.params);
+        true
     }
 
     /// The constant-velocity prediction from the last two estimates.
@@ -275,6 +292,7 @@ impl Tracker {
             iterations: 0,
             over_budget: false,
             used_aaaam: false,
+            acquire: None,
             timings_ms: Vec::new(),
         };
         let grid = self
@@ -283,7 +301,9 @@ impl Tracker {
         let Some(grid) = grid else {
             return Ok(self.lose(step)); // the face left the image
         };
-        let set = if self.tracked < self.cfg.person_frames {
+        // Identity and texture steps (about 12 ms each) do not fit a live frame's budget: with
+        // acquisition on its own thread they come from its settling alone.
+        let set = if self.acquirer.is_some() && self.tracked < self.cfg.person_frames {
             ParamSet {
                 identity: self.cfg.identity,
                 texture: self.cfg.texture,
@@ -301,21 +321,25 @@ impl Tracker {
             max_iterations: self.cfg.max_iterations,
             tolerance: self.cfg.tolerance,
             patience: 1,
-            expression_normals: false,
+            expression_normals: self.cfg.expression_normals,
             expression_prior: self.cfg.expression_prior,
             temporal: Some((anchor, self.cfg.temporal_weight)),
             deadline: Some(deadline),
             ..FitOptions::default()
         };
+        let fit_start = Instant::now();
         let mut r = self
             .fitter
             .fit(model, &self.cam, rgb, &pred, &set, &grid, &opts)?;
+        // Time for the AAAAM's refit: as long as the first fit's first step took.
+        let step_cost = r.first_step_done.map(|t| t - fit_start);
+        let time_left = step_cost.is_some_and(|c| Instant::now() + c < deadline);
         // A coarse update by the AAAAM when the motion is large or the residual jumps: refit
         // from its pose and keep whichever ends lower.
         if let (Some(a), Some(p1)) = (hints.aaaam, &self.prev) {
             let motion = rotation_angle_deg(pred.pose.rotation, p1.pose.rotation);
             let jump = r.start_residual > self.cfg.residual_jump * self.last_residual.max(1e-4);
-            if motion > self.cfg.aaaam_motion_deg || jump {
+            if (motion > self.cfg.aaaam_motion_deg || jump) && time_left {
                 model.shape_of(&pred, &mut self.shape);
                 let (pose, _) = a.fit(model, &self.shape, &pred.pose, &self.cam, rgb, 5);
                 let mut cand = pred.clone();
@@ -337,7 +361,12 @@ impl Tracker {
         step.iterations = r.iterations;
         step.residual = Some(r.residual);
         step.confidence = confidence(r.residual);
-        if step.confidence < self.cfg.lost_confidence || r.covered < self.cfg.samples / 8 {
+        // A face lit to near black "explains" a dark frame perfectly: that is no face seen.
+        let lit = r.params.light.ambient + r.params.light.diffuse;
+        if step.confidence < self.cfg.lost_confidence
+            || r.covered < self.cfg.samples / 8
+            || lit < self.cfg.min_light
+        {
             return Ok(self.lose(step));
         }
         if let Some(d) = hints.check.or(hints.detection) {

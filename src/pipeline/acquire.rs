@@ -1,0 +1,111 @@
+//! Acquisition: the single-image fit from a detector box, then settled in the tracker's own
+//! energy (its sampling and priors) so that tracking starts at a minimum rather than creeping
+//! toward it frame by frame. Run inline by the tracker (offline replay) or on the acquisition
+//! stage's thread (live and realtime input, so that frames keep flowing while it works).
+
+use super::TrackConfig;
+use crate::aaaam::Database;
+use crate::fit::detect::FaceBox;
+use crate::fit::image::{FitError, ImageFitConfig, ImageFitter, confidence};
+use crate::fit::params::ParamSet;
+use crate::fit::solve::{FitOptions, Fitter};
+use crate::model::{FaceModel, FaceParams};
+use crate::render::Camera;
+use std::time::Instant;
+
+/// A finished acquisition.
+#[derive(Clone, Debug)]
+pub struct Acquired {
+    /// The frame it was fitted to.
+    pub seq: u64,
+    pub params: FaceParams,
+    pub residual: f32,
+    pub confidence: f32,
+    pub iterations: usize,
+    /// `acquire` (the single-image fit) and `settle`, ms.
+    pub timings_ms: Vec<(&'static str, f64)>,
+}
+
+/// Reusable state of acquisitions at one image size.
+pub struct Acquirer {
+    image: ImageFitter,
+    settle: Fitter,
+    cfg: TrackConfig,
+    cam: Camera,
+}
+
+impl Acquirer {
+    pub fn new(
+        model: &FaceModel,
+        cam: &Camera,
+        cfg: &TrackConfig,
+        db: Database,
+    ) -> Result<Acquirer, FitError> {
+        let image_cfg = ImageFitConfig {
+            identity: cfg.identity,
+            texture: cfg.texture,
+            ..ImageFitConfig::default()
+        };
+        Ok(Acquirer {
+            image: ImageFitter::new(model, cam, image_cfg, db)?,
+            settle: Fitter::new(model, cam),
+            cfg: cfg.clone(),
+            cam: *cam,
+        })
+    }
+
+    /// Fits the face in `face_box` of frame `seq` (`rgb`, the camera's size). `Ok(None)`: the
+    /// model could not be placed on the image.
+    pub fn acquire(
+        &mut self,
+        model: &FaceModel,
+        seq: u64,
+        rgb: &[u8],
+        face_box: FaceBox,
+    ) -> Result<Option<Acquired>, FitError> {
+        let t = Instant::now();
+        let Some(fit) = self.image.fit_box(model, rgb, face_box)? else {
+            return Ok(None);
+        };
+        let t_acquire = ms(t);
+        let t = Instant::now();
+        let mut params = fit.fit.params;
+        let mut residual = fit.fit.residual;
+        let mut iterations = fit.fit.iterations;
+        if fit.confidence >= self.cfg.acquire_confidence
+            && let Some(grid) =
+                self.settle
+                    .grid_for(model, &self.cam, &params, self.cfg.samples, 0.15)?
+        {
+            let set = ParamSet {
+                identity: self.cfg.identity,
+                texture: self.cfg.texture,
+                ..ParamSet::tracking()
+            };
+            let opts = FitOptions {
+                samples: self.cfg.samples,
+                max_iterations: self.cfg.settle_iterations,
+                expression_prior: self.cfg.expression_prior,
+                ..FitOptions::default()
+            };
+            let r = self
+                .settle
+                .fit(model, &self.cam, rgb, &params, &set, &grid, &opts)?;
+            iterations += r.iterations;
+            residual = r.residual;
+            params = r.params;
+        }
+        Ok(Some(Acquired {
+            seq,
+            params,
+            residual,
+            confidence: confidence(residual),
+            iterations,
+            timings_ms: vec![("acquire", t_acquire), ("settle", ms(t))],
+        }))
+    }
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
