@@ -35,3 +35,94 @@ fn damaged_databases_are_refused_with_the_file_named() {
     let e = db.nearest(model::FRONTAL).unwrap().euler;
     assert_eq!((e.yaw, e.pitch), (0.0, 0.0));
 }
+
+#[test]
+fn a_persons_own_aaaam_is_measured_against_the_generic_one_and_stops_when_cancelled() {
+    use facetrack::aaaam::{Aaaam, Person, perturb, reference_camera, state};
+    use facetrack::model::Euler;
+    use facetrack::render::{Renderer, Target, composite_rgb8};
+    use facetrack::synth::{Rng, random_person};
+    use std::sync::atomic::AtomicBool;
+
+    let m = model::embedded().unwrap();
+    let cfg = AaaamConfig {
+        perturbations: 300,
+        ..AaaamConfig::default()
+    };
+    let e = Euler {
+        yaw: 15.0,
+        pitch: 0.0,
+        roll: 0.0,
+    };
+    let mut rng = Rng::new(4242);
+    let (identity, texture) = random_person(&m, &mut rng);
+    let who = Person {
+        identity: &identity,
+        texture: &texture,
+    };
+    let cancel = AtomicBool::new(true);
+    assert!(
+        Aaaam::build_for(&m, e, &cfg, who, &cancel)
+            .unwrap()
+            .is_none()
+    );
+    cancel.store(false, std::sync::atomic::Ordering::Relaxed);
+    let mine = Aaaam::build_for(&m, e, &cfg, who, &cancel)
+        .unwrap()
+        .unwrap();
+    let generic = Aaaam::build(&m, e, &cfg).unwrap();
+
+    // The person at the state, rendered once; estimates off by known pose errors.
+    let cam = reference_camera();
+    let mut p = state(&m, e);
+    p.identity = identity.clone();
+    p.texture = texture.clone();
+    let (mut r, mut t, mut shape) = (
+        Renderer::new(),
+        Target::new(cam.width, cam.height),
+        Vec::new(),
+    );
+    let mut tex = m.texture.mean.clone();
+    m.texture.instance(&p.texture, &mut tex);
+    r.render_face(&m, &p, &mut shape, &tex, &cam, glam::Vec3::ZERO, &mut t)
+        .unwrap();
+    let mut img = Vec::new();
+    composite_rgb8(
+        &t,
+        &vec![120u8; (cam.width * cam.height * 3) as usize],
+        &mut img,
+    );
+    let mut mean_shape = Vec::new();
+    m.shape(&[], &[], &p.gaze_deg, &mut mean_shape);
+    let (mut err_mine, mut err_generic, mut err_none) = (0.0f32, 0.0f32, 0.0f32);
+    let mut noise = Rng::new(5);
+    for _ in 0..20 {
+        let d: [f32; 6] = [
+            noise.range(-0.12, 0.12),
+            noise.range(-0.12, 0.12),
+            noise.range(-0.12, 0.12),
+            noise.range(-0.02, 0.02),
+            noise.range(-0.02, 0.02),
+            noise.range(-0.05, 0.05),
+        ];
+        let est = perturb(&p.pose, &d);
+        // Each samples as it was trained: the person's shape, or the mean shape.
+        let (dm, _) = mine.predict(&m, &shape, &est, &cam, &img, &mut Vec::new());
+        let (dg, _) = generic.predict(&m, &mean_shape, &est, &cam, &img, &mut Vec::new());
+        for k in 0..3 {
+            err_mine += (dm[k] - d[k]).powi(2);
+            err_generic += (dg[k] - d[k]).powi(2);
+            err_none += d[k].powi(2);
+        }
+    }
+    let rms = |e: f32| (e / 60.0).sqrt().to_degrees();
+    let (rms_mine, rms_generic, rms_none) = (rms(err_mine), rms(err_generic), rms(err_none));
+    eprintln!(
+        "rotation error after the predicted correction: person's AAAAM {rms_mine:.2} deg, generic {rms_generic:.2} deg, before {rms_none:.2} deg"
+    );
+    // The generic prediction points the right way. The person's own is measured, not required:
+    // it comes out no better (README, "Tracking video"), which is why the tracker does not
+    // rebuild AAAAMs in the background.
+    assert!(rms_generic < rms_none, "{rms_generic} vs {rms_none}");
+    assert!(rms_mine.is_finite());
+}

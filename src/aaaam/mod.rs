@@ -197,11 +197,53 @@ pub fn perturb(pose: &Pose, d: &[f32; 6]) -> Pose {
     p
 }
 
+/// A person an AAAAM is built for: their identity and texture weights.
+#[derive(Clone, Copy, Debug)]
+pub struct Person<'a> {
+    pub identity: &'a [f32],
+    pub texture: &'a [f32],
+}
+
 impl Aaaam {
     /// Builds the AAAAM around the mean face at `euler`.
     pub fn build(model: &FaceModel, euler: Euler, cfg: &AaaamConfig) -> Result<Aaaam, RenderError> {
+        let never = std::sync::atomic::AtomicBool::new(false);
+        match Self::build_inner(model, euler, cfg, None, &never)? {
+            Some(a) => Ok(a),
+            None => unreachable!("a build that is never cancelled returns its AAAAM"),
+        }
+    }
+
+    /// Builds the AAAAM around `person` at `euler`: the training renders vary light and
+    /// expression but keep the person's shape and texture, and the estimate samples with their
+    /// shape. Returns `Ok(None)` as soon as `cancel` is set (the tracker's background rebuild).
+    pub fn build_for(
+        model: &FaceModel,
+        euler: Euler,
+        cfg: &AaaamConfig,
+        person: Person,
+        cancel: &std::sync::atomic::AtomicBool,
+    ) -> Result<Option<Aaaam>, RenderError> {
+        Self::build_inner(model, euler, cfg, Some(person), cancel)
+    }
+
+    fn build_inner(
+        model: &FaceModel,
+        euler: Euler,
+        cfg: &AaaamConfig,
+        person: Option<Person>,
+        cancel: &std::sync::atomic::AtomicBool,
+    ) -> Result<Option<Aaaam>, RenderError> {
         let cam = reference_camera();
-        let p0 = state(model, euler);
+        let mut p0 = state(model, euler);
+        if let Some(who) = person {
+            for (w, v) in p0.identity.iter_mut().zip(who.identity) {
+                *w = *v;
+            }
+            for (w, v) in p0.texture.iter_mut().zip(who.texture) {
+                *w = *v;
+            }
+        }
         let mut rng = Rng::new(
             cfg.seed
                 ^ ((euler.yaw * 100.0) as i64 as u64).rotate_left(17)
@@ -273,12 +315,17 @@ impl Aaaam {
         let mut sample = Vec::new();
         let mut est_shape = Vec::new();
         for i in 0..n {
-            let mut truth = p0.clone();
-            for w in truth.identity.iter_mut() {
-                *w = 0.7 * rng.normal();
+            if cancel.load(std::sync::atomic::Ordering::Relaxed) {
+                return Ok(None);
             }
-            for w in truth.texture.iter_mut() {
-                *w = 0.7 * rng.normal();
+            let mut truth = p0.clone();
+            if person.is_none() {
+                for w in truth.identity.iter_mut() {
+                    *w = 0.7 * rng.normal();
+                }
+                for w in truth.texture.iter_mut() {
+                    *w = 0.7 * rng.normal();
+                }
             }
             for w in truth.expression.iter_mut() {
                 *w = if rng.uniform() < 0.1 {
@@ -299,8 +346,12 @@ impl Aaaam {
             )?;
             let d = perturbation(&mut rng, cfg);
             let est = perturb(&truth.pose, &d);
-            // The estimate knows nothing of the person: sample with the mean shape.
-            model.shape(&[], &[], &truth.gaze_deg, &mut est_shape);
+            // The generic estimate knows nothing of the person: sample with the mean shape; a
+            // person's AAAAM samples with their shape.
+            match person {
+                Some(who) => model.shape(who.identity, &[], &truth.gaze_deg, &mut est_shape),
+                None => model.shape(&[], &[], &truth.gaze_deg, &mut est_shape),
+            }
             sample_appearance(model, &points, &est_shape, &est, &cam, &img, &mut sample);
             for k in 0..m {
                 res[(k, i)] = (sample[k] - reference[k]) as f64;
@@ -316,24 +367,24 @@ impl Aaaam {
             gram[(i, i)] += lambda;
         }
         let Some(chol) = gram.cholesky() else {
-            return Ok(Aaaam {
+            return Ok(Some(Aaaam {
                 euler,
                 points,
                 reference,
                 relation: vec![0.0; 6 * m],
-            });
+            }));
         };
         let a = (chol.solve(&err.transpose())).transpose() * res.transpose(); // 6 x m
         let relation = (0..6)
             .flat_map(|row| (0..m).map(move |c| (row, c)))
             .map(|(row, c)| a[(row, c)] as f32)
             .collect();
-        Ok(Aaaam {
+        Ok(Some(Aaaam {
             euler,
             points,
             reference,
             relation,
-        })
+        }))
     }
 
     /// The predicted pose error of estimate `pose` (shape `shape`) on `img`, and the residual norm.

@@ -460,12 +460,6 @@ fn refine_stage(
                 }
             }
         };
-        let hints = Hints {
-            detection: job.detection,
-            check: job.check,
-            acquisition_pending: acquiring,
-            aaaam: job.aaaam.map(|i| &db.entries[i]),
-        };
         if let Some((_, done)) = &acq
             && let Ok(result) = done.try_recv()
         {
@@ -483,6 +477,12 @@ fn refine_stage(
                 }
             }
         }
+        let hints = Hints {
+            detection: job.detection,
+            check: job.check,
+            acquisition_pending: acquiring,
+            aaaam: job.aaaam.map(|i| &db.entries[i]),
+        };
         let t = Instant::now();
         // Offline, the budget runs from the moment this stage takes the frame, so that queueing
         // behind earlier frames does not eat it; live, from its capture.
