@@ -124,6 +124,9 @@ struct SolverArgs {
     /// Texture modes fitted.
     #[arg(long)]
     texture: Option<usize>,
+    /// Leave the shape modes' normal derivatives out of the Jacobian.
+    #[arg(long)]
+    no_shape_normals: bool,
     /// AAAAM iterations (0: no AAAAM start).
     #[arg(long)]
     aaaam_iterations: Option<usize>,
@@ -149,6 +152,10 @@ impl SolverArgs {
         }
         if let Some(v) = self.aaaam_iterations {
             c.aaaam_iterations = v;
+        }
+        if self.no_shape_normals {
+            c.solver.expression_normals = false;
+            c.solver.identity_normals = false;
         }
         c
     }

@@ -45,6 +45,8 @@ pub struct JacobianScratch {
     /// off: over one frame's small steps the shading change of a blendshape is second order,
     /// and it is 15 % of an iteration).
     pub expression_normals: bool,
+    /// The same for the identity modes (default true).
+    pub identity_normals: bool,
     /// Vertices of the triangles the render covers pixels with (their normal derivatives are
     /// the ones the Jacobian reads).
     vertex_seen: Vec<bool>,
@@ -86,6 +88,7 @@ impl JacobianScratch {
             n_identity_slots: 0,
             with_expression: false,
             expression_normals: true,
+            identity_normals: true,
             vertex_seen: Vec::new(),
             normal_sum: Vec::new(),
             tri_geometry: Vec::new(),
@@ -135,7 +138,11 @@ impl JacobianScratch {
 impl JacobianScratch {
     fn prepare_normals(&mut self, model: &FaceModel, vc: &[Vec3], layout: &Layout) {
         let nv = model.n_vertices();
-        self.n_identity_slots = layout.identity.len();
+        self.n_identity_slots = if self.identity_normals {
+            layout.identity.len()
+        } else {
+            0
+        };
         self.with_expression = !layout.expression.is_empty() && self.expression_normals;
         let slots = self.n_identity_slots
             + if self.with_expression {
@@ -388,7 +395,11 @@ pub fn pixel_jacobian(
     };
     for (k, col) in layout.identity.clone().enumerate() {
         let mk = blend(&model.identity[k]);
-        let dn = dnorm(k);
+        let dn = if s.n_identity_slots > 0 {
+            dnorm(k)
+        } else {
+            Vec3::ZERO
+        };
         put(col, [0, 1, 2].map(|c| u[c].dot(mk) + pdn[c].dot(dn)));
     }
     if !layout.expression.is_empty() {

@@ -56,6 +56,8 @@ pub struct FitOptions {
     /// Whether expressions turn the normals in the Jacobian (default true; see
     /// [`JacobianScratch::expression_normals`]).
     pub expression_normals: bool,
+    /// Whether identity modes turn the normals in the Jacobian (default true).
+    pub identity_normals: bool,
     /// Do not start a step that, taking as long as the last one, would end after this instant.
     pub deadline: Option<Instant>,
 }
@@ -75,6 +77,7 @@ impl Default for FitOptions {
             eps: 1e-3,
             temporal: None,
             expression_normals: true,
+            identity_normals: true,
             deadline: None,
         }
     }
@@ -494,6 +497,7 @@ impl Fitter {
             }
             // The target holds the render of `cur` here (from evaluate).
             self.scratch.expression_normals = opts.expression_normals;
+            self.scratch.identity_normals = opts.identity_normals;
             self.scratch.prepare(
                 model,
                 &cur,
