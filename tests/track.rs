@@ -132,17 +132,15 @@ fn track_the_shipped_pose_clip_from_the_command_line() {
 }
 
 #[test]
-fn the_still_clip_stays_tracked_without_running_away() {
-    // The target for this clip is a jitter under 0.2 deg; the tracker does not reach it
-    // on this person (it creeps by a few degrees as the expressions settle; README "Measured").
-    // This guards what it does reach: every frame tracked, no drift beyond 4 deg RMS, and the
-    // neutral mouth kept near closed.
+fn the_still_clip_is_tracked_steadily() {
+    // `synth --preset still --noise 0.02`: the RMS angle between each frame's rotation and their
+    // mean stays under 0.2 deg (the jitter target), the mouth stays near closed.
     let records = track(&recording("synth_still_s7003.mjpeg.avi"));
     let truth = read_records(Path::new(&recording("synth_still_s7003.gt.jsonl")));
     let s = score_track(&records, &truth);
     report("synth_still_s7003", &s);
     assert_eq!(s.tracked, s.frames);
-    assert!(s.jitter_deg < 4.0, "rotation jitter {} deg", s.jitter_deg);
+    assert!(s.jitter_deg < 0.2, "rotation jitter {} deg", s.jitter_deg);
     let jaw = s.jaw_abs_err.iter().sum::<f32>() / s.jaw_abs_err.len() as f32;
     assert!(jaw < 0.1, "jawOpen MAE {jaw}");
 }

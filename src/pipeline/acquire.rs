@@ -85,6 +85,7 @@ impl Acquirer {
             let opts = FitOptions {
                 samples: self.cfg.samples,
                 max_iterations: self.cfg.settle_iterations,
+                tolerance: 1e-5,
                 expression_prior: self.cfg.expression_prior,
                 ..FitOptions::default()
             };

@@ -51,7 +51,7 @@ pub struct TrackConfig {
     /// Weight of the temporal prior toward a half-velocity prediction (default 10).
     pub temporal_weight: f32,
     /// Refinement steps at most that settle an acquired state in the tracker's energy
-    /// (default 15).
+    /// (default 40; it stops earlier once converged).
     pub settle_iterations: usize,
     /// Tracked frames over which identity and texture are refined; then they are held
     /// (default 10). Offline only: live and realtime they come from the acquisition's settling.
@@ -67,6 +67,11 @@ pub struct TrackConfig {
     /// ... or when the fitted light's ambient + diffuse falls under this (default 0.15: a black
     /// frame is fitted perfectly by a face in the dark).
     pub min_light: f32,
+    /// Offline, a fresh acquisition competes with the tracked state (and replaces it if it
+    /// explains the frame better) when the state was acquired far from frontal and the face has
+    /// turned toward the camera, or when the residual has crept up; at most once per this many
+    /// tracked frames (default 45; 0: never).
+    pub reacquire_every: usize,
     /// While tracking, run the detector as a check every this many frames (default 10; 0: never).
     pub detect_every: usize,
     /// The AAAAM coarse update runs when the predicted rotation moves more than this, degrees
@@ -105,13 +110,14 @@ impl TrackConfig {
             expression_prior: 20.0,
             temporal_weight: 10.0,
             expression_normals: false,
-            settle_iterations: 15,
+            settle_iterations: 40,
             person_frames: 10,
             identity: 30,
             texture: 20,
             acquire_confidence: 0.5,
             lost_confidence: 0.3,
             min_light: 0.15,
+            reacquire_every: 45,
             detect_every: 10,
             aaaam_motion_deg: 4.0,
             residual_jump: 2.0,

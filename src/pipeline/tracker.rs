@@ -72,6 +72,8 @@ pub struct Step {
     pub over_budget: bool,
     /// Whether the AAAAM's coarse update was used.
     pub used_aaaam: bool,
+    /// Whether a fresh acquisition replaced the tracked state.
+    pub reacquired: bool,
     /// Acquiring without an inline acquirer and with none pending: the caller should run an
     /// acquisition (detector and fit) on this frame and hand it back through
     /// [`Tracker::adopt`]; `Some(b)` when a detector box is already known.
@@ -90,6 +92,7 @@ impl Step {
             iterations: 0,
             over_budget: false,
             used_aaaam: false,
+            reacquired: false,
             acquire: None,
             timings_ms: Vec::new(),
         }
@@ -111,7 +114,18 @@ pub struct Tracker {
     last_residual: f32,
     misses: usize,
     shape: Vec<Vec3>,
+    /// Frames since the last (re-)acquisition, its residual and |yaw|.
+    since_acquired: usize,
+    acquired_residual: f32,
+    acquired_yaw: f32,
 }
+
+/// A state acquired beyond this |yaw| (degrees) is re-acquired once the face turns within
+/// [`EASY_YAW_DEG`]: the single-image fit is least accurate far from frontal.
+pub const HARD_YAW_DEG: f32 = 20.0;
+pub const EASY_YAW_DEG: f32 = 12.0;
+/// A residual this many times the acquisition's also calls for a fresh acquisition.
+pub const RESIDUAL_CREEP: f32 = 1.25;
 
 impl Tracker {
     /// A tracker for frames of camera `cam`. With `inline_db`, it acquires inline (that
@@ -141,6 +155,9 @@ impl Tracker {
             last_residual: 0.0,
             misses: 0,
             shape: Vec::new(),
+            since_acquired: 0,
+            acquired_residual: f32::INFINITY,
+            acquired_yaw: 0.0,
         })
     }
 
@@ -204,6 +221,7 @@ impl Tracker {
             iterations: 0,
             over_budget: false,
             used_aaaam: false,
+            reacquired: false,
             acquire: None,
             timings_ms: timings,
         };
@@ -238,6 +256,9 @@ impl Tracker {
         self.tracked = 1;
         self.misses = 0;
         self.last_residual = a.residual;
+        self.acquired_residual = a.residual;
+        self.acquired_yaw = a.params.pose.euler().yaw.abs();
+        self.since_acquired = 0;
         self.prev2 = None;
         self.prev = Some(a.params);
         true
@@ -292,6 +313,7 @@ impl Tracker {
             iterations: 0,
             over_budget: false,
             used_aaaam: false,
+            reacquired: false,
             acquire: None,
             timings_ms: Vec::new(),
         };
@@ -312,25 +334,39 @@ impl Tracker {
         } else {
             ParamSet::tracking()
         };
-        // The temporal prior pulls toward a damped prediction: half the last frame's motion (a
-        // full constant-velocity anchor makes a still face wander; the last estimate alone makes
-        // a turning head lag).
-        let anchor = self.predict_with(0.5).unwrap_or_else(|| pred.clone());
-        let opts = FitOptions {
+        let mut opts = FitOptions {
             samples: self.cfg.samples,
             max_iterations: self.cfg.max_iterations,
             tolerance: self.cfg.tolerance,
             patience: 1,
             expression_normals: self.cfg.expression_normals,
             expression_prior: self.cfg.expression_prior,
-            temporal: Some((anchor, self.cfg.temporal_weight)),
+            temporal: None,
             deadline: Some(deadline),
             ..FitOptions::default()
         };
+        // Start from the constant-velocity prediction or the last estimate, whichever explains
+        // this frame better: extrapolating blindly gives a still face momentum, and it drifts.
+        // The temporal prior then pulls toward the last estimate, moved on by half the last
+        // frame's motion if the prediction won (a turning head does not lag).
+        let prev = self.prev.clone().unwrap_or_else(|| pred.clone());
+        let e_pred = self
+            .fitter
+            .energy(model, &self.cam, rgb, &pred, &set, &grid, &opts)?;
+        let e_prev = self
+            .fitter
+            .energy(model, &self.cam, rgb, &prev, &set, &grid, &opts)?;
+        let (start, anchor) = if e_prev <= e_pred {
+            (prev.clone(), prev)
+        } else {
+            let half = self.predict_with(0.5).unwrap_or_else(|| pred.clone());
+            (pred.clone(), half)
+        };
+        opts.temporal = Some((anchor, self.cfg.temporal_weight));
         let fit_start = Instant::now();
         let mut r = self
             .fitter
-            .fit(model, &self.cam, rgb, &pred, &set, &grid, &opts)?;
+            .fit(model, &self.cam, rgb, &start, &set, &grid, &opts)?;
         // Time for the AAAAM's refit: as long as the first fit's first step took.
         let step_cost = r.first_step_done.map(|t| t - fit_start);
         let time_left = step_cost.is_some_and(|c| Instant::now() + c < deadline);
@@ -390,6 +426,44 @@ impl Tracker {
             self.misses = if near { 0 } else { self.misses + 1 };
             if self.misses >= 2 {
                 return Ok(self.lose(step));
+            }
+        }
+        // Now and then a fresh acquisition competes with the tracked state: a state acquired at a
+        // hard pose (or gone astray) is replaced when the fresh one explains the frame better.
+        self.since_acquired += 1;
+        let yaw = r.params.pose.euler().yaw.abs();
+        let suspect = (self.acquired_yaw > HARD_YAW_DEG && yaw < EASY_YAW_DEG)
+            || r.residual > RESIDUAL_CREEP * self.acquired_residual;
+        if self.cfg.reacquire_every > 0
+            && self.since_acquired >= self.cfg.reacquire_every
+            && suspect
+            && let Some(acquirer) = &mut self.acquirer
+            && let Some(b) = self.detector.best(rgb, self.cam.width, self.cam.height)?
+            && let Some(a) = acquirer.acquire(model, 0, rgb, b)?
+        {
+            let judge = FitOptions {
+                samples: self.cfg.samples,
+                expression_prior: self.cfg.expression_prior,
+                ..FitOptions::default()
+            };
+            let set = ParamSet::tracking();
+            let e_fresh = self
+                .fitter
+                .energy(model, &self.cam, rgb, &a.params, &set, &grid, &judge)?;
+            let e_kept = self
+                .fitter
+                .energy(model, &self.cam, rgb, &r.params, &set, &grid, &judge)?;
+            tracing::debug!(e_fresh, e_kept, "re-acquisition");
+            self.since_acquired = 0;
+            self.acquired_yaw = a.params.pose.euler().yaw.abs();
+            self.acquired_residual = r.residual.min(a.residual);
+            if e_fresh < e_kept {
+                r.params = a.params;
+                r.residual = a.residual;
+                step.residual = Some(a.residual);
+                step.confidence = a.confidence;
+                self.prev = None; // no velocity across the switch
+                step.reacquired = true;
             }
         }
         self.last_residual = r.residual;
