@@ -69,8 +69,8 @@ pub struct TrackConfig {
     pub min_light: f32,
     /// Offline, a fresh acquisition competes with the tracked state (and replaces it if it
     /// explains the frame better) when the state was acquired far from frontal and the face has
-    /// turned toward the camera, or when the residual has crept up; at most once per this many
-    /// tracked frames (default 45; 0: never).
+    /// turned toward the camera, or when the residual has crept up, that at most once per this
+    /// many tracked frames (default 45; 0: never re-acquire).
     pub reacquire_every: usize,
     /// While tracking, run the detector as a check every this many frames (default 10; 0: never).
     pub detect_every: usize,

@@ -432,11 +432,11 @@ impl Tracker {
         // hard pose (or gone astray) is replaced when the fresh one explains the frame better.
         self.since_acquired += 1;
         let yaw = r.params.pose.euler().yaw.abs();
-        let suspect = (self.acquired_yaw > HARD_YAW_DEG && yaw < EASY_YAW_DEG)
-            || r.residual > RESIDUAL_CREEP * self.acquired_residual;
+        let turned_easy = self.acquired_yaw > HARD_YAW_DEG && yaw < EASY_YAW_DEG;
+        let crept = r.residual > RESIDUAL_CREEP * self.acquired_residual
+            && self.since_acquired >= self.cfg.reacquire_every;
         if self.cfg.reacquire_every > 0
-            && self.since_acquired >= self.cfg.reacquire_every
-            && suspect
+            && (turned_easy || crept)
             && let Some(acquirer) = &mut self.acquirer
             && let Some(b) = self.detector.best(rgb, self.cam.width, self.cam.height)?
             && let Some(a) = acquirer.acquire(model, 0, rgb, b)?
