@@ -75,7 +75,7 @@ impl Acquirer {
         if fit.confidence >= self.cfg.acquire_confidence
             && let Some(grid) =
                 self.settle
-                    .grid_for(model, &self.cam, &params, self.cfg.samples, 0.15)?
+                    .grid_for_quick(model, &self.cam, &params, self.cfg.samples, 0.15)?
         {
             let set = ParamSet {
                 identity: self.cfg.identity,

@@ -21,7 +21,7 @@ use crate::aaaam::Aaaam;
 use crate::fit::detect::{Detector, FaceBox};
 use crate::fit::image::{FitError, confidence};
 use crate::fit::params::ParamSet;
-use crate::fit::solve::{FitOptions, FitResult, Fitter};
+use crate::fit::solve::{FitOptions, FitResult, Fitter, Grid};
 use crate::model::{FaceModel, FaceParams, rotation_angle_deg};
 use crate::render::Camera;
 use glam::Vec3;
@@ -124,6 +124,8 @@ pub struct Tracker {
 /// [`EASY_YAW_DEG`]: the single-image fit is least accurate far from frontal.
 pub const HARD_YAW_DEG: f32 = 20.0;
 pub const EASY_YAW_DEG: f32 = 12.0;
+/// Steps of each offline person frame (identity and texture free).
+pub const PERSON_STEPS: usize = 3;
 /// A residual this many times the acquisition's also calls for a fresh acquisition.
 pub const RESIDUAL_CREEP: f32 = 1.25;
 
@@ -325,7 +327,8 @@ impl Tracker {
         };
         // Identity and texture steps (about 12 ms each) do not fit a live frame's budget: with
         // acquisition on its own thread they come from its settling alone.
-        let set = if self.acquirer.is_some() && self.tracked < self.cfg.person_frames {
+        let person_frame = self.acquirer.is_some() && self.tracked < self.cfg.person_frames;
+        let set = if person_frame {
             ParamSet {
                 identity: self.cfg.identity,
                 texture: self.cfg.texture,
@@ -342,21 +345,35 @@ impl Tracker {
             expression_normals: self.cfg.expression_normals,
             expression_prior: self.cfg.expression_prior,
             temporal: None,
-            deadline: Some(deadline),
+            // The person frames of an offline replay take their steps whatever the clock says,
+            // so that the identity they settle on does not depend on the machine's load (they
+            // are flagged over budget when they overrun).
+            deadline: (!person_frame).then_some(deadline),
             ..FitOptions::default()
         };
+        if person_frame {
+            opts.max_iterations = PERSON_STEPS;
+        }
         // Start from the constant-velocity prediction or the last estimate, whichever explains
         // this frame better: extrapolating blindly gives a still face momentum, and it drifts.
         // The temporal prior then pulls toward the last estimate, moved on by half the last
         // frame's motion if the prediction won (a turning head does not lag).
+        // (Judged on every other grid point: a quarter of the pixels is plenty to rank two.)
         let prev = self.prev.clone().unwrap_or_else(|| pred.clone());
-        let e_pred = self
-            .fitter
-            .energy(model, &self.cam, rgb, &pred, &set, &grid, &opts)?;
-        let e_prev = self
-            .fitter
-            .energy(model, &self.cam, rgb, &prev, &set, &grid, &opts)?;
-        let (start, anchor) = if e_prev <= e_pred {
+        let coarse = Grid {
+            stride: 2 * grid.stride,
+            ..grid
+        };
+        let prev_wins = self.prev2.is_none() || {
+            let e_pred = self
+                .fitter
+                .energy(model, &self.cam, rgb, &pred, &set, &coarse, &opts)?;
+            let e_prev = self
+                .fitter
+                .energy(model, &self.cam, rgb, &prev, &set, &coarse, &opts)?;
+            e_prev <= e_pred
+        };
+        let (start, anchor) = if prev_wins {
             (prev.clone(), prev)
         } else {
             let half = self.predict_with(0.5).unwrap_or_else(|| pred.clone());
