@@ -2,27 +2,33 @@
 //!
 //! ```text
 //! capture (read + decode) --> lookup (AAAAM by distance; detector) --> refine (Tracker) --> output
-//!      ^                                                                  |
-//!      +------------------- frame buffers returned (ring buffer) ---------+
+//!      ^                                                               |      ^
+//!      |                                           live and realtime:  v      |
+//!      |                                           acquire (detector + single-image fit)
+//!      +------------------- frame buffers returned (ring buffer) ------+
 //! ```
 //!
 //! Each frame carries its sequence number and a monotonic capture timestamp: for a camera the
 //! moment it was dequeued, for a file the moment it is handed to the pipeline. Live and realtime,
-//! its deadline is that timestamp plus the budget. In offline replay the frame's budget starts
-//! when the refinement stage takes it, so queueing behind earlier frames does not eat it (its
-//! `capture_to_result` still counts the queueing). Offline replay processes every frame (the capture
-//! stage waits for room); live and `--realtime` input keeps only the newest frame when the tracker
-//! falls behind, and counts the frames it drops (they get no record). Dropping the source (its
-//! end, or an error) ends the pipeline: every stage finishes what it holds, so every result is
-//! flushed, and an error is returned after the records before it were written.
+//! its deadline is that timestamp plus the budget (less [`stages::OUTPUT_RESERVE_MS`] for what
+//! follows the refinement). In offline replay the frame's budget starts when the refinement stage
+//! takes it, so queueing behind earlier frames does not eat it (its `capture_to_result` still
+//! counts the queueing). Offline replay processes every frame (the capture stage waits for room)
+//! and acquires inline, so its records do not depend on thread timing; live and `--realtime`
+//! input keeps only the newest frame when the tracker falls behind, counts the frames it drops
+//! (they get no record), and acquires on its own thread while frames flow on as `acquiring`.
+//! Dropping the source (its end, or an error) ends the pipeline: every stage finishes what it
+//! holds, so every result is flushed, and an error is returned after the records before it were
+//! written.
 //!
 //! The lookup stage picks, for each frame, the AAAAM nearest the latest estimate by the
-//! parameter distance of [`crate::aaaam::Database::nearest`] (the angle between rotations), and
-//! runs the face detector when the tracker is not tracking (and every
-//! [`TrackConfig::detect_every`] frames while it is, as a check).
+//! parameter distance of [`crate::aaaam::Database::nearest`] (the angle between rotations); it
+//! runs the face detector offline when the tracker is not tracking, and every
+//! [`TrackConfig::detect_every`] frames while it is, as a check (on a copy, after the frame has
+//! gone on).
 
 pub mod acquire;
-mod stages;
+pub mod stages;
 pub mod tracker;
 
 pub use stages::{Feed, RunSummary, run};
