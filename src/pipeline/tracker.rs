@@ -452,6 +452,7 @@ impl Tracker {
         let turned_easy = self.acquired_yaw > HARD_YAW_DEG && yaw < EASY_YAW_DEG;
         let crept = r.residual > RESIDUAL_CREEP * self.acquired_residual
             && self.since_acquired >= self.cfg.reacquire_every;
+        let t_reacquire = Instant::now();
         if self.cfg.reacquire_every > 0
             && (turned_easy || crept)
             && let Some(acquirer) = &mut self.acquirer
@@ -471,6 +472,7 @@ impl Tracker {
                 .fitter
                 .energy(model, &self.cam, rgb, &r.params, &set, &grid, &judge)?;
             tracing::debug!(e_fresh, e_kept, "re-acquisition");
+            step.timings_ms.push(("reacquire", ms(t_reacquire)));
             self.since_acquired = 0;
             self.acquired_yaw = a.params.pose.euler().yaw.abs();
             self.acquired_residual = r.residual.min(a.residual);
