@@ -632,11 +632,17 @@ impl Fitter {
                     continue;
                 }
                 apply_step(&cur, &layout, &self.delta, &mut self.candidate);
-                let cand = self.candidate.clone();
-                let ev_c = self.evaluate(model, &cand, &layout, opts)?;
+                // Moved out and back (no copy): `evaluate` borrows the fitter mutably.
+                let cand =
+                    std::mem::replace(&mut self.candidate, FaceParams::neutral(0, 0, 0, 0.0));
+                let ev_c = self.evaluate(model, &cand, &layout, opts);
+                self.candidate = cand;
+                let ev_c = ev_c?;
                 if ev_c.energy < ev.energy {
                     let gain = (ev.energy - ev_c.energy) / ev.energy.max(1e-12);
-                    cur = cand;
+                    // The accepted state becomes current; the old one is the next candidate's
+                    // buffer.
+                    std::mem::swap(&mut cur, &mut self.candidate);
                     ev = ev_c;
                     eps = (eps / 3.0).max(1e-7);
                     accepted = true;
