@@ -216,16 +216,8 @@ impl Tracker {
             }
         };
         let mut step = Step {
-            state: TrackState::Acquiring,
-            params: None,
-            residual: None,
-            confidence: 0.0,
-            iterations: 0,
-            over_budget: false,
-            used_aaaam: false,
-            reacquired: false,
-            acquire: None,
             timings_ms: timings,
+            ..Step::empty(TrackState::Acquiring)
         };
         let Some(face_box) = detection else {
             return Ok(step);
@@ -307,18 +299,7 @@ impl Tracker {
             self.state = TrackState::Acquiring;
             return self.acquire(model, rgb, hints, deadline);
         };
-        let mut step = Step {
-            state: TrackState::Tracking,
-            params: None,
-            residual: None,
-            confidence: 0.0,
-            iterations: 0,
-            over_budget: false,
-            used_aaaam: false,
-            reacquired: false,
-            acquire: None,
-            timings_ms: Vec::new(),
-        };
+        let mut step = Step::empty(TrackState::Tracking);
         let grid = self
             .fitter
             .grid_for_quick(model, &self.cam, &pred, self.cfg.samples, 0.15)?;
