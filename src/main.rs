@@ -216,6 +216,10 @@ enum EvalCommand {
         /// Override the settling steps after acquisition.
         #[arg(long)]
         settle_iterations: Option<usize>,
+        /// Feed the clip at 30 fps as a camera would (background acquisition, drops when
+        /// behind) instead of replaying every frame.
+        #[arg(long)]
+        realtime: bool,
         /// Override the texture modes estimated.
         #[arg(long)]
         texture: Option<usize>,
@@ -486,6 +490,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             expression_prior,
             expression_normals,
             settle_iterations,
+            realtime,
         } => {
             let cfg = synth::SynthConfig::from_args(&synth::SynthArgs {
                 out: PathBuf::new(),
@@ -520,7 +525,11 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
                 &db,
                 Box::new(source),
                 &tc,
-                facetrack::pipeline::Feed::Offline,
+                if realtime {
+                    facetrack::pipeline::Feed::Realtime
+                } else {
+                    facetrack::pipeline::Feed::Offline
+                },
                 |r| {
                     records
                         .lock()
