@@ -261,17 +261,7 @@ impl Fitter {
         samples: usize,
         margin: f32,
     ) -> Result<Option<Grid>, RenderError> {
-        self.render_full(model, cam, p)?;
-        let Some(bbox) = self.full.bbox() else {
-            return Ok(None);
-        };
-        let covered = self
-            .full
-            .tri_id
-            .iter()
-            .filter(|&&t| t != NO_TRIANGLE)
-            .count();
-        Ok(Some(Self::grid_over(cam, bbox, covered, samples, margin)))
+        self.grid_from_render(model, cam, p, samples, margin, 1)
     }
 
     /// [`Fitter::grid_for`] from a render at a quarter of the resolution (16 times fewer pixels
@@ -285,8 +275,20 @@ impl Fitter {
         samples: usize,
         margin: f32,
     ) -> Result<Option<Grid>, RenderError> {
-        const S: u32 = 4;
-        let coarse = cam.window(0, 0, S, cam.width.div_ceil(S), cam.height.div_ceil(S));
+        self.grid_from_render(model, cam, p, samples, margin, 4)
+    }
+
+    /// The grid from a render of `p` through every `s`-th pixel of `cam` (`s = 1`: all).
+    fn grid_from_render(
+        &mut self,
+        model: &FaceModel,
+        cam: &Camera,
+        p: &FaceParams,
+        samples: usize,
+        margin: f32,
+        s: u32,
+    ) -> Result<Option<Grid>, RenderError> {
+        let coarse = cam.window(0, 0, s, cam.width.div_ceil(s), cam.height.div_ceil(s));
         self.render_full(model, &coarse, p)?;
         let Some((x0, y0, x1, y1)) = self.full.bbox() else {
             return Ok(None);
@@ -297,12 +299,14 @@ impl Fitter {
             .iter()
             .filter(|&&t| t != NO_TRIANGLE)
             .count()
-            * (S * S) as usize;
+            * (s * s) as usize;
+        // A coarse pixel stands for the `s` pixels from its centre on: pad by one of them.
+        let pad = if s > 1 { s } else { 0 };
         let bbox = (
-            (x0 * S).saturating_sub(S),
-            (y0 * S).saturating_sub(S),
-            (x1 * S + S).min(cam.width),
-            (y1 * S + S).min(cam.height),
+            (x0 * s).saturating_sub(pad),
+            (y0 * s).saturating_sub(pad),
+            (x1 * s + pad).min(cam.width),
+            (y1 * s + pad).min(cam.height),
         );
         Ok(Some(Self::grid_over(cam, bbox, covered, samples, margin)))
     }
