@@ -23,8 +23,9 @@
 //! [`SourceInfo::frames`] is `None`: header counts can be wrong (a file whose header claims 98
 //! pictures may decode to 95).
 
+use super::read_full;
 use std::collections::VecDeque;
-use std::io::{self, BufRead, BufReader, Read};
+use std::io::{self, BufRead, BufReader};
 use std::path::Path;
 use std::process::{Child, ChildStderr, ChildStdout, Command, Stdio};
 use std::sync::{Arc, Mutex, mpsc};
@@ -509,20 +510,6 @@ fn parse_showinfo(text: &str, time_base: Option<(i64, i64)>) -> Option<ShowInfo>
         Some((w.parse().ok()?, h.parse().ok()?))
     });
     Some(ShowInfo { n, time_s, size })
-}
-
-/// Reads until `buf` is full or the end of the stream; returns the bytes read.
-fn read_full<R: Read>(reader: &mut R, buf: &mut [u8]) -> io::Result<usize> {
-    let mut got = 0;
-    while got < buf.len() {
-        match reader.read(&mut buf[got..]) {
-            Ok(0) => break,
-            Ok(n) => got += n,
-            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-            Err(e) => return Err(e),
-        }
-    }
-    Ok(got)
 }
 
 #[cfg(test)]

@@ -46,6 +46,21 @@ use std::time::Instant;
 
 use avi::AviError;
 
+/// Reads until `buf` is full or the end of the input; returns the bytes read (a short count
+/// means the input ended mid-picture).
+pub(crate) fn read_full<R: io::Read>(reader: &mut R, buf: &mut [u8]) -> io::Result<usize> {
+    let mut got = 0;
+    while got < buf.len() {
+        match reader.read(&mut buf[got..]) {
+            Ok(0) => break,
+            Ok(n) => got += n,
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(got)
+}
+
 /// One captured frame. The rgb buffer is reused between reads (no allocation per frame once sized).
 #[derive(Debug, Clone)]
 pub struct Frame {

@@ -14,6 +14,7 @@
 //! `stream_time_s` is the picture index over the `F` rate (or over the assumed default rate
 //! when the header says `F0:0` or has no `F`).
 
+use super::read_full;
 use std::fs::File;
 use std::io::{self, BufRead, BufReader, Read, Seek, SeekFrom};
 use std::time::Instant;
@@ -284,20 +285,6 @@ fn parse_header(name: &str, line: &[u8]) -> Result<Header, CaptureError> {
 fn read_line<R: BufRead>(reader: &mut R, buf: &mut Vec<u8>, limit: u64) -> io::Result<usize> {
     buf.clear();
     reader.by_ref().take(limit).read_until(b'\n', buf)
-}
-
-/// Reads until `buf` is full or the end of the file; returns the bytes read.
-fn read_full<R: Read>(reader: &mut R, buf: &mut [u8]) -> io::Result<usize> {
-    let mut got = 0;
-    while got < buf.len() {
-        match reader.read(&mut buf[got..]) {
-            Ok(0) => break,
-            Ok(n) => got += n,
-            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-            Err(e) => return Err(e),
-        }
-    }
-    Ok(got)
 }
 
 /// Counts whole pictures from `start` when every `FRAME` line is well formed and the file ends
