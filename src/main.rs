@@ -414,6 +414,25 @@ fn cmd_fit(a: &FitArgs) -> Result<(), Exit> {
     Ok(())
 }
 
+/// The 640x480 synthetic clip the `eval` commands measure on (made in memory, never written).
+fn eval_clip(
+    preset: synth::Preset,
+    frames: u32,
+    seed: u64,
+    noise: Option<f32>,
+) -> Result<synth::SynthConfig, Exit> {
+    Ok(synth::SynthConfig::from_args(&synth::SynthArgs {
+        out: PathBuf::new(),
+        gt: PathBuf::new(),
+        preset,
+        frames,
+        seed,
+        size: "640x480".into(),
+        focal_px: None,
+        noise,
+    })?)
+}
+
 fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
     use facetrack::eval::{eval_london, eval_synth, median};
     let m = model::embedded()?;
@@ -427,16 +446,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             max_yaw,
             solver,
         } => {
-            let cfg = synth::SynthConfig::from_args(&synth::SynthArgs {
-                out: PathBuf::new(),
-                gt: PathBuf::new(),
-                preset,
-                frames,
-                seed,
-                size: "640x480".into(),
-                focal_px: None,
-                noise: None,
-            })?;
+            let cfg = eval_clip(preset, frames, seed, None)?;
             let r = eval_synth(&m, &cfg, step, max_yaw, solver.config(), db)
                 .map_err(|e| Exit(1, e.to_string()))?;
             for f in &r {
@@ -492,16 +502,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             settle_iterations,
             realtime,
         } => {
-            let cfg = synth::SynthConfig::from_args(&synth::SynthArgs {
-                out: PathBuf::new(),
-                gt: PathBuf::new(),
-                preset,
-                frames,
-                seed,
-                size: "640x480".into(),
-                focal_px: None,
-                noise,
-            })?;
+            let cfg = eval_clip(preset, frames, seed, noise)?;
             let (clip, truth) = facetrack::eval::synth_clip(&m, &cfg)?;
             let source = facetrack::eval::MemorySource::new(
                 "synthetic clip",
