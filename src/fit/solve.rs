@@ -11,7 +11,10 @@
 //!
 //! with `r = rendered - observed` (colours in [0, 1]), `rho` the Huber function (hair, hands and
 //! glasses do not drag the fit), `c_out` the cost of a grid pixel the model does not cover (so that
-//! shrinking the face away from the image is no way to lower the error), Mahalanobis priors on
+//! shrinking the face away from the image is no way to lower the error), and each covered
+//! pixel's three-channel sum capped at `c_out` ([`FitOptions::cap_outliers`]: a pixel the model
+//! covers but cannot explain, background above all, costs what an uncovered one does, so a
+//! silhouette sweeping over background changes nothing and nothing is dragged to explain it), Mahalanobis priors on
 //! identity and texture (weights are unit variance), a Gaussian prior on the gaze, and an optional
 //! temporal prior toward a predicted state. The lid shapes (eyeLook*) are not free: they follow
 //! the gaze (`crate::model::lid_weights`), so they have no prior of their own. A step solves `(H + eps * (diag(H) + I)) delta = -g` with the Gauss-Newton
@@ -60,6 +63,14 @@ pub struct FitOptions {
     pub identity_normals: bool,
     /// Do not start a step that, taking as long as the last one, would end after this instant.
     pub deadline: Option<Instant>,
+    /// Scale of the identity and texture priors (default 1). A joint fit of one person over K
+    /// frames ([`super::person`]) gives each frame 1/K, so that the person's prior counts once.
+    pub person_prior_scale: f32,
+    /// Whether a covered pixel's cost is capped at an uncovered one's (default true): beyond
+    /// the cap it neither pulls nor pushes, so the model covering background costs what leaving
+    /// it uncovered does, and a silhouette that sweeps over background pixels does not make the
+    /// energy jump (nor drag colours, light and shape to explain the background).
+    pub cap_outliers: bool,
 }
 
 impl Default for FitOptions {
@@ -79,6 +90,8 @@ impl Default for FitOptions {
             expression_normals: true,
             identity_normals: true,
             deadline: None,
+            person_prior_scale: 1.0,
+            cap_outliers: true,
         }
     }
 }
@@ -377,14 +390,12 @@ impl Fitter {
 
     fn prior(&self, p: &FaceParams, layout: &Layout, opts: &FitOptions) -> f32 {
         let mut e = 0.0;
-        e += p.identity[..layout.identity.len()]
-            .iter()
-            .map(|w| w * w)
-            .sum::<f32>();
-        e += p.texture[..layout.texture.len()]
-            .iter()
-            .map(|w| w * w)
-            .sum::<f32>();
+        e += opts.person_prior_scale
+            * p.identity[..layout.identity.len()]
+                .iter()
+                .chain(&p.texture[..layout.texture.len()])
+                .map(|w| w * w)
+                .sum::<f32>();
         if !layout.expression.is_empty() {
             e += opts.expression_prior
                 * p.expression
@@ -443,10 +454,16 @@ impl Fitter {
                 continue;
             }
             let r = self.target.color[i] - *o;
+            let mut cost = 0.0;
             for c in 0..3 {
-                data += (huber(r[c], opts.huber) * inv_s2) as f64;
+                cost += huber(r[c], opts.huber) * inv_s2;
                 sq += (r[c] * r[c]) as f64;
             }
+            data += if opts.cap_outliers {
+                cost.min(c_out)
+            } else {
+                cost
+            } as f64;
             covered += 1;
         }
         let n = self.obs.len().max(1) as f64;
@@ -488,9 +505,6 @@ impl Fitter {
         let mut small_steps = 0;
         let mut rejected = 0;
         let mut first_step_done = None;
-        let inv_s2 = 1.0 / (opts.sigma * opts.sigma) as f64;
-        let n_grid = grid.count().max(1) as f64;
-        let (nx, ny) = grid.dims();
         // The last step's duration: a step that would end after the deadline is not started
         // (the first one always is, if the deadline has not passed).
         let mut step_time = std::time::Duration::ZERO;
@@ -500,135 +514,7 @@ impl Fitter {
                 break;
             }
             // The target holds the render of `cur` here (from evaluate).
-            self.scratch.expression_normals = opts.expression_normals;
-            self.scratch.identity_normals = opts.identity_normals;
-            self.scratch.prepare(
-                model,
-                &cur,
-                self.renderer.vertices_cam(),
-                &self.target.tri_id,
-                &layout,
-            );
-            self.hf.clear();
-            self.hf.resize(n * n, 0.0);
-            let dense1 = layout.identity.clone();
-            let dense2 = layout.rotation.start..n;
-            self.g.clear();
-            self.g.resize(n, 0.0);
-            {
-                let frame = Frame {
-                    model,
-                    params: &cur,
-                    cam: &self.grid_cam,
-                    texture: &self.texture,
-                    renderer: &self.renderer,
-                    target: &self.target,
-                };
-                for y in 0..ny {
-                    for x in 0..nx {
-                        let i = (y * nx + x) as usize;
-                        if !pixel_jacobian(
-                            &frame,
-                            &layout,
-                            &self.scratch,
-                            x,
-                            y,
-                            &mut self.rows,
-                            &mut self.nz,
-                        ) {
-                            continue;
-                        }
-                        let r = self.target.color[i] - self.obs[i];
-                        // Columns of identity, pose, light and texture are dense (present on
-                        // nearly every pixel) and contiguous: their block is accumulated with
-                        // contiguous loops (zeros where a pixel lacks them); expression and
-                        // gaze columns are sparse and scattered. Each unordered pair is added
-                        // once per pixel, on either side of the diagonal (summed below).
-                        self.sparse.clear();
-                        self.sparse.extend(self.nz.iter().copied().filter(|&c| {
-                            let c = c as usize;
-                            layout.expression.contains(&c) || layout.gaze.contains(&c)
-                        }));
-                        // The three channels are summed in one pass over each H row, so
-                        // each entry is loaded and stored once per pixel.
-                        let wt = [0, 1, 2].map(|c| {
-                            (huber_weight(r[c], opts.huber) as f64 * inv_s2 / n_grid) as f32
-                        });
-                        let (r0, r12) = self.rows.split_at(n);
-                        let (r1, r2) = r12.split_at(n);
-                        let (w0, w12) = self.wrows.split_at_mut(n);
-                        let (w1, w2) = w12.split_at_mut(n);
-                        for &a in &self.nz {
-                            let a = a as usize;
-                            (w0[a], w1[a], w2[a]) = (r0[a] * wt[0], r1[a] * wt[1], r2[a] * wt[2]);
-                            self.g[a] += (w0[a] * r[0] + w1[a] * r[1] + w2[a] * r[2]) as f64;
-                        }
-                        let rs = [r0, r1, r2];
-                        for a in dense1.clone().chain(dense2.clone()) {
-                            let ja = [w0[a], w1[a], w2[a]];
-                            if ja == [0.0; 3] {
-                                continue;
-                            }
-                            let hrow = &mut self.hf[a * n..(a + 1) * n];
-                            if a < dense1.end {
-                                axpy3(&mut hrow[a..dense1.end], rs, a..dense1.end, ja);
-                                axpy3(&mut hrow[dense2.clone()], rs, dense2.clone(), ja);
-                            } else {
-                                axpy3(&mut hrow[a..n], rs, a..n, ja);
-                            }
-                        }
-                        for (is, &sc) in self.sparse.iter().enumerate() {
-                            let sc = sc as usize;
-                            let js = [w0[sc], w1[sc], w2[sc]];
-                            let hrow = &mut self.hf[sc * n..(sc + 1) * n];
-                            axpy3(&mut hrow[dense1.clone()], rs, dense1.clone(), js);
-                            axpy3(&mut hrow[dense2.clone()], rs, dense2.clone(), js);
-                            for &t in &self.sparse[is..] {
-                                let t = t as usize;
-                                hrow[t] += js[0] * r0[t] + js[1] * r1[t] + js[2] * r2[t];
-                            }
-                        }
-                        for &a in &self.nz {
-                            for c in 0..3 {
-                                self.rows[c * n + a as usize] = 0.0;
-                                self.wrows[c * n + a as usize] = 0.0;
-                            }
-                        }
-                    }
-                }
-                #[cfg(feature = "check-jacobian")]
-                {
-                    let pixels: Vec<(u32, u32)> = (0..ny)
-                        .step_by(2)
-                        .flat_map(|y| (0..nx).step_by(2).map(move |x| (x, y)))
-                        .filter(|&(x, y)| self.target.tri_id[(y * nx + x) as usize] != NO_TRIANGLE)
-                        .collect();
-                    let (median, worst, col) = super::jacobian::check_against_reference(
-                        &frame,
-                        &layout,
-                        &self.scratch,
-                        &pixels,
-                    )?;
-                    tracing::info!(
-                        median_relative_difference = median,
-                        worst_relative_difference = worst,
-                        worst_column = col,
-                        pixels = pixels.len(),
-                        "analytic vs finite-difference Jacobian"
-                    );
-                }
-            }
-            self.h.clear();
-            self.h.extend(self.hf.iter().map(|&v| v as f64));
-            // Symmetrise (the loop filled h[a][b] for b listed after a, which may be either side).
-            for a in 0..n {
-                for b in a + 1..n {
-                    let s = self.h[a * n + b] + self.h[b * n + a];
-                    self.h[a * n + b] = s;
-                    self.h[b * n + a] = s;
-                }
-            }
-            self.add_prior_terms(&cur, &layout, opts);
+            self.linearise(model, &cur, &layout, grid, opts);
             let mut accepted = false;
             for _ in 0..8 {
                 if self.solve(n, eps).is_none() {
@@ -689,6 +575,183 @@ impl Fitter {
         })
     }
 
+    /// Builds the normal equations at `cur` into `self.h` (`J^T W J` plus the priors' Hessian,
+    /// `n x n` row-major) and `self.g` (the energy's gradient, halved), over the bound grid;
+    /// the target must hold the render of `cur` (as [`Fitter::evaluate`] leaves it).
+    fn linearise(
+        &mut self,
+        model: &FaceModel,
+        cur: &FaceParams,
+        layout: &Layout,
+        grid: &Grid,
+        opts: &FitOptions,
+    ) {
+        let n = layout.n;
+        let inv_s2 = 1.0 / (opts.sigma * opts.sigma) as f64;
+        let c_out = 3.0 * huber(opts.uncovered_residual, opts.huber) * inv_s2 as f32;
+        let n_grid = grid.count().max(1) as f64;
+        let (nx, ny) = grid.dims();
+        self.scratch.expression_normals = opts.expression_normals;
+        self.scratch.identity_normals = opts.identity_normals;
+        self.scratch.prepare(
+            model,
+            cur,
+            self.renderer.vertices_cam(),
+            &self.target.tri_id,
+            layout,
+        );
+        self.hf.clear();
+        self.hf.resize(n * n, 0.0);
+        let dense1 = layout.identity.clone();
+        let dense2 = layout.rotation.start..n;
+        self.g.clear();
+        self.g.resize(n, 0.0);
+        {
+            let frame = Frame {
+                model,
+                params: cur,
+                cam: &self.grid_cam,
+                texture: &self.texture,
+                renderer: &self.renderer,
+                target: &self.target,
+            };
+            for y in 0..ny {
+                for x in 0..nx {
+                    let i = (y * nx + x) as usize;
+                    if opts.cap_outliers && self.target.tri_id[i] != NO_TRIANGLE {
+                        let r = self.target.color[i] - self.obs[i];
+                        let cost: f32 = (0..3).map(|c| huber(r[c], opts.huber)).sum::<f32>();
+                        if cost * inv_s2 as f32 >= c_out {
+                            continue; // capped: flat, no pull
+                        }
+                    }
+                    if !pixel_jacobian(
+                        &frame,
+                        layout,
+                        &self.scratch,
+                        x,
+                        y,
+                        &mut self.rows,
+                        &mut self.nz,
+                    ) {
+                        continue;
+                    }
+                    let r = self.target.color[i] - self.obs[i];
+                    // Columns of identity, pose, light and texture are dense (present on
+                    // nearly every pixel) and contiguous: their block is accumulated with
+                    // contiguous loops (zeros where a pixel lacks them); expression and
+                    // gaze columns are sparse and scattered. Each unordered pair is added
+                    // once per pixel, on either side of the diagonal (summed below).
+                    self.sparse.clear();
+                    self.sparse.extend(self.nz.iter().copied().filter(|&c| {
+                        let c = c as usize;
+                        layout.expression.contains(&c) || layout.gaze.contains(&c)
+                    }));
+                    // The three channels are summed in one pass over each H row, so
+                    // each entry is loaded and stored once per pixel.
+                    let wt = [0, 1, 2]
+                        .map(|c| (huber_weight(r[c], opts.huber) as f64 * inv_s2 / n_grid) as f32);
+                    let (r0, r12) = self.rows.split_at(n);
+                    let (r1, r2) = r12.split_at(n);
+                    let (w0, w12) = self.wrows.split_at_mut(n);
+                    let (w1, w2) = w12.split_at_mut(n);
+                    for &a in &self.nz {
+                        let a = a as usize;
+                        (w0[a], w1[a], w2[a]) = (r0[a] * wt[0], r1[a] * wt[1], r2[a] * wt[2]);
+                        self.g[a] += (w0[a] * r[0] + w1[a] * r[1] + w2[a] * r[2]) as f64;
+                    }
+                    let rs = [r0, r1, r2];
+                    for a in dense1.clone().chain(dense2.clone()) {
+                        let ja = [w0[a], w1[a], w2[a]];
+                        if ja == [0.0; 3] {
+                            continue;
+                        }
+                        let hrow = &mut self.hf[a * n..(a + 1) * n];
+                        if a < dense1.end {
+                            axpy3(&mut hrow[a..dense1.end], rs, a..dense1.end, ja);
+                            axpy3(&mut hrow[dense2.clone()], rs, dense2.clone(), ja);
+                        } else {
+                            axpy3(&mut hrow[a..n], rs, a..n, ja);
+                        }
+                    }
+                    for (is, &sc) in self.sparse.iter().enumerate() {
+                        let sc = sc as usize;
+                        let js = [w0[sc], w1[sc], w2[sc]];
+                        let hrow = &mut self.hf[sc * n..(sc + 1) * n];
+                        axpy3(&mut hrow[dense1.clone()], rs, dense1.clone(), js);
+                        axpy3(&mut hrow[dense2.clone()], rs, dense2.clone(), js);
+                        for &t in &self.sparse[is..] {
+                            let t = t as usize;
+                            hrow[t] += js[0] * r0[t] + js[1] * r1[t] + js[2] * r2[t];
+                        }
+                    }
+                    for &a in &self.nz {
+                        for c in 0..3 {
+                            self.rows[c * n + a as usize] = 0.0;
+                            self.wrows[c * n + a as usize] = 0.0;
+                        }
+                    }
+                }
+            }
+            #[cfg(feature = "check-jacobian")]
+            {
+                let pixels: Vec<(u32, u32)> = (0..ny)
+                    .step_by(2)
+                    .flat_map(|y| (0..nx).step_by(2).map(move |x| (x, y)))
+                    .filter(|&(x, y)| self.target.tri_id[(y * nx + x) as usize] != NO_TRIANGLE)
+                    .collect();
+                let (median, worst, col) = super::jacobian::check_against_reference(
+                    &frame,
+                    &layout,
+                    &self.scratch,
+                    &pixels,
+                )?;
+                tracing::info!(
+                    median_relative_difference = median,
+                    worst_relative_difference = worst,
+                    worst_column = col,
+                    pixels = pixels.len(),
+                    "analytic vs finite-difference Jacobian"
+                );
+            }
+        }
+        self.h.clear();
+        self.h.extend(self.hf.iter().map(|&v| v as f64));
+        // Symmetrise (the loop filled h[a][b] for b listed after a, which may be either side).
+        for a in 0..n {
+            for b in a + 1..n {
+                let s = self.h[a * n + b] + self.h[b * n + a];
+                self.h[a * n + b] = s;
+                self.h[b * n + a] = s;
+            }
+        }
+        self.add_prior_terms(cur, layout, opts);
+    }
+
+    /// The normal equations of the energy of `p` (free set `set`, over `grid` of `image`):
+    /// its energy, `H` (`n x n` row-major, Gauss-Newton plus the priors) and the gradient `g`
+    /// (both halved), so that `H delta = -g` is the undamped step. For solvers that couple
+    /// several frames ([`super::person`]).
+    #[allow(clippy::too_many_arguments)]
+    pub fn normal_equations(
+        &mut self,
+        model: &FaceModel,
+        cam: &Camera,
+        image: &[u8],
+        p: &FaceParams,
+        set: &ParamSet,
+        grid: &Grid,
+        opts: &FitOptions,
+    ) -> Result<(f32, &[f64], &[f64]), RenderError> {
+        let layout = Layout::new(model, set);
+        self.rows.resize(3 * layout.n, 0.0);
+        self.wrows.resize(3 * layout.n, 0.0);
+        self.bind(cam, image, grid);
+        let ev = self.evaluate(model, p, &layout, opts)?;
+        self.linearise(model, p, &layout, grid, opts);
+        Ok((ev.energy, &self.h, &self.g))
+    }
+
     fn add_prior_terms(&mut self, p: &FaceParams, layout: &Layout, opts: &FitOptions) {
         let n = layout.n;
         let s = 1.0 / opts.prior_pixels as f64;
@@ -696,11 +759,12 @@ impl Fitter {
             self.h[i * n + i] += w * s;
             self.g[i] += w * s * value;
         };
+        let person = opts.person_prior_scale as f64;
         for (k, i) in layout.identity.clone().enumerate() {
-            add(i, 1.0, p.identity[k] as f64);
+            add(i, person, p.identity[k] as f64);
         }
         for (k, i) in layout.texture.clone().enumerate() {
-            add(i, 1.0, p.texture[k] as f64);
+            add(i, person, p.texture[k] as f64);
         }
         for (k, i) in layout.expression.clone().enumerate() {
             if !layout.is_lid(k) {
