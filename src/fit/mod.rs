@@ -8,5 +8,6 @@ pub mod image;
 pub mod jacobian;
 pub mod landmarks;
 pub mod params;
+pub mod person;
 pub mod pyramid;
 pub mod solve;
