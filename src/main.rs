@@ -216,6 +216,18 @@ enum EvalCommand {
         /// Override the settling steps after acquisition.
         #[arg(long)]
         settle_iterations: Option<usize>,
+        /// Override the person's keyframes (0: no joint identity fit).
+        #[arg(long)]
+        keyframes: Option<usize>,
+        /// Override the rotation between keyframes, degrees.
+        #[arg(long)]
+        keyframe_deg: Option<f32>,
+        /// Override the steps of each joint fit over the keyframes.
+        #[arg(long)]
+        keyframe_iterations: Option<usize>,
+        /// Override how often a fresh acquisition may compete (0: never).
+        #[arg(long)]
+        reacquire_every: Option<usize>,
         /// Feed the clip at 30 fps as a camera would (background acquisition, drops when
         /// behind) instead of replaying every frame.
         #[arg(long)]
@@ -500,6 +512,10 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             expression_prior,
             expression_normals,
             settle_iterations,
+            keyframes,
+            keyframe_deg,
+            keyframe_iterations,
+            reacquire_every,
             realtime,
         } => {
             let cfg = eval_clip(preset, frames, seed, noise)?;
@@ -519,6 +535,10 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             tc.expression_prior = expression_prior.unwrap_or(tc.expression_prior);
             tc.expression_normals |= expression_normals;
             tc.settle_iterations = settle_iterations.unwrap_or(tc.settle_iterations);
+            tc.keyframes = keyframes.unwrap_or(tc.keyframes);
+            tc.keyframe_deg = keyframe_deg.unwrap_or(tc.keyframe_deg);
+            tc.keyframe_iterations = keyframe_iterations.unwrap_or(tc.keyframe_iterations);
+            tc.reacquire_every = reacquire_every.unwrap_or(tc.reacquire_every);
             tc.texture = texture.unwrap_or(tc.texture);
             let records = std::sync::Mutex::new(Vec::new());
             let summary = facetrack::pipeline::run(

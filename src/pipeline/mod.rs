@@ -62,6 +62,16 @@ pub struct TrackConfig {
     /// Tracked frames over which identity and texture are refined; then they are held
     /// (default 10). Offline only: live and realtime they come from the acquisition's settling.
     pub person_frames: usize,
+    /// Offline, frames kept as keyframes of the person, at most (default 5; 0 or 1: none). A
+    /// tracked frame whose rotation is [`TrackConfig::keyframe_deg`] from every keyframe joins
+    /// them, and the identity and texture are then fitted jointly over all of them
+    /// ([`crate::fit::person`]): frames at different rotations tell the face's depth from its
+    /// rotation, which one image cannot.
+    pub keyframes: usize,
+    /// See [`TrackConfig::keyframes`], degrees (default 8).
+    pub keyframe_deg: f32,
+    /// Accepted steps of each joint fit over the keyframes (default 5).
+    pub keyframe_iterations: usize,
     /// Identity modes estimated (default 30).
     pub identity: usize,
     /// Texture modes estimated (default 20).
@@ -118,6 +128,9 @@ impl TrackConfig {
             expression_normals: false,
             settle_iterations: 40,
             person_frames: 10,
+            keyframes: 5,
+            keyframe_deg: 8.0,
+            keyframe_iterations: 5,
             identity: 30,
             texture: 20,
             acquire_confidence: 0.5,

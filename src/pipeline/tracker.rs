@@ -9,7 +9,9 @@
 //!   over) is the start of a budgeted refinement of the tracking set (pose, 53 expressions, gaze,
 //!   light); the temporal prior pulls toward a half-velocity prediction. Over the first
 //!   [`TrackConfig::person_frames`] tracked frames identity and texture are refined too, then
-//!   held. When the motion is large or the residual jumps, the AAAAM the lookup stage picked
+//!   held. Offline, frames at new rotations (see [`TrackConfig::keyframes`]) become keyframes of
+//!   the person, and identity and texture are refitted jointly over them
+//!   ([`crate::fit::person`]). When the motion is large or the residual jumps, the AAAAM the lookup stage picked
 //!   gives a coarse pose update first (kept only if it lowers the energy).
 //! - **Lost**: the confidence fell under [`TrackConfig::lost_confidence`], the fitted light went
 //!   dark ([`TrackConfig::min_light`]), the face left the image, or the detector (run every [`TrackConfig::detect_every`] frames) twice in a row saw no
@@ -21,6 +23,7 @@ use crate::aaaam::Aaaam;
 use crate::fit::detect::{Detector, FaceBox};
 use crate::fit::image::{FitError, confidence};
 use crate::fit::params::ParamSet;
+use crate::fit::person::{Keyframe, fit_person};
 use crate::fit::solve::{FitOptions, FitResult, Fitter, Grid};
 use crate::model::{FaceModel, FaceParams, rotation_angle_deg};
 use crate::render::Camera;
@@ -118,6 +121,8 @@ pub struct Tracker {
     since_acquired: usize,
     acquired_residual: f32,
     acquired_yaw: f32,
+    /// Offline: the person's keyframes (see [`TrackConfig::keyframes`]).
+    keyframes: Vec<Keyframe>,
 }
 
 /// A state acquired beyond this |yaw| (degrees) is re-acquired once the face turns within
@@ -160,6 +165,7 @@ impl Tracker {
             since_acquired: 0,
             acquired_residual: f32::INFINITY,
             acquired_yaw: 0.0,
+            keyframes: Vec::new(),
         })
     }
 
@@ -254,6 +260,7 @@ impl Tracker {
         self.acquired_yaw = a.params.pose.euler().yaw.abs();
         self.since_acquired = 0;
         self.prev2 = None;
+        self.keyframes.clear();
         self.prev = Some(a.params);
         true
     }
@@ -282,6 +289,7 @@ impl Tracker {
         self.prev = None;
         self.prev2 = None;
         self.tracked = 0;
+        self.keyframes.clear();
         step.state = TrackState::Lost;
         step.params = None;
         step
@@ -463,8 +471,12 @@ impl Tracker {
                 step.residual = Some(a.residual);
                 step.confidence = a.confidence;
                 self.prev = None; // no velocity across the switch
+                self.keyframes.clear(); // another person estimate
                 step.reacquired = true;
             }
+        }
+        if !step.reacquired {
+            self.add_keyframe(model, rgb, &grid, &mut r.params, &mut step)?;
         }
         self.last_residual = r.residual;
         self.prev2 = self.prev.take();
@@ -472,6 +484,78 @@ impl Tracker {
         self.tracked += 1;
         step.params = Some(r.params);
         Ok(step)
+    }
+}
+
+impl Tracker {
+    /// Offline: keeps the frame as a keyframe of the person if its rotation is new, and then
+    /// fits identity and texture jointly over the keyframes (`params`, this frame's estimate,
+    /// becomes its state in that joint fit).
+    fn add_keyframe(
+        &mut self,
+        model: &FaceModel,
+        rgb: &[u8],
+        grid: &Grid,
+        params: &mut FaceParams,
+        step: &mut Step,
+    ) -> Result<(), FitError> {
+        if self.acquirer.is_none()
+            || self.cfg.keyframes < 2
+            || self.keyframes.len() >= self.cfg.keyframes
+            || step.confidence < self.cfg.acquire_confidence
+            || self.keyframes.iter().any(|k| {
+                rotation_angle_deg(k.params.pose.rotation, params.pose.rotation)
+                    < self.cfg.keyframe_deg
+            })
+        {
+            return Ok(());
+        }
+        let t = Instant::now();
+        // The shared block starts from the newest estimate of the person.
+        for k in &mut self.keyframes {
+            k.params.identity.clone_from(&params.identity);
+            k.params.texture.clone_from(&params.texture);
+        }
+        self.keyframes.push(Keyframe {
+            rgb: rgb.to_vec(),
+            params: params.clone(),
+            grid: *grid,
+        });
+        if self.keyframes.len() < 2 {
+            return Ok(());
+        }
+        let set = ParamSet {
+            identity: self.cfg.identity,
+            texture: self.cfg.texture,
+            ..ParamSet::tracking()
+        };
+        let opts = FitOptions {
+            samples: self.cfg.samples,
+            expression_prior: self.cfg.expression_prior,
+            expression_normals: self.cfg.expression_normals,
+            ..FitOptions::default()
+        };
+        let fit = fit_person(
+            &mut self.fitter,
+            model,
+            &self.cam,
+            &mut self.keyframes,
+            &set,
+            &opts,
+            self.cfg.keyframe_iterations,
+        )?;
+        tracing::debug!(
+            keyframes = self.keyframes.len(),
+            start = fit.start_energy,
+            end = fit.energy,
+            steps = fit.iterations,
+            "joint person fit"
+        );
+        if let Some(k) = self.keyframes.last() {
+            params.clone_from(&k.params);
+        }
+        step.timings_ms.push(("person", ms(t)));
+        Ok(())
     }
 }
 
