@@ -42,6 +42,10 @@ fn state(r: &FrameRecord) -> &str {
 
 /// Tracks `input` offline through the library pipeline, returning the records in order.
 fn track(input: &str) -> Vec<FrameRecord> {
+    track_with(input, &TrackConfig::from_budget(1000.0), Feed::Offline)
+}
+
+fn track_with(input: &str, cfg: &TrackConfig, feed: Feed) -> Vec<FrameRecord> {
     let m = model::embedded().expect("model");
     let db = Database::embedded(&m).expect("db");
     let source = facetrack::capture::open(input).expect("open");
@@ -50,10 +54,10 @@ fn track(input: &str) -> Vec<FrameRecord> {
         &m,
         &db,
         source,
-        // A generous budget: the clauses tested are acquisition and loss, and a loaded test
-        // machine must not turn them into a race against the clock.
-        &TrackConfig::from_budget(1000.0),
-        Feed::Offline,
+        // Offline tests use a generous budget: the clauses tested are acquisition and loss, and
+        // a loaded test machine must not turn them into a race against the clock.
+        cfg,
+        feed,
         |r| {
             records.lock().unwrap().push(r.clone());
             Ok(())
@@ -63,9 +67,10 @@ fn track(input: &str) -> Vec<FrameRecord> {
     records.into_inner().unwrap()
 }
 
+/// The median (NaN for no values).
 fn median(mut v: Vec<f32>) -> f32 {
     v.sort_by(f32::total_cmp);
-    v[v.len() / 2]
+    v.get(v.len() / 2).copied().unwrap_or(f32::NAN)
 }
 
 fn report(name: &str, s: &TrackScore) {
@@ -144,6 +149,32 @@ fn the_still_clip_is_tracked_steadily() {
     assert!(s.jitter_deg < 0.2, "rotation jitter {} deg", s.jitter_deg);
     let jaw = s.jaw_abs_err.iter().sum::<f32>() / s.jaw_abs_err.len() as f32;
     assert!(jaw < 0.15, "jawOpen MAE {jaw}");
+}
+
+#[test]
+fn realtime_fast_motion_is_followed_after_a_late_acquisition() {
+    // The hard clip (up to 8 deg per frame) fed at 30 fps: the background acquisition finishes
+    // many frames after the one it fitted, and its catch-up must bring the state to the present
+    // (adopted as it was, it locked onto a wrong pose: 58-61 deg median error).
+    let records = track_with(
+        &recording("synth_hard_s7004.mjpeg.avi"),
+        &TrackConfig::from_budget(30.0),
+        Feed::Realtime,
+    );
+    let truth = read_records(Path::new(&recording("synth_hard_s7004.gt.jsonl")));
+    let s = score_track(&records, &truth);
+    report("synth_hard_s7004 realtime", &s);
+    assert!(
+        s.tracked * 2 >= s.frames,
+        "{} of {} frames tracked: expected at least half",
+        s.tracked,
+        s.frames
+    );
+    let rot = median(s.rotation_err_deg.clone());
+    assert!(
+        rot < 10.0,
+        "median rotation error {rot} deg: expected under 10"
+    );
 }
 
 #[test]

@@ -156,8 +156,9 @@ where
         let (acq, acquire) = if keep_newest {
             let (req_tx, req_rx) = bounded::<AcquireRequest>(1);
             let (done_tx, done_rx) = bounded::<Result<Option<Acquired>, PipelineError>>(1);
-            let h = sc.spawn(move || acquire_stage(model, db, cfg, req_rx, done_tx));
-            (Some((req_tx, done_rx)), Some(h))
+            let (recent_tx, recent_rx) = bounded::<(u64, Vec<u8>)>(CATCH_UP_FRAMES);
+            let h = sc.spawn(move || acquire_stage(model, db, cfg, req_rx, recent_rx, done_tx));
+            (Some((req_tx, recent_tx, done_rx)), Some(h))
         } else {
             (None, None)
         };
@@ -367,15 +368,28 @@ struct AcquireRequest {
     face_box: Option<FaceBox>,
 }
 
+/// Frames at most that wait for the acquisition stage's catch-up (copies of the frames the
+/// refinement stage passed while the acquisition ran; when full, later ones are skipped).
+const CATCH_UP_FRAMES: usize = 32;
+
+/// The acquisition stage: detector, single-image fit, then a catch-up. While it fitted frame
+/// `s`, later frames went by (under fast motion the face may have turned 50 degrees in them), so
+/// a tracker of its own follows the state from `s` through the copies of those frames
+/// (`recent`, each under the frame budget) until it holds the newest: the refinement stage then
+/// takes a state for now, not for two thirds of a second ago. If the catch-up loses the face,
+/// the acquisition reports no face.
 fn acquire_stage(
     model: &FaceModel,
     db: &Database,
     cfg: &TrackConfig,
     rx: Receiver<AcquireRequest>,
+    recent: Receiver<(u64, Vec<u8>)>,
     tx: Sender<Result<Option<Acquired>, PipelineError>>,
 ) {
     let mut acquirer: Option<((u32, u32), Acquirer)> = None;
+    let mut catch_up: Option<((u32, u32), Tracker)> = None;
     let mut detector = None;
+    let budget = Duration::from_secs_f64(cfg.budget_ms.max(1.0) as f64 / 1e3);
     for req in rx {
         let face_box = match req.face_box {
             Some(b) => b,
@@ -409,14 +423,77 @@ fn acquire_stage(
         let result = a
             .acquire(model, req.seq, &req.rgb, face_box)
             .map_err(PipelineError::from);
+        let result = match result {
+            Ok(Some(acq)) if acq.confidence >= cfg.acquire_confidence => {
+                let size = (req.width, req.height);
+                let tr = match &mut catch_up {
+                    Some((s, t)) if *s == size => t,
+                    _ => {
+                        let cam = Camera::new(req.width, req.height, cfg.focal_px);
+                        match Tracker::new(model, &cam, cfg, None) {
+                            Ok(t) => &mut catch_up.insert((size, t)).1,
+                            Err(e) => {
+                                let _ = tx.send(Err(e.into()));
+                                return;
+                            }
+                        }
+                    }
+                };
+                follow(model, tr, acq, &recent, budget)
+            }
+            other => other,
+        };
         if tx.send(result).is_err() {
             return;
         }
     }
 }
 
+/// The catch-up of [`acquire_stage`]: `tr` adopts `acq` and steps through the frames after it
+/// in `recent` until none is waiting. Frames from before the acquisition are skipped.
+fn follow(
+    model: &FaceModel,
+    tr: &mut Tracker,
+    acq: Acquired,
+    recent: &Receiver<(u64, Vec<u8>)>,
+    budget: Duration,
+) -> Result<Option<Acquired>, PipelineError> {
+    let t = Instant::now();
+    let mut out = acq.clone();
+    if !tr.adopt(acq) {
+        return Ok(Some(out));
+    }
+    let mut frames = 0;
+    while let Ok((seq, rgb)) = recent.try_recv() {
+        if seq <= out.seq {
+            continue;
+        }
+        let step = tr.step(model, &rgb, Hints::default(), Instant::now() + budget)?;
+        if step.state != TrackState::Tracking {
+            tracing::debug!(seq, frames, "catch-up lost the face");
+            return Ok(None);
+        }
+        out.seq = seq;
+        out.residual = step.residual.unwrap_or(out.residual);
+        out.confidence = step.confidence;
+        frames += 1;
+    }
+    if let Some(p) = tr.estimate() {
+        out.params = p.clone();
+    }
+    out.timings_ms.push(("catch_up", ms_since(t)));
+    tracing::debug!(
+        frames,
+        seq = out.seq,
+        ms = ms_since(t),
+        "acquisition caught up"
+    );
+    Ok(Some(out))
+}
+
 type AcquireLink = (
     Sender<AcquireRequest>,
+    Sender<(u64, Vec<u8>)>,
     Receiver<Result<Option<Acquired>, PipelineError>>,
 );
 
@@ -460,7 +537,7 @@ fn refine_stage(
                 }
             }
         };
-        if let Some((_, done)) = &acq
+        if let Some((_, _, done)) = &acq
             && let Ok(result) = done.try_recv()
         {
             acquiring = false;
@@ -495,7 +572,11 @@ fn refine_stage(
             }
         };
         let refine_ms = ms_since(t);
-        if let (Some(face_box), Some((req, _))) = (step.acquire, &acq)
+        if acquiring && let Some((_, recent, _)) = &acq {
+            // For the acquisition's catch-up (skipped if it is full).
+            let _ = recent.try_send((f.seq, f.rgb.clone()));
+        }
+        if let (Some(face_box), Some((req, _, _))) = (step.acquire, &acq)
             && !acquiring
         {
             let r = AcquireRequest {
