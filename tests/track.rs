@@ -305,3 +305,63 @@ fn bench_reports_latency_percentiles_as_json() {
     assert!(v["fps"].as_f64().unwrap() > 0.0);
     assert!(v["over_budget"].is_number());
 }
+
+#[test]
+fn a_live_tracker_lends_its_keyframes_and_takes_the_joint_person_back() {
+    // Live, the tracker does not fit the person itself: it lends its keyframes (frames at new
+    // rotations) in `Step::person`, and the joint identity and texture it gets back replace its
+    // own. Driven here by hand over the shipped pose clip, as the refinement and acquisition
+    // stages drive it.
+    use facetrack::capture::Frame;
+    use facetrack::fit::detect::Detector;
+    use facetrack::fit::solve::Fitter;
+    use facetrack::pipeline::acquire::Acquirer;
+    use facetrack::pipeline::{Hints, TrackState, Tracker};
+    use facetrack::render::Camera;
+    use std::time::{Duration, Instant};
+    let m = model::embedded().unwrap();
+    let db = Database::embedded(&m).unwrap();
+    let mut source = facetrack::capture::open(&recording("synth_pose_s7001.mjpeg.avi")).unwrap();
+    let (w, h) = (source.info().width, source.info().height);
+    let cam = Camera::new(w, h, None);
+    let cfg = TrackConfig::from_budget(1000.0);
+    let mut frame = Frame::empty();
+    assert!(source.read(&mut frame).unwrap());
+    let face = Detector::new(Default::default())
+        .unwrap()
+        .best(&frame.rgb, w, h)
+        .unwrap()
+        .expect("a face on frame 0");
+    let acquired = Acquirer::new(&m, &cam, &cfg, db)
+        .unwrap()
+        .acquire(&m, 0, &frame.rgb, face)
+        .unwrap()
+        .expect("acquired");
+    let mut tracker = Tracker::new(&m, &cam, &cfg, None).unwrap();
+    assert!(tracker.adopt(acquired));
+    let mut fitter = Fitter::new(&m, &cam);
+    let mut jobs = 0;
+    while source.read(&mut frame).unwrap() && frame.seq < 60 {
+        let deadline = Instant::now() + Duration::from_secs(1);
+        let mut step = tracker
+            .step(&m, &frame.rgb, Hints::default(), deadline)
+            .unwrap();
+        assert_eq!(step.state, TrackState::Tracking, "frame {}", frame.seq);
+        if let Some(mut job) = step.person.take() {
+            assert!(job.keyframes.len() >= 2);
+            let before = tracker.estimate().unwrap().identity.clone();
+            let fit = job.run(&mut fitter, &m).unwrap();
+            assert!(fit.energy <= fit.start_energy);
+            let joint = job.keyframes[0].params.identity.clone();
+            assert!(tracker.person_done(job), "frame {}", frame.seq);
+            let now = &tracker.estimate().unwrap().identity;
+            assert_eq!(now, &joint, "the joint identity is taken");
+            assert!(fit.iterations == 0 || *now != before);
+            jobs += 1;
+        }
+    }
+    assert!(
+        jobs >= 2,
+        "{jobs} joint fits lent out over 60 frames: expected at least 2"
+    );
+}

@@ -3,11 +3,12 @@
 
 use super::TrackConfig;
 use super::acquire::{Acquired, Acquirer};
-use super::tracker::{Hints, Step, TrackState, Tracker};
+use super::tracker::{Hints, PersonJob, Step, TrackState, Tracker};
 use crate::aaaam::Database;
 use crate::capture::{CaptureError, Frame, Source};
 use crate::fit::detect::{DetectError, Detector, FaceBox};
 use crate::fit::image::FitError;
+use crate::fit::solve::Fitter;
 use crate::model::FaceModel;
 use crate::output::record::{FitFields, FrameRecord};
 use crate::output::track::RecordMaker;
@@ -157,8 +158,27 @@ where
             let (req_tx, req_rx) = bounded::<AcquireRequest>(1);
             let (done_tx, done_rx) = bounded::<Result<Option<Acquired>, PipelineError>>(1);
             let (recent_tx, recent_rx) = bounded::<(u64, Vec<u8>)>(CATCH_UP_FRAMES);
-            let h = sc.spawn(move || acquire_stage(model, db, cfg, req_rx, recent_rx, done_tx));
-            (Some((req_tx, recent_tx, done_rx)), Some(h))
+            let (person_tx, person_rx) = bounded::<PersonJob>(1);
+            let (person_done_tx, person_done_rx) = bounded::<Result<PersonJob, PipelineError>>(1);
+            let h = sc.spawn(move || {
+                acquire_stage(
+                    model,
+                    db,
+                    cfg,
+                    (req_rx, recent_rx, person_rx),
+                    (done_tx, person_done_tx),
+                )
+            });
+            (
+                Some(AcquireLink {
+                    request: req_tx,
+                    recent: recent_tx,
+                    done: done_rx,
+                    person: person_tx,
+                    person_done: person_done_rx,
+                }),
+                Some(h),
+            )
         } else {
             (None, None)
         };
@@ -378,19 +398,53 @@ const CATCH_UP_FRAMES: usize = 32;
 /// (`recent`, each under the frame budget) until it holds the newest: the refinement stage then
 /// takes a state for now, not for two thirds of a second ago. If the catch-up loses the face,
 /// the acquisition reports no face.
+#[allow(clippy::type_complexity)]
 fn acquire_stage(
     model: &FaceModel,
     db: &Database,
     cfg: &TrackConfig,
-    rx: Receiver<AcquireRequest>,
-    recent: Receiver<(u64, Vec<u8>)>,
-    tx: Sender<Result<Option<Acquired>, PipelineError>>,
+    (rx, recent, person_rx): (
+        Receiver<AcquireRequest>,
+        Receiver<(u64, Vec<u8>)>,
+        Receiver<PersonJob>,
+    ),
+    (tx, person_tx): (
+        Sender<Result<Option<Acquired>, PipelineError>>,
+        Sender<Result<PersonJob, PipelineError>>,
+    ),
 ) {
     let mut acquirer: Option<((u32, u32), Acquirer)> = None;
     let mut catch_up: Option<((u32, u32), Tracker)> = None;
+    let mut person_fitter: Option<((u32, u32), Fitter)> = None;
     let mut detector = None;
     let budget = Duration::from_secs_f64(cfg.budget_ms.max(1.0) as f64 / 1e3);
-    for req in rx {
+    // The catch-up's tracker leaves the person to the refinement stage's.
+    let catch_up_cfg = TrackConfig {
+        keyframes: 0,
+        ..cfg.clone()
+    };
+    loop {
+        let req = crossbeam_channel::select! {
+            recv(rx) -> m => match m {
+                Ok(r) => r,
+                Err(_) => return,
+            },
+            recv(person_rx) -> m => {
+                let Ok(mut job) = m else { return };
+                let size = (job.cam.width, job.cam.height);
+                let fitter = match &mut person_fitter {
+                    Some((s, f)) if *s == size => f,
+                    _ => &mut person_fitter.insert((size, Fitter::new(model, &job.cam))).1,
+                };
+                let t = Instant::now();
+                let r = job.run(fitter, model).map_err(PipelineError::from);
+                tracing::debug!(keyframes = job.keyframes.len(), ms = ms_since(t), "background person fit");
+                if person_tx.send(r.map(|_| job)).is_err() {
+                    return;
+                }
+                continue;
+            }
+        };
         let face_box = match req.face_box {
             Some(b) => b,
             None => match detect(&mut detector, &req.rgb, req.width, req.height) {
@@ -430,7 +484,7 @@ fn acquire_stage(
                     Some((s, t)) if *s == size => t,
                     _ => {
                         let cam = Camera::new(req.width, req.height, cfg.focal_px);
-                        match Tracker::new(model, &cam, cfg, None) {
+                        match Tracker::new(model, &cam, &catch_up_cfg, None) {
                             Ok(t) => &mut catch_up.insert((size, t)).1,
                             Err(e) => {
                                 let _ = tx.send(Err(e.into()));
@@ -491,11 +545,16 @@ fn follow(
     Ok(Some(out))
 }
 
-type AcquireLink = (
-    Sender<AcquireRequest>,
-    Sender<(u64, Vec<u8>)>,
-    Receiver<Result<Option<Acquired>, PipelineError>>,
-);
+/// The refinement stage's ends of the channels to and from the acquisition stage.
+struct AcquireLink {
+    request: Sender<AcquireRequest>,
+    /// Copies of the frames passed while an acquisition runs (for its catch-up).
+    recent: Sender<(u64, Vec<u8>)>,
+    done: Receiver<Result<Option<Acquired>, PipelineError>>,
+    /// The person's keyframes out for a joint fit, and back.
+    person: Sender<PersonJob>,
+    person_done: Receiver<Result<PersonJob, PipelineError>>,
+}
 
 #[allow(clippy::too_many_arguments)]
 fn refine_stage(
@@ -537,8 +596,22 @@ fn refine_stage(
                 }
             }
         };
-        if let Some((_, _, done)) = &acq
-            && let Ok(result) = done.try_recv()
+        if let Some(link) = &acq
+            && let Ok(result) = link.person_done.try_recv()
+        {
+            match result {
+                Ok(job) => {
+                    let taken = tr.person_done(job);
+                    tracing::debug!(taken, "background person fit back");
+                }
+                Err(e) => {
+                    let _ = tx.send(Err(e));
+                    return;
+                }
+            }
+        }
+        if let Some(link) = &acq
+            && let Ok(result) = link.done.try_recv()
         {
             acquiring = false;
             match result {
@@ -564,7 +637,7 @@ fn refine_stage(
         // Offline, the budget runs from the moment this stage takes the frame, so that queueing
         // behind earlier frames does not eat it; live, from its capture.
         let deadline = if keep_newest { f.captured } else { t } + refine_budget;
-        let step = match tr.step(model, &f.rgb, hints, deadline) {
+        let mut step = match tr.step(model, &f.rgb, hints, deadline) {
             Ok(s) => s,
             Err(e) => {
                 let _ = tx.send(Err(e.into()));
@@ -572,11 +645,18 @@ fn refine_stage(
             }
         };
         let refine_ms = ms_since(t);
-        if acquiring && let Some((_, recent, _)) = &acq {
+        if acquiring && let Some(link) = &acq {
             // For the acquisition's catch-up (skipped if it is full).
-            let _ = recent.try_send((f.seq, f.rgb.clone()));
+            let _ = link.recent.try_send((f.seq, f.rgb.clone()));
         }
-        if let (Some(face_box), Some((req, _, _))) = (step.acquire, &acq)
+        if let (Some(job), Some(link)) = (step.person.take(), &acq) {
+            // At most one is out (the tracker lends its keyframes until they come back); if the
+            // stage cannot take it, they go back unfitted.
+            if let Err(e) = link.person.try_send(job) {
+                tr.person_done(e.into_inner());
+            }
+        }
+        if let (Some(face_box), Some(link)) = (step.acquire, &acq)
             && !acquiring
         {
             let r = AcquireRequest {
@@ -586,7 +666,7 @@ fn refine_stage(
                 rgb: f.rgb.clone(),
                 face_box,
             };
-            acquiring = req.try_send(r).is_ok();
+            acquiring = link.request.try_send(r).is_ok();
         }
         *shared.lock().unwrap_or_else(|e| e.into_inner()) = Shared {
             state: tr.state(),

@@ -9,9 +9,10 @@
 //!   over) is the start of a budgeted refinement of the tracking set (pose, 53 expressions, gaze,
 //!   light); the temporal prior pulls toward a half-velocity prediction. Over the first
 //!   [`TrackConfig::person_frames`] tracked frames identity and texture are refined too, then
-//!   held. Offline, frames at new rotations (see [`TrackConfig::keyframes`]) become keyframes of
-//!   the person, and identity and texture are refitted jointly over them
-//!   ([`crate::fit::person`]). When the motion is large or the residual jumps, the AAAAM the lookup stage picked
+//!   held. Frames at new rotations (see [`TrackConfig::keyframes`]) become keyframes of the
+//!   person, and identity and texture are refitted jointly over them ([`crate::fit::person`]):
+//!   inline offline, on the acquisition stage's thread live (the result replaces identity and
+//!   texture when it comes back). When the motion is large or the residual jumps, the AAAAM the lookup stage picked
 //!   gives a coarse pose update first (kept only if it lowers the energy).
 //! - **Lost**: the confidence fell under [`TrackConfig::lost_confidence`], the fitted light went
 //!   dark ([`TrackConfig::min_light`]), the face left the image, or the detector (run every [`TrackConfig::detect_every`] frames) twice in a row saw no
@@ -81,8 +82,43 @@ pub struct Step {
     /// acquisition (detector and fit) on this frame and hand it back through
     /// [`Tracker::adopt`]; `Some(b)` when a detector box is already known.
     pub acquire: Option<Option<FaceBox>>,
+    /// Live and realtime: the person's keyframes, lent to be fitted jointly elsewhere
+    /// ([`PersonJob::run`]) and handed back through [`Tracker::person_done`].
+    pub person: Option<PersonJob>,
     /// Per-part timings, milliseconds (`detect`, `acquire`, `refine`).
     pub timings_ms: Vec<(&'static str, f64)>,
+}
+
+/// The keyframes of one person estimate, lent for a joint fit.
+#[derive(Clone, Debug)]
+pub struct PersonJob {
+    /// Which person estimate they belong to (a new acquisition or a loss starts another).
+    pub generation: u64,
+    pub keyframes: Vec<Keyframe>,
+    /// The camera of the keyframes.
+    pub cam: Camera,
+    set: ParamSet,
+    opts: FitOptions,
+    iterations: usize,
+}
+
+impl PersonJob {
+    /// The joint fit of the keyframes, in place (`fitter` made for [`PersonJob::cam`]).
+    pub fn run(
+        &mut self,
+        fitter: &mut Fitter,
+        model: &FaceModel,
+    ) -> Result<crate::fit::person::PersonFit, FitError> {
+        Ok(fit_person(
+            fitter,
+            model,
+            &self.cam,
+            &mut self.keyframes,
+            &self.set,
+            &self.opts,
+            self.iterations,
+        )?)
+    }
 }
 
 impl Step {
@@ -97,6 +133,7 @@ impl Step {
             used_aaaam: false,
             reacquired: false,
             acquire: None,
+            person: None,
             timings_ms: Vec::new(),
         }
     }
@@ -121,8 +158,11 @@ pub struct Tracker {
     since_acquired: usize,
     acquired_residual: f32,
     acquired_yaw: f32,
-    /// Offline: the person's keyframes (see [`TrackConfig::keyframes`]).
+    /// The person's keyframes (see [`TrackConfig::keyframes`]).
     keyframes: Vec<Keyframe>,
+    /// The person estimate the keyframes belong to, and whether they are lent out.
+    generation: u64,
+    lent: bool,
 }
 
 /// A state acquired beyond this |yaw| (degrees) is re-acquired once the face turns within
@@ -166,6 +206,8 @@ impl Tracker {
             acquired_residual: f32::INFINITY,
             acquired_yaw: 0.0,
             keyframes: Vec::new(),
+            generation: 0,
+            lent: false,
         })
     }
 
@@ -260,7 +302,7 @@ impl Tracker {
         self.acquired_yaw = a.params.pose.euler().yaw.abs();
         self.since_acquired = 0;
         self.prev2 = None;
-        self.keyframes.clear();
+        self.new_person();
         self.prev = Some(a.params);
         true
     }
@@ -289,7 +331,7 @@ impl Tracker {
         self.prev = None;
         self.prev2 = None;
         self.tracked = 0;
-        self.keyframes.clear();
+        self.new_person();
         step.state = TrackState::Lost;
         step.params = None;
         step
@@ -471,7 +513,7 @@ impl Tracker {
                 step.residual = Some(a.residual);
                 step.confidence = a.confidence;
                 self.prev = None; // no velocity across the switch
-                self.keyframes.clear(); // another person estimate
+                self.new_person(); // another person estimate
                 step.reacquired = true;
             }
         }
@@ -488,9 +530,54 @@ impl Tracker {
 }
 
 impl Tracker {
-    /// Offline: keeps the frame as a keyframe of the person if its rotation is new, and then
-    /// fits identity and texture jointly over the keyframes (`params`, this frame's estimate,
-    /// becomes its state in that joint fit).
+    /// Keeps the frame as a keyframe of the person if its rotation is new, and then fits identity
+    /// and texture jointly over the keyframes: offline here (`params`, this frame's estimate,
+    /// becomes its state in that joint fit), live by lending them out in [`Step::person`].
+    /// Forgets the keyframes: a new person estimate begins.
+    fn new_person(&mut self) {
+        self.keyframes.clear();
+        self.generation += 1;
+        self.lent = false;
+    }
+
+    /// The free set of the joint person fit.
+    fn person_set(&self) -> ParamSet {
+        ParamSet {
+            identity: self.cfg.identity,
+            texture: self.cfg.texture,
+            ..ParamSet::tracking()
+        }
+    }
+
+    /// The solver options of the joint person fit.
+    fn person_options(&self) -> FitOptions {
+        FitOptions {
+            samples: self.cfg.samples,
+            expression_prior: self.cfg.expression_prior,
+            expression_normals: self.cfg.expression_normals,
+            ..FitOptions::default()
+        }
+    }
+
+    /// Takes back keyframes lent in [`Step::person`], fitted: if they still belong to the
+    /// current person estimate, their identity and texture replace the tracked ones. Returns
+    /// whether they did.
+    pub fn person_done(&mut self, job: PersonJob) -> bool {
+        if job.generation != self.generation || self.state != TrackState::Tracking {
+            return false;
+        }
+        self.lent = false;
+        let Some(k) = job.keyframes.first() else {
+            return false;
+        };
+        for p in [&mut self.prev, &mut self.prev2].into_iter().flatten() {
+            p.identity.clone_from(&k.params.identity);
+            p.texture.clone_from(&k.params.texture);
+        }
+        self.keyframes = job.keyframes;
+        true
+    }
+
     fn add_keyframe(
         &mut self,
         model: &FaceModel,
@@ -499,7 +586,7 @@ impl Tracker {
         params: &mut FaceParams,
         step: &mut Step,
     ) -> Result<(), FitError> {
-        if self.acquirer.is_none()
+        if self.lent
             || self.cfg.keyframes < 2
             || self.keyframes.len() >= self.cfg.keyframes
             || step.confidence < self.cfg.acquire_confidence
@@ -524,17 +611,21 @@ impl Tracker {
         if self.keyframes.len() < 2 {
             return Ok(());
         }
-        let set = ParamSet {
-            identity: self.cfg.identity,
-            texture: self.cfg.texture,
-            ..ParamSet::tracking()
-        };
-        let opts = FitOptions {
-            samples: self.cfg.samples,
-            expression_prior: self.cfg.expression_prior,
-            expression_normals: self.cfg.expression_normals,
-            ..FitOptions::default()
-        };
+        if self.acquirer.is_none() {
+            // Live: the joint fit (100-200 ms) runs on the acquisition stage's thread.
+            step.person = Some(PersonJob {
+                generation: self.generation,
+                keyframes: std::mem::take(&mut self.keyframes),
+                cam: self.cam,
+                set: self.person_set(),
+                opts: self.person_options(),
+                iterations: self.cfg.keyframe_iterations,
+            });
+            self.lent = true;
+            return Ok(());
+        }
+        let set = self.person_set();
+        let opts = self.person_options();
         let fit = fit_person(
             &mut self.fitter,
             model,
