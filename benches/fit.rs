@@ -75,8 +75,8 @@ fn bench(c: &mut Criterion) {
         .fit(&m, &cam, &rgb, &start, &set, &grid, &opts)
         .expect("fit");
     eprintln!(
-        "tracking-set iteration: {} covered sample pixels (grid stride {}), {} rejected steps",
-        r.covered, grid.stride, r.rejected
+        "tracking-set iteration: {} covered sample pixels (grid stride {}), {} of them in the normal equations (the rest over the cost cap), {} rejected steps",
+        r.covered, grid.stride, r.jacobian_pixels, r.rejected
     );
     c.bench_function("fit/tracking_set_iteration_640x480", |b| {
         b.iter(|| {

@@ -113,6 +113,8 @@ pub struct FitResult {
     pub rejected: usize,
     /// When the first step (accepted or not) was done; `None` if the deadline came first.
     pub first_step_done: Option<Instant>,
+    /// Sample pixels in the last step's normal equations (covered and under the cost cap).
+    pub jacobian_pixels: usize,
     /// The residual of the start.
     pub start_residual: f32,
 }
@@ -505,6 +507,7 @@ impl Fitter {
         let mut small_steps = 0;
         let mut rejected = 0;
         let mut first_step_done = None;
+        let mut jacobian_pixels = 0;
         // The last step's duration: a step that would end after the deadline is not started
         // (the first one always is, if the deadline has not passed).
         let mut step_time = std::time::Duration::ZERO;
@@ -514,7 +517,7 @@ impl Fitter {
                 break;
             }
             // The target holds the render of `cur` here (from evaluate).
-            self.linearise(model, &cur, &layout, grid, opts);
+            jacobian_pixels = self.linearise(model, &cur, &layout, grid, opts)?;
             let mut accepted = false;
             for _ in 0..8 {
                 if self.solve(n, eps).is_none() {
@@ -572,6 +575,7 @@ impl Fitter {
             rejected,
             first_step_done,
             start_residual,
+            jacobian_pixels,
         })
     }
 
@@ -585,7 +589,8 @@ impl Fitter {
         layout: &Layout,
         grid: &Grid,
         opts: &FitOptions,
-    ) {
+    ) -> Result<usize, RenderError> {
+        let mut used = 0;
         let n = layout.n;
         let inv_s2 = 1.0 / (opts.sigma * opts.sigma) as f64;
         let c_out = 3.0 * huber(opts.uncovered_residual, opts.huber) * inv_s2 as f32;
@@ -636,6 +641,7 @@ impl Fitter {
                     ) {
                         continue;
                     }
+                    used += 1;
                     let r = self.target.color[i] - self.obs[i];
                     // Columns of identity, pose, light and texture are dense (present on
                     // nearly every pixel) and contiguous: their block is accumulated with
@@ -702,7 +708,7 @@ impl Fitter {
                     .collect();
                 let (median, worst, col) = super::jacobian::check_against_reference(
                     &frame,
-                    &layout,
+                    layout,
                     &self.scratch,
                     &pixels,
                 )?;
@@ -726,6 +732,7 @@ impl Fitter {
             }
         }
         self.add_prior_terms(cur, layout, opts);
+        Ok(used)
     }
 
     /// The normal equations of the energy of `p` (free set `set`, over `grid` of `image`):
@@ -748,7 +755,7 @@ impl Fitter {
         self.wrows.resize(3 * layout.n, 0.0);
         self.bind(cam, image, grid);
         let ev = self.evaluate(model, p, &layout, opts)?;
-        self.linearise(model, p, &layout, grid, opts);
+        self.linearise(model, p, &layout, grid, opts)?;
         Ok((ev.energy, &self.h, &self.g))
     }
 
