@@ -40,6 +40,13 @@ fn state(r: &FrameRecord) -> &str {
         .unwrap_or("none")
 }
 
+/// The tests of this file run one at a time: two of them feed a clip at 30 fps and measure what
+/// the pipeline keeps up with, which the others' threads on the same two cores would change.
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// Tracks `input` offline through the library pipeline, returning the records in order.
 fn track(input: &str) -> Vec<FrameRecord> {
     track_with(input, &TrackConfig::from_budget(1000.0), Feed::Offline)
@@ -87,6 +94,7 @@ fn report(name: &str, s: &TrackScore) {
 
 #[test]
 fn track_the_shipped_pose_clip_from_the_command_line() {
+    let _serial = serial();
     let out_path = tmp("pose.jsonl");
     let out = facetrack(&[
         "track",
@@ -138,6 +146,7 @@ fn track_the_shipped_pose_clip_from_the_command_line() {
 
 #[test]
 fn the_still_clip_is_tracked_steadily() {
+    let _serial = serial();
     // `synth --preset still --noise 0.02`: the RMS angle between each frame's rotation and their
     // mean stays under 0.2 deg (the jitter target), and the neutral mouth is not opened
     // (jawOpen within 0.15 of the truth, 0).
@@ -153,6 +162,7 @@ fn the_still_clip_is_tracked_steadily() {
 
 #[test]
 fn realtime_fast_motion_is_followed_after_a_late_acquisition() {
+    let _serial = serial();
     // The hard clip (up to 8 deg per frame) fed at 30 fps: the background acquisition finishes
     // many frames after the one it fitted, and its catch-up must bring the state to the present
     // (adopted as it was, it locked onto a wrong pose: 58-61 deg median error).
@@ -179,6 +189,7 @@ fn realtime_fast_motion_is_followed_after_a_late_acquisition() {
 
 #[test]
 fn real_recordings_acquire_lose_and_never_invent_a_face() {
+    let _serial = serial();
     let Some(shared) = common::shared() else {
         return;
     };
@@ -228,6 +239,7 @@ fn real_recordings_acquire_lose_and_never_invent_a_face() {
 
 #[test]
 fn a_bad_frame_mid_stream_fails_after_writing_the_records_before_it() {
+    let _serial = serial();
     // Copy the shipped clip and spoil frame 5's JPEG data (keeping its start marker).
     let src = std::fs::read(recording("synth_easy_s7002.mjpeg.avi")).unwrap();
     let mut bad = src.clone();
@@ -261,6 +273,7 @@ fn a_bad_frame_mid_stream_fails_after_writing_the_records_before_it() {
 
 #[test]
 fn missing_inputs_are_named() {
+    let _serial = serial();
     let out = facetrack(&["track", "/nonexistent/clip.avi"]);
     assert!(!out.status.success());
     let e = String::from_utf8_lossy(&out.stderr);
@@ -277,6 +290,7 @@ fn missing_inputs_are_named() {
 
 #[test]
 fn bench_reports_latency_percentiles_as_json() {
+    let _serial = serial();
     let out = facetrack(&["bench", &recording("synth_pose_s7001.mjpeg.avi"), "--json"]);
     assert!(
         out.status.success(),
@@ -308,6 +322,7 @@ fn bench_reports_latency_percentiles_as_json() {
 
 #[test]
 fn a_live_tracker_lends_its_keyframes_and_takes_the_joint_person_back() {
+    let _serial = serial();
     // Live, the tracker does not fit the person itself: it lends its keyframes (frames at new
     // rotations) in `Step::person`, and the joint identity and texture it gets back replace its
     // own. Driven here by hand over the shipped pose clip, as the refinement and acquisition

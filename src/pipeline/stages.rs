@@ -413,7 +413,6 @@ fn acquire_stage(
         Sender<Result<PersonJob, PipelineError>>,
     ),
 ) {
-    background_priority();
     let mut acquirer: Option<((u32, u32), Acquirer)> = None;
     let mut catch_up: Option<((u32, u32), Tracker)> = None;
     let mut person_fitter: Option<((u32, u32), Fitter)> = None;
@@ -501,17 +500,6 @@ fn acquire_stage(
         if tx.send(result).is_err() {
             return;
         }
-    }
-}
-
-/// Lowers the calling thread's scheduling priority (nice 10, Linux): the acquisition stage's
-/// work is background work, and on a two-core machine it must not delay the frames in flight.
-/// Best effort: an error leaves the priority as it was.
-fn background_priority() {
-    #[cfg(target_os = "linux")]
-    // SAFETY: setpriority has no memory-safety preconditions; `who = 0` is the calling thread.
-    unsafe {
-        libc::setpriority(libc::PRIO_PROCESS, 0, 10);
     }
 }
 
