@@ -130,7 +130,16 @@ impl PyramidFitter {
                 max_iterations: ph.iterations,
                 ..opts.clone()
             };
+            let t = std::time::Instant::now();
             let r = fitter.fit(model, cam, img, &cur, &ph.set, &grid, &o)?;
+            tracing::debug!(
+                level = l,
+                iterations = r.iterations,
+                rejected = r.rejected,
+                pixels = r.jacobian_pixels,
+                ms = t.elapsed().as_secs_f64() * 1e3,
+                "phase"
+            );
             total += r.iterations;
             cur = r.params.clone();
             last = Some(r);
