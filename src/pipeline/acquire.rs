@@ -19,6 +19,9 @@ pub struct Acquired {
     /// The frame it was fitted to.
     pub seq: u64,
     pub params: FaceParams,
+    /// The state one frame before `params`, when known (after a catch-up): it gives the
+    /// adopting tracker the motion, so that it does not start a moving face from rest.
+    pub previous: Option<FaceParams>,
     pub residual: f32,
     pub confidence: f32,
     pub iterations: usize,
@@ -99,6 +102,7 @@ impl Acquirer {
         Ok(Some(Acquired {
             seq,
             params,
+            previous: None,
             residual,
             confidence: confidence(residual),
             iterations,

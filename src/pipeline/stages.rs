@@ -532,8 +532,11 @@ fn follow(
         out.confidence = step.confidence;
         frames += 1;
     }
-    if let Some(p) = tr.estimate() {
+    if frames > 0
+        && let Some(p) = tr.estimate()
+    {
         out.params = p.clone();
+        out.previous = tr.previous().cloned();
     }
     out.timings_ms.push(("catch_up", ms_since(t)));
     tracing::debug!(

@@ -221,6 +221,11 @@ impl Tracker {
         self.prev.as_ref()
     }
 
+    /// The estimate before the latest (with it, the last frame's motion).
+    pub fn previous(&self) -> Option<&FaceParams> {
+        self.prev2.as_ref()
+    }
+
     /// Processes one RGB8 frame (the camera's size) with its deadline.
     pub fn step(
         &mut self,
@@ -301,7 +306,7 @@ impl Tracker {
         self.acquired_residual = a.residual;
         self.acquired_yaw = a.params.pose.euler().yaw.abs();
         self.since_acquired = 0;
-        self.prev2 = None;
+        self.prev2 = a.previous;
         self.new_person();
         self.prev = Some(a.params);
         true
