@@ -47,7 +47,7 @@ pub enum FitError {
 pub struct ImageFitConfig {
     /// Pyramid levels (default 3: full, half, quarter resolution).
     pub levels: usize,
-    /// Identity modes fitted (default 30).
+    /// Identity modes fitted (default 50).
     pub identity: usize,
     /// Texture modes fitted (default 20).
     pub texture: usize,
@@ -64,7 +64,7 @@ impl Default for ImageFitConfig {
     fn default() -> Self {
         ImageFitConfig {
             levels: 3,
-            identity: 30,
+            identity: 50,
             texture: 20,
             solver: FitOptions::default(),
             detector: DetectorConfig::default(),
