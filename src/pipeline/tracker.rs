@@ -532,12 +532,7 @@ impl Tracker {
         step.params = Some(r.params);
         Ok(step)
     }
-}
 
-impl Tracker {
-    /// Keeps the frame as a keyframe of the person if its rotation is new, and then fits identity
-    /// and texture jointly over the keyframes: offline here (`params`, this frame's estimate,
-    /// becomes its state in that joint fit), live by lending them out in [`Step::person`].
     /// Forgets the keyframes: a new person estimate begins.
     fn new_person(&mut self) {
         self.keyframes.clear();
@@ -545,22 +540,24 @@ impl Tracker {
         self.lent = false;
     }
 
-    /// The free set of the joint person fit.
-    fn person_set(&self) -> ParamSet {
-        ParamSet {
-            identity: self.cfg.identity,
-            texture: self.cfg.texture,
-            ..ParamSet::tracking()
-        }
-    }
-
-    /// The solver options of the joint person fit.
-    fn person_options(&self) -> FitOptions {
-        FitOptions {
-            samples: self.cfg.samples,
-            expression_prior: self.cfg.expression_prior,
-            expression_normals: self.cfg.expression_normals,
-            ..FitOptions::default()
+    /// The keyframes, taken out as the job of their joint fit (run here offline, lent out live).
+    fn person_job(&mut self) -> PersonJob {
+        PersonJob {
+            generation: self.generation,
+            keyframes: std::mem::take(&mut self.keyframes),
+            cam: self.cam,
+            set: ParamSet {
+                identity: self.cfg.identity,
+                texture: self.cfg.texture,
+                ..ParamSet::tracking()
+            },
+            opts: FitOptions {
+                samples: self.cfg.samples,
+                expression_prior: self.cfg.expression_prior,
+                expression_normals: self.cfg.expression_normals,
+                ..FitOptions::default()
+            },
+            iterations: self.cfg.keyframe_iterations,
         }
     }
 
@@ -583,6 +580,9 @@ impl Tracker {
         true
     }
 
+    /// Keeps the frame as a keyframe of the person if its rotation is new, and then fits identity
+    /// and texture jointly over the keyframes: offline here (`params`, this frame's estimate,
+    /// becomes its state in that joint fit), live by lending them out in [`Step::person`].
     fn add_keyframe(
         &mut self,
         model: &FaceModel,
@@ -616,30 +616,15 @@ impl Tracker {
         if self.keyframes.len() < 2 {
             return Ok(());
         }
+        let mut job = self.person_job();
         if self.acquirer.is_none() {
             // Live: the joint fit (100-200 ms) runs on the acquisition stage's thread.
-            step.person = Some(PersonJob {
-                generation: self.generation,
-                keyframes: std::mem::take(&mut self.keyframes),
-                cam: self.cam,
-                set: self.person_set(),
-                opts: self.person_options(),
-                iterations: self.cfg.keyframe_iterations,
-            });
+            step.person = Some(job);
             self.lent = true;
             return Ok(());
         }
-        let set = self.person_set();
-        let opts = self.person_options();
-        let fit = fit_person(
-            &mut self.fitter,
-            model,
-            &self.cam,
-            &mut self.keyframes,
-            &set,
-            &opts,
-            self.cfg.keyframe_iterations,
-        )?;
+        let fit = job.run(&mut self.fitter, model)?;
+        self.keyframes = job.keyframes;
         tracing::debug!(
             keyframes = self.keyframes.len(),
             start = fit.start_energy,
