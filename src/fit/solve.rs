@@ -73,6 +73,20 @@ pub struct FitOptions {
     pub cap_outliers: bool,
 }
 
+impl FitOptions {
+    /// `c_out`: the cost of a grid pixel the model does not cover (and the cap of a covered one).
+    pub fn uncovered_cost(&self) -> f32 {
+        3.0 * huber(self.uncovered_residual, self.huber) * (1.0 / (self.sigma * self.sigma))
+    }
+
+    /// A covered pixel's data cost before the cap: the Huber costs of its three channel
+    /// residuals over `sigma^2`.
+    fn pixel_cost(&self, r: Vec3) -> f32 {
+        let inv_s2 = 1.0 / (self.sigma * self.sigma);
+        (0..3).map(|c| huber(r[c], self.huber) * inv_s2).sum()
+    }
+}
+
 impl Default for FitOptions {
     fn default() -> Self {
         FitOptions {
@@ -447,8 +461,7 @@ impl Fitter {
         opts: &FitOptions,
     ) -> Result<Eval, RenderError> {
         self.render(model, p)?;
-        let inv_s2 = 1.0 / (opts.sigma * opts.sigma);
-        let c_out = 3.0 * huber(opts.uncovered_residual, opts.huber) * inv_s2;
+        let c_out = opts.uncovered_cost();
         let (mut data, mut sq, mut covered, mut uncovered) = (0.0f64, 0.0f64, 0usize, 0usize);
         for (i, o) in self.obs.iter().enumerate() {
             if self.target.tri_id[i] == NO_TRIANGLE {
@@ -456,11 +469,10 @@ impl Fitter {
                 continue;
             }
             let r = self.target.color[i] - *o;
-            let mut cost = 0.0;
             for c in 0..3 {
-                cost += huber(r[c], opts.huber) * inv_s2;
                 sq += (r[c] * r[c]) as f64;
             }
+            let cost = opts.pixel_cost(r);
             data += if opts.cap_outliers {
                 cost.min(c_out)
             } else {
@@ -593,7 +605,7 @@ impl Fitter {
         let mut used = 0;
         let n = layout.n;
         let inv_s2 = 1.0 / (opts.sigma * opts.sigma) as f64;
-        let c_out = 3.0 * huber(opts.uncovered_residual, opts.huber) * inv_s2 as f32;
+        let c_out = opts.uncovered_cost();
         let n_grid = grid.count().max(1) as f64;
         let (nx, ny) = grid.dims();
         self.scratch.expression_normals = opts.expression_normals;
@@ -623,12 +635,11 @@ impl Fitter {
             for y in 0..ny {
                 for x in 0..nx {
                     let i = (y * nx + x) as usize;
-                    if opts.cap_outliers && self.target.tri_id[i] != NO_TRIANGLE {
-                        let r = self.target.color[i] - self.obs[i];
-                        let cost: f32 = (0..3).map(|c| huber(r[c], opts.huber)).sum::<f32>();
-                        if cost * inv_s2 as f32 >= c_out {
-                            continue; // capped: flat, no pull
-                        }
+                    if opts.cap_outliers
+                        && self.target.tri_id[i] != NO_TRIANGLE
+                        && opts.pixel_cost(self.target.color[i] - self.obs[i]) >= c_out
+                    {
+                        continue; // capped: flat, no pull
                     }
                     if !pixel_jacobian(
                         &frame,
