@@ -432,13 +432,16 @@ fn acquire_stage(
             recv(person_rx) -> m => {
                 let Ok(mut job) = m else { return };
                 let size = (job.cam.width, job.cam.height);
-                let fitter = match &mut person_fitter {
-                    Some((s, f)) if *s == size => f,
-                    _ => &mut person_fitter.insert((size, Fitter::new(model, &job.cam))).1,
-                };
+                let Ok(fitter) = for_size(&mut person_fitter, size, || {
+                    Ok::<_, std::convert::Infallible>(Fitter::new(model, &job.cam))
+                });
                 let t = Instant::now();
                 let r = job.run(fitter, model).map_err(PipelineError::from);
-                tracing::debug!(keyframes = job.keyframes.len(), ms = ms_since(t), "background person fit");
+                tracing::debug!(
+                    keyframes = job.keyframes.len(),
+                    ms = ms_since(t),
+                    "background person fit"
+                );
                 if person_tx.send(r.map(|_| job)).is_err() {
                     return;
                 }
@@ -461,17 +464,15 @@ fn acquire_stage(
                 }
             },
         };
-        let a = match &mut acquirer {
-            Some((size, a)) if *size == (req.width, req.height) => a,
-            _ => {
-                let cam = Camera::new(req.width, req.height, cfg.focal_px);
-                match Acquirer::new(model, &cam, cfg, db.clone()) {
-                    Ok(a) => &mut acquirer.insert(((req.width, req.height), a)).1,
-                    Err(e) => {
-                        let _ = tx.send(Err(e.into()));
-                        return;
-                    }
-                }
+        let size = (req.width, req.height);
+        let cam = Camera::new(req.width, req.height, cfg.focal_px);
+        let a = match for_size(&mut acquirer, size, || {
+            Acquirer::new(model, &cam, cfg, db.clone())
+        }) {
+            Ok(a) => a,
+            Err(e) => {
+                let _ = tx.send(Err(e.into()));
+                return;
             }
         };
         let result = a
@@ -479,21 +480,15 @@ fn acquire_stage(
             .map_err(PipelineError::from);
         let result = match result {
             Ok(Some(acq)) if acq.confidence >= cfg.acquire_confidence => {
-                let size = (req.width, req.height);
-                let tr = match &mut catch_up {
-                    Some((s, t)) if *s == size => t,
-                    _ => {
-                        let cam = Camera::new(req.width, req.height, cfg.focal_px);
-                        match Tracker::new(model, &cam, &catch_up_cfg, None) {
-                            Ok(t) => &mut catch_up.insert((size, t)).1,
-                            Err(e) => {
-                                let _ = tx.send(Err(e.into()));
-                                return;
-                            }
-                        }
+                match for_size(&mut catch_up, size, || {
+                    Tracker::new(model, &cam, &catch_up_cfg, None)
+                }) {
+                    Ok(tr) => follow(model, tr, acq, &recent, budget),
+                    Err(e) => {
+                        let _ = tx.send(Err(e.into()));
+                        return;
                     }
-                };
-                follow(model, tr, acq, &recent, budget)
+                }
             }
             other => other,
         };
@@ -501,6 +496,20 @@ fn acquire_stage(
             return;
         }
     }
+}
+
+/// The value in `slot`, made by `make` when there is none or it was made for another image
+/// size (the acquisition stage's fitters and trackers are per camera).
+fn for_size<T, E>(
+    slot: &mut Option<((u32, u32), T)>,
+    size: (u32, u32),
+    make: impl FnOnce() -> Result<T, E>,
+) -> Result<&mut T, E> {
+    let v = match slot.take() {
+        Some((s, v)) if s == size => v,
+        _ => make()?,
+    };
+    Ok(&mut slot.insert((size, v)).1)
 }
 
 /// The catch-up of [`acquire_stage`]: `tr` adopts `acq` and steps through the frames after it
