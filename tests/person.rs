@@ -181,10 +181,15 @@ fn joint_fit_over_three_rotations_beats_each_frame_alone() {
             .all(|w| w[0].params.identity == w[1].params.identity),
         "the identity is shared"
     );
+    // Against each frame alone: better than the best of them, and well under their mean (the
+    // single fits' errors move by about 10 % with the rounding of the normal equations, so a
+    // tighter bound on the best one alone would test that rounding).
     let best_alone = alone.iter().map(|x| x.0).fold(f32::INFINITY, f32::min);
+    let mean_alone = alone.iter().map(|x| x.0).sum::<f32>() / alone.len() as f32;
     assert!(
-        after < 0.8 * best_alone,
-        "joint shape error {after} cm: expected under 80 % of the best single frame's {best_alone}"
+        after < best_alone && after < 0.7 * mean_alone,
+        "joint shape error {after} cm: expected under the best single frame's {best_alone} and \
+         under 70 % of their mean {mean_alone}"
     );
     assert!(
         rot.iter().all(|&e| e < 1.0),

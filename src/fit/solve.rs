@@ -18,10 +18,11 @@
 //! identity and texture (weights are unit variance), a Gaussian prior on the gaze, and an optional
 //! temporal prior toward a predicted state. The lid shapes (eyeLook*) are not free: they follow
 //! the gaze (`crate::model::lid_weights`), so they have no prior of their own. A step solves `(H + eps * (diag(H) + I)) delta = -g` with the Gauss-Newton
-//! `H = J^T W J` built without materialising `J` (pixel by pixel, over the non-zero columns), and
-//! is accepted only if it lowers `E`; otherwise `eps` grows tenfold and the step is retried. So the
+//! `H = J^T W J` built without materialising the whole `J` (each pixel's three rows are gathered
+//! into blocks of [`super::gram::BLOCK_ROWS`], one matrix product each), and is accepted only if it lowers `E`; otherwise `eps` grows tenfold and the step is retried. So the
 //! fit never returns a worse estimate than its start.
 
+use super::gram::Gram;
 use super::jacobian::{Frame, JacobianScratch, pixel_jacobian};
 use super::params::{Layout, ParamSet, apply_step};
 use crate::model::{FaceModel, FaceParams, Texture};
@@ -200,14 +201,10 @@ pub struct Fitter {
     texture: Texture,
     scratch: JacobianScratch,
     rows: Vec<f32>,
-    /// `rows` times each channel's residual weight.
-    wrows: Vec<f32>,
     nz: Vec<u16>,
     h: Vec<f64>,
-    /// `J^T W J` as accumulated (f32, before symmetrising).
-    hf: Vec<f32>,
-    /// The sparse (expression, gaze) columns of the current pixel.
-    sparse: Vec<u16>,
+    /// `J^T W J`, accumulated in f32 blocks.
+    gram: Gram,
     g: Vec<f64>,
     a: nalgebra::DMatrix<f64>,
     candidate: FaceParams,
@@ -236,11 +233,9 @@ impl Fitter {
             texture: model.texture.mean.clone(),
             scratch: JacobianScratch::new(model),
             rows: Vec::new(),
-            wrows: Vec::new(),
             nz: Vec::new(),
             h: Vec::new(),
-            hf: Vec::new(),
-            sparse: Vec::new(),
+            gram: Gram::new(),
             g: Vec::new(),
             a: nalgebra::DMatrix::zeros(0, 0),
             candidate: FaceParams::neutral(0, 0, 0, 50.0),
@@ -507,7 +502,6 @@ impl Fitter {
         let layout = Layout::new(model, set);
         let n = layout.n;
         self.rows.resize(3 * n, 0.0);
-        self.wrows.resize(3 * n, 0.0);
         self.delta.resize(n, 0.0);
         let mut cur = start.clone();
         self.bind(cam, image, grid);
@@ -617,10 +611,7 @@ impl Fitter {
             &self.target.tri_id,
             layout,
         );
-        self.hf.clear();
-        self.hf.resize(n * n, 0.0);
-        let dense1 = layout.identity.clone();
-        let dense2 = layout.rotation.start..n;
+        self.gram.reset(n);
         self.g.clear();
         self.g.resize(n, 0.0);
         {
@@ -654,58 +645,21 @@ impl Fitter {
                     }
                     used += 1;
                     let r = self.target.color[i] - self.obs[i];
-                    // Columns of identity, pose, light and texture are dense (present on
-                    // nearly every pixel) and contiguous: their block is accumulated with
-                    // contiguous loops (zeros where a pixel lacks them); expression and
-                    // gaze columns are sparse and scattered. Each unordered pair is added
-                    // once per pixel, on either side of the diagonal (summed below).
-                    self.sparse.clear();
-                    self.sparse.extend(self.nz.iter().copied().filter(|&c| {
-                        let c = c as usize;
-                        layout.expression.contains(&c) || layout.gaze.contains(&c)
-                    }));
-                    // The three channels are summed in one pass over each H row, so
-                    // each entry is loaded and stored once per pixel.
                     let wt = [0, 1, 2]
                         .map(|c| (huber_weight(r[c], opts.huber) as f64 * inv_s2 / n_grid) as f32);
-                    let (r0, r12) = self.rows.split_at(n);
-                    let (r1, r2) = r12.split_at(n);
-                    let (w0, w12) = self.wrows.split_at_mut(n);
-                    let (w1, w2) = w12.split_at_mut(n);
                     for &a in &self.nz {
                         let a = a as usize;
-                        (w0[a], w1[a], w2[a]) = (r0[a] * wt[0], r1[a] * wt[1], r2[a] * wt[2]);
-                        self.g[a] += (w0[a] * r[0] + w1[a] * r[1] + w2[a] * r[2]) as f64;
+                        let ja = [self.rows[a], self.rows[n + a], self.rows[2 * n + a]];
+                        self.g[a] += (ja[0] * wt[0] * r[0]
+                            + ja[1] * wt[1] * r[1]
+                            + ja[2] * wt[2] * r[2]) as f64;
                     }
-                    let rs = [r0, r1, r2];
-                    for a in dense1.clone().chain(dense2.clone()) {
-                        let ja = [w0[a], w1[a], w2[a]];
-                        if ja == [0.0; 3] {
-                            continue;
-                        }
-                        let hrow = &mut self.hf[a * n..(a + 1) * n];
-                        if a < dense1.end {
-                            axpy3(&mut hrow[a..dense1.end], rs, a..dense1.end, ja);
-                            axpy3(&mut hrow[dense2.clone()], rs, dense2.clone(), ja);
-                        } else {
-                            axpy3(&mut hrow[a..n], rs, a..n, ja);
-                        }
-                    }
-                    for (is, &sc) in self.sparse.iter().enumerate() {
-                        let sc = sc as usize;
-                        let js = [w0[sc], w1[sc], w2[sc]];
-                        let hrow = &mut self.hf[sc * n..(sc + 1) * n];
-                        axpy3(&mut hrow[dense1.clone()], rs, dense1.clone(), js);
-                        axpy3(&mut hrow[dense2.clone()], rs, dense2.clone(), js);
-                        for &t in &self.sparse[is..] {
-                            let t = t as usize;
-                            hrow[t] += js[0] * r0[t] + js[1] * r1[t] + js[2] * r2[t];
-                        }
+                    for (c, row) in self.rows.chunks_exact(n).enumerate() {
+                        self.gram.push(row, wt[c]);
                     }
                     for &a in &self.nz {
                         for c in 0..3 {
                             self.rows[c * n + a as usize] = 0.0;
-                            self.wrows[c * n + a as usize] = 0.0;
                         }
                     }
                 }
@@ -733,15 +687,7 @@ impl Fitter {
             }
         }
         self.h.clear();
-        self.h.extend(self.hf.iter().map(|&v| v as f64));
-        // Symmetrise (the loop filled h[a][b] for b listed after a, which may be either side).
-        for a in 0..n {
-            for b in a + 1..n {
-                let s = self.h[a * n + b] + self.h[b * n + a];
-                self.h[a * n + b] = s;
-                self.h[b * n + a] = s;
-            }
-        }
+        self.h.extend(self.gram.finish().iter().map(|&v| v as f64));
         self.add_prior_terms(cur, layout, opts);
         Ok(used)
     }
@@ -763,7 +709,6 @@ impl Fitter {
     ) -> Result<(f32, &[f64], &[f64]), RenderError> {
         let layout = Layout::new(model, set);
         self.rows.resize(3 * layout.n, 0.0);
-        self.wrows.resize(3 * layout.n, 0.0);
         self.bind(cam, image, grid);
         let ev = self.evaluate(model, p, &layout, opts)?;
         self.linearise(model, p, &layout, grid, opts)?;
@@ -882,15 +827,6 @@ fn observed(image: &[u8], i: usize) -> Vec3 {
         image[3 * i + 1] as f32,
         image[3 * i + 2] as f32,
     ) * (1.0 / 255.0)
-}
-
-/// `y += a[0] * x[0][r] + a[1] * x[1][r] + a[2] * x[2][r]` (`y` as long as `r`; vectorises).
-#[inline]
-fn axpy3(y: &mut [f32], x: [&[f32]; 3], r: std::ops::Range<usize>, a: [f32; 3]) {
-    let (x0, x1, x2) = (&x[0][r.clone()], &x[1][r.clone()], &x[2][r]);
-    for (((y, x0), x1), x2) in y.iter_mut().zip(x0).zip(x1).zip(x2) {
-        *y += a[0] * x0 + a[1] * x1 + a[2] * x2;
-    }
 }
 
 /// Huber function: `r^2 / 2` inside `delta`, linear outside.
