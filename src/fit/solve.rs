@@ -12,9 +12,11 @@
 //! with `r = rendered - observed` (colours in [0, 1]), `rho` the Huber function (hair, hands and
 //! glasses do not drag the fit), `c_out` the cost of a grid pixel the model does not cover (so that
 //! shrinking the face away from the image is no way to lower the error), and each covered
-//! pixel's three-channel sum capped at `c_out` ([`FitOptions::cap_outliers`]: a pixel the model
-//! covers but cannot explain, background above all, costs what an uncovered one does, so a
-//! silhouette sweeping over background changes nothing and nothing is dragged to explain it), Mahalanobis priors on
+//! pixel's three-channel sum capped at `1.2 c_out` ([`FitOptions::cap_outliers`],
+//! [`FitOptions::cap_ratio`]: a pixel the model covers but cannot explain, background above all,
+//! costs a little more than an uncovered one and pulls on nothing, so a silhouette sweeping over
+//! background barely changes the energy, nothing is dragged to explain it, and yet the model is not
+//! free to grow over it), Mahalanobis priors on
 //! identity and texture (weights are unit variance), a Gaussian prior on the gaze, and an optional
 //! temporal prior toward a predicted state. The lid shapes (eyeLook*) are not free: they follow
 //! the gaze (`crate::model::lid_weights`), so they have no prior of their own. A step solves `(H + eps * (diag(H) + I)) delta = -g` with the Gauss-Newton
@@ -67,17 +69,27 @@ pub struct FitOptions {
     /// Scale of the identity and texture priors (default 1). A joint fit of one person over K
     /// frames ([`super::person`]) gives each frame 1/K, so that the person's prior counts once.
     pub person_prior_scale: f32,
-    /// Whether a covered pixel's cost is capped at an uncovered one's (default true): beyond
-    /// the cap it neither pulls nor pushes, so the model covering background costs what leaving
-    /// it uncovered does, and a silhouette that sweeps over background pixels does not make the
-    /// energy jump (nor drag colours, light and shape to explain the background).
+    /// Whether a covered pixel's cost is capped (default true; at [`FitOptions::cap_cost`]):
+    /// beyond the cap it neither pulls nor pushes, so the model covering background costs about
+    /// what leaving it uncovered does, and a silhouette that sweeps over background pixels does
+    /// not make the energy jump (nor drag colours, light and shape to explain the background).
     pub cap_outliers: bool,
+    /// The cap, as a multiple of the uncovered cost (default 1.2). Above 1, covering background
+    /// costs a little more than leaving it uncovered: at exactly 1 the model could grow over
+    /// background for free, and on a small frontal face (`synth --preset still --seed 9103`) it
+    /// did, locking 10 degrees off with the chin below the true one.
+    pub cap_ratio: f32,
 }
 
 impl FitOptions {
-    /// `c_out`: the cost of a grid pixel the model does not cover (and the cap of a covered one).
+    /// `c_out`: the cost of a grid pixel the model does not cover.
     pub fn uncovered_cost(&self) -> f32 {
         3.0 * huber(self.uncovered_residual, self.huber) * (1.0 / (self.sigma * self.sigma))
+    }
+
+    /// The cap of a covered pixel's cost, `cap_ratio * c_out`.
+    pub fn cap_cost(&self) -> f32 {
+        self.cap_ratio * self.uncovered_cost()
     }
 
     /// A covered pixel's data cost before the cap: the Huber costs of its three channel
@@ -107,6 +119,7 @@ impl Default for FitOptions {
             deadline: None,
             person_prior_scale: 1.0,
             cap_outliers: true,
+            cap_ratio: 1.2,
         }
     }
 }
@@ -457,6 +470,7 @@ impl Fitter {
     ) -> Result<Eval, RenderError> {
         self.render(model, p)?;
         let c_out = opts.uncovered_cost();
+        let c_cap = opts.cap_cost();
         let (mut data, mut sq, mut covered, mut uncovered) = (0.0f64, 0.0f64, 0usize, 0usize);
         for (i, o) in self.obs.iter().enumerate() {
             if self.target.tri_id[i] == NO_TRIANGLE {
@@ -469,7 +483,7 @@ impl Fitter {
             }
             let cost = opts.pixel_cost(r);
             data += if opts.cap_outliers {
-                cost.min(c_out)
+                cost.min(c_cap)
             } else {
                 cost
             } as f64;
@@ -599,7 +613,7 @@ impl Fitter {
         let mut used = 0;
         let n = layout.n;
         let inv_s2 = 1.0 / (opts.sigma * opts.sigma) as f64;
-        let c_out = opts.uncovered_cost();
+        let c_cap = opts.cap_cost();
         let n_grid = grid.count().max(1) as f64;
         let (nx, ny) = grid.dims();
         self.scratch.expression_normals = opts.expression_normals;
@@ -628,7 +642,7 @@ impl Fitter {
                     let i = (y * nx + x) as usize;
                     if opts.cap_outliers
                         && self.target.tri_id[i] != NO_TRIANGLE
-                        && opts.pixel_cost(self.target.color[i] - self.obs[i]) >= c_out
+                        && opts.pixel_cost(self.target.color[i] - self.obs[i]) >= c_cap
                     {
                         continue; // capped: flat, no pull
                     }
