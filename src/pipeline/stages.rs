@@ -6,7 +6,7 @@ use super::acquire::{Acquired, Acquirer};
 use super::tracker::{Hints, PersonJob, Step, TrackState, Tracker};
 use crate::aaaam::Database;
 use crate::capture::{CaptureError, Frame, Source};
-use crate::fit::detect::{DetectError, Detector, FaceBox};
+use crate::fit::detect::{DetectError, Detector, DetectorConfig, FaceBox};
 use crate::fit::image::FitError;
 use crate::fit::solve::Fitter;
 use crate::model::FaceModel;
@@ -17,8 +17,8 @@ use crossbeam_channel::{Receiver, Sender, TrySendError, bounded};
 use ringbuf::HeapRb;
 use ringbuf::traits::{Consumer, Producer, Split};
 use std::collections::BTreeMap;
-use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Condvar, Mutex};
 use std::time::{Duration, Instant};
 use thiserror::Error;
 
@@ -101,6 +101,9 @@ struct Done {
 struct Shared {
     state: TrackState,
     rotation: Option<glam::Mat3>,
+    /// The last frame whose record the output stage wrote (signalled on the pipeline's
+    /// `written` condvar).
+    written: Option<u64>,
 }
 
 /// The part of the per-frame budget kept back from the refinement for what follows it: the
@@ -135,7 +138,9 @@ where
     let shared = Mutex::new(Shared {
         state: TrackState::Acquiring,
         rotation: None,
+        written: None,
     });
+    let written = Condvar::new();
     let dropped = AtomicUsize::new(0);
     let t_start = Instant::now();
     let result = std::thread::scope(|sc| {
@@ -150,8 +155,17 @@ where
                 &dropped,
             )
         });
-        let lookup =
-            sc.spawn(|| lookup_stage(db, cfg, !keep_newest, &shared, lookup_rx, to_refine));
+        let lookup = sc.spawn(|| {
+            lookup_stage(
+                db,
+                cfg,
+                keep_newest,
+                &shared,
+                &written,
+                lookup_rx,
+                to_refine,
+            )
+        });
         // Live and realtime, acquisition runs on its own thread so that frames keep flowing (as
         // `acquiring` records) while it works; offline the tracker acquires inline.
         let (acq, acquire) = if keep_newest {
@@ -195,7 +209,7 @@ where
                 &mut pool_in,
             )
         });
-        let out = output_stage(model, output_rx, sink);
+        let out = output_stage(model, (&shared, &written), output_rx, sink);
         let mut panicked = None;
         for (stage, h) in [("capture", capture), ("lookup", lookup), ("refine", refine)] {
             if h.join().is_err() {
@@ -301,14 +315,21 @@ fn capture_stage(
 fn lookup_stage(
     db: &Database,
     cfg: &TrackConfig,
-    detect_for_acquisition: bool,
+    live: bool,
     shared: &Mutex<Shared>,
+    written: &Condvar,
     rx: Receiver<Result<Captured, PipelineError>>,
     tx: Sender<Result<Job, PipelineError>>,
 ) {
+    let detect_for_acquisition = !live;
     let mut detector = None;
     let mut check_rgb = Vec::new();
     let mut pending: Option<Option<FaceBox>> = None;
+    // The last check's box, and the region of the frame the current check looks at.
+    let mut last_box: Option<FaceBox> = None;
+    let mut region = Region::default();
+    // The check's detector, made for the smallest face it looks for (see `check_min_face`).
+    let mut check_detector: Option<((u32, u32), Detector)> = None;
     for msg in rx {
         let cap = match msg {
             Ok(c) => c,
@@ -337,10 +358,14 @@ fn lookup_stage(
                 }
             }
         };
-        if check {
-            check_rgb.clear();
-            check_rgb.extend_from_slice(&cap.frame.rgb);
+        if !tracking {
+            last_box = None;
         }
+        if check {
+            region = Region::around(last_box, w, h);
+            region.copy(&cap.frame.rgb, w, &mut check_rgb);
+        }
+        let job_seq = cap.frame.seq;
         let job = Job {
             cap,
             aaaam,
@@ -353,13 +378,121 @@ fn lookup_stage(
         }
         pending = None;
         if check {
-            match detect(&mut detector, &check_rgb, w, h) {
-                Ok(b) => pending = Some(b),
+            // Live: once this frame's record is out (or after 50 ms), in the idle time before
+            // the next frame. Beside the refinement, on two cores, it slowed the refinement's
+            // steps two- to threefold; beside the output stage, it delayed the record.
+            if live {
+                let guard = shared.lock().unwrap_or_else(|e| e.into_inner());
+                let _ = written.wait_timeout_while(guard, Duration::from_millis(50), |s| {
+                    s.written.is_none_or(|r| r < job_seq)
+                });
+            }
+            let t = Instant::now();
+            let min_face = check_min_face(last_box);
+            let found = match for_size(&mut check_detector, (min_face, 0), || {
+                Detector::new(DetectorConfig {
+                    min_face_px: min_face,
+                    ..Default::default()
+                })
+            }) {
+                Ok(d) => d
+                    .best(&check_rgb, region.width, region.height)
+                    .map_err(PipelineError::from),
+                Err(e) => Err(e.into()),
+            };
+            tracing::debug!(?region, min_face, ms = ms_since(t), "detector check");
+            match found {
+                Ok(b) => {
+                    let b = b.map(|b| region.to_frame(b));
+                    last_box = b;
+                    pending = Some(b);
+                }
                 Err(e) => {
                     let _ = tx.send(Err(e));
                     return;
                 }
             }
+        }
+    }
+}
+
+/// The part of a frame the detector's periodic check looks at: around the last check's box,
+/// grown by [`CHECK_GROW`] box widths on every side and rounded up to [`CHECK_ROUND`] pixels
+/// (so that the detector's buffers are rarely resized), or the whole frame when there is no box.
+/// A face found in it is near where the model was; the detector over the whole 640x480 frame
+/// took about 30 ms, which on two cores slowed the refinement running beside it to 8-10 ms on
+/// each check frame (the worst latencies of a paced run).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+struct Region {
+    x: u32,
+    y: u32,
+    width: u32,
+    height: u32,
+}
+
+/// The smallest face the check looks for: [`CHECK_MIN_FACE`] of the last check's box (in steps
+/// of 20 px, so that the detector is rarely remade), at least the detector's default. The
+/// detector shrinks the frame by its window over this size, so a 190 px face is looked for in
+/// a frame shrunk 3 times rather than 1.5.
+fn check_min_face(last: Option<FaceBox>) -> u32 {
+    let default = DetectorConfig::default().min_face_px;
+    let Some(b) = last else { return default };
+    let want = (CHECK_MIN_FACE * b.width / 20.0).floor() as u32 * 20;
+    want.max(default)
+}
+
+/// See [`check_min_face`].
+const CHECK_MIN_FACE: f32 = 0.6;
+
+/// See [`Region`].
+const CHECK_GROW: f32 = 1.0;
+const CHECK_ROUND: u32 = 64;
+
+impl Region {
+    fn around(b: Option<FaceBox>, w: u32, h: u32) -> Region {
+        let full = Region {
+            x: 0,
+            y: 0,
+            width: w,
+            height: h,
+        };
+        let Some(b) = b else { return full };
+        let side = |extent: f32, limit: u32| {
+            let want = (extent * (1.0 + 2.0 * CHECK_GROW)).ceil() as u32;
+            want.div_ceil(CHECK_ROUND)
+                .saturating_mul(CHECK_ROUND)
+                .min(limit)
+        };
+        let (cw, ch) = (side(b.width, w), side(b.height, h));
+        let (cx, cy) = b.center();
+        // Pixel centres at integer coordinates: the box's centre column is round(cx).
+        let start = |c: f32, size: u32, limit: u32| {
+            let x0 = (c - 0.5 * size as f32).round().max(0.0) as u32;
+            x0.min(limit - size)
+        };
+        Region {
+            x: start(cx, cw, w),
+            y: start(cy, ch, h),
+            width: cw,
+            height: ch,
+        }
+    }
+
+    /// Copies the region of an RGB8 frame `w` pixels wide into `out`.
+    fn copy(&self, rgb: &[u8], w: u32, out: &mut Vec<u8>) {
+        out.clear();
+        for row in self.y..self.y + self.height {
+            let start = 3 * (row as usize * w as usize + self.x as usize);
+            out.extend_from_slice(&rgb[start..start + 3 * self.width as usize]);
+        }
+    }
+
+    /// A box found in the region, in frame pixels.
+    fn to_frame(self, b: FaceBox) -> FaceBox {
+        FaceBox {
+            x: b.x + self.x as f32,
+            y: b.y + self.y as f32,
+            ..b
         }
     }
 }
@@ -680,10 +813,11 @@ fn refine_stage(
             };
             acquiring = link.request.try_send(r).is_ok();
         }
-        *shared.lock().unwrap_or_else(|e| e.into_inner()) = Shared {
-            state: tr.state(),
-            rotation: tr.estimate().map(|p| p.pose.rotation),
-        };
+        {
+            let mut sh = shared.lock().unwrap_or_else(|e| e.into_inner());
+            sh.state = tr.state();
+            sh.rotation = tr.estimate().map(|p| p.pose.rotation);
+        }
         let mut timings = vec![
             ("capture", job.cap.capture_ms),
             ("lookup", job.lookup_ms),
@@ -707,6 +841,7 @@ fn refine_stage(
 
 fn output_stage<S>(
     model: &FaceModel,
+    (shared, written): (&Mutex<Shared>, &Condvar),
     rx: Receiver<Result<Done, PipelineError>>,
     mut sink: S,
 ) -> (RunSummary, Option<PipelineError>)
@@ -758,6 +893,8 @@ where
             first_error.get_or_insert(PipelineError::Output(e));
             continue;
         }
+        shared.lock().unwrap_or_else(|e| e.into_inner()).written = Some(d.seq);
+        written.notify_all();
         s.records += 1;
         let now = Instant::now();
         first_at.get_or_insert(now);
@@ -773,4 +910,63 @@ where
         s.after_first_s = (b - a).as_secs_f64();
     }
     (s, first_error)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn face(x: f32, y: f32, width: f32) -> FaceBox {
+        FaceBox {
+            x,
+            y,
+            width,
+            height: width,
+            score: 10.0,
+        }
+    }
+
+    #[test]
+    fn the_check_region_surrounds_the_last_box_inside_the_frame() {
+        assert_eq!(
+            Region::around(None, 640, 480),
+            Region {
+                x: 0,
+                y: 0,
+                width: 640,
+                height: 480
+            }
+        );
+        // A 100 px box: 300 px wanted, rounded up to 320, centred on the box, kept in the frame.
+        let r = Region::around(Some(face(270.0, 190.0, 100.0)), 640, 480);
+        assert_eq!((r.width, r.height), (320, 320));
+        assert_eq!((r.x, r.y), (160, 80));
+        let r = Region::around(Some(face(580.0, -10.0, 100.0)), 640, 480);
+        assert_eq!((r.x, r.y, r.width, r.height), (320, 0, 320, 320));
+        // A box near the frame's size: the whole frame.
+        let r = Region::around(Some(face(100.0, 50.0, 400.0)), 640, 480);
+        assert_eq!((r.x, r.y, r.width, r.height), (0, 0, 640, 480));
+        // Boxes found in the region come back in frame pixels; the copy is the region's pixels.
+        let b = r.to_frame(face(1.0, 2.0, 50.0));
+        assert_eq!((b.x, b.y), (1.0, 2.0));
+        let r = Region {
+            x: 1,
+            y: 1,
+            width: 2,
+            height: 1,
+        };
+        let rgb: Vec<u8> = (0..4 * 3 * 3).map(|v| v as u8).collect(); // 4 x 3 frame
+        let mut out = Vec::new();
+        r.copy(&rgb, 4, &mut out);
+        assert_eq!(out, vec![15, 16, 17, 18, 19, 20]);
+        assert_eq!(r.to_frame(face(0.5, 0.0, 1.0)).x, 1.5);
+    }
+
+    #[test]
+    fn the_check_looks_for_faces_a_little_smaller_than_the_last() {
+        assert_eq!(check_min_face(None), 60);
+        assert_eq!(check_min_face(Some(face(0.0, 0.0, 80.0))), 60);
+        assert_eq!(check_min_face(Some(face(0.0, 0.0, 190.0))), 100);
+        assert_eq!(check_min_face(Some(face(0.0, 0.0, 210.0))), 120);
+    }
 }

@@ -144,7 +144,9 @@ pub struct Tracker {
     cfg: TrackConfig,
     cam: Camera,
     acquirer: Option<Acquirer>,
-    detector: Detector,
+    /// With the inline acquirer only (live, the lookup and acquisition stages detect): loading
+    /// it took the first frame's latency to 15 ms.
+    detector: Option<Detector>,
     fitter: Fitter,
     state: TrackState,
     /// The last two estimates (newest first) for the constant-velocity prediction.
@@ -190,8 +192,11 @@ impl Tracker {
             None => None,
         };
         Ok(Tracker {
+            detector: match acquirer {
+                Some(_) => Some(Detector::new(Default::default())?),
+                None => None,
+            },
             acquirer,
-            detector: Detector::new(Default::default())?,
             fitter: Fitter::new(model, cam),
             cfg: cfg.clone(),
             cam: *cam,
@@ -263,7 +268,10 @@ impl Tracker {
             Some(d) => d,
             None => {
                 let t = Instant::now();
-                let d = self.detector.best(rgb, self.cam.width, self.cam.height)?;
+                let Some(detector) = &mut self.detector else {
+                    return Ok(Step::empty(TrackState::Acquiring));
+                };
+                let d = detector.best(rgb, self.cam.width, self.cam.height)?;
                 timings.push(("detect", ms(t)));
                 d
             }
@@ -492,7 +500,8 @@ impl Tracker {
         if self.cfg.reacquire_every > 0
             && (turned_easy || crept)
             && let Some(acquirer) = &mut self.acquirer
-            && let Some(b) = self.detector.best(rgb, self.cam.width, self.cam.height)?
+            && let Some(detector) = &mut self.detector
+            && let Some(b) = detector.best(rgb, self.cam.width, self.cam.height)?
             && let Some(a) = acquirer.acquire(model, 0, rgb, b)?
         {
             let judge = FitOptions {
