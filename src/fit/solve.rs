@@ -6,7 +6,8 @@
 //! ```text
 //! E = (1 / N_grid) * [ sum_{covered samples} sum_c rho(r_c) / sigma^2  +  N_uncovered * c_out ]
 //!     + (1 / N_prior) * [ |w_id|^2 + |w_tex|^2 + expression_prior * |w_expr|^2
-//!                         + |gaze / GAZE_SD_DEG|^2 + temporal ]
+//!                         + |gaze / GAZE_SD_DEG|^2
+//!                         + |(gaze_left - gaze_right) / VERGENCE_SD_DEG|^2 + temporal ]
 //! ```
 //!
 //! with `r = rendered - observed` (colours in [0, 1]), `rho` the Huber function (hair, hands and
@@ -17,7 +18,7 @@
 //! costs a little more than an uncovered one and pulls on nothing, so a silhouette sweeping over
 //! background barely changes the energy, nothing is dragged to explain it, and yet the model is not
 //! free to grow over it), Mahalanobis priors on
-//! identity and texture (weights are unit variance), a Gaussian prior on the gaze, and an optional
+//! identity and texture (weights are unit variance), a Gaussian prior on the gaze and one on the eyes' vergence, and an optional
 //! temporal prior toward a predicted state. The lid shapes (eyeLook*) are not free: they follow
 //! the gaze (`crate::model::lid_weights`), so they have no prior of their own. A step solves `(H + eps * (diag(H) + I)) delta = -g` with the Gauss-Newton
 //! `H = J^T W J` built without materialising the whole `J` (each pixel's three rows are gathered
@@ -436,6 +437,9 @@ impl Fitter {
                 .flatten()
                 .map(|g| (g / GAZE_SD_DEG).powi(2))
                 .sum::<f32>();
+            e += (0..2)
+                .map(|a| ((p.gaze_deg[0][a] - p.gaze_deg[1][a]) / VERGENCE_SD_DEG).powi(2))
+                .sum::<f32>();
         }
         if let Some((q, wt)) = &opts.temporal {
             e += wt * temporal_distance(p, q);
@@ -775,6 +779,20 @@ impl Fitter {
                 }
             }
         }
+        if layout.gaze.len() == 4 {
+            // The vergence prior couples the eyes: w (left - right)^2 per angle.
+            let w = s / (VERGENCE_SD_DEG * VERGENCE_SD_DEG) as f64;
+            for a in 0..2 {
+                let (l, r) = (layout.gaze.start + a, layout.gaze.start + 2 + a);
+                let d = (p.gaze_deg[0][a] - p.gaze_deg[1][a]) as f64;
+                self.h[l * n + l] += w;
+                self.h[r * n + r] += w;
+                self.h[l * n + r] -= w;
+                self.h[r * n + l] -= w;
+                self.g[l] += w * d;
+                self.g[r] -= w * d;
+            }
+        }
     }
 
     /// Solves `(H + eps (diag H + I)) delta = -g` into `self.delta`.
@@ -803,6 +821,12 @@ impl Fitter {
 
 /// Standard deviation of the gaze prior (each angle), degrees.
 pub const GAZE_SD_DEG: f32 = 15.0;
+
+/// Standard deviation of the vergence prior, degrees: the difference between the two eyes' yaw
+/// (and pitch). The eyes turn together; looking at something 50 cm away they converge by about
+/// 7 degrees in all. Without it each eye's few sample pixels were fitted alone, and on the
+/// synthetic clip the two eyes' yaws disagreed by up to 20 degrees (a cross-eyed avatar).
+pub const VERGENCE_SD_DEG: f32 = 3.0;
 
 /// Temporal prior scales: squared cm and squared radians count as this many squared weights.
 pub const TRANSLATION_SCALE: f32 = 1.0;
