@@ -1,6 +1,8 @@
 //! One iteration of the per-frame tracking set (pose, 53 expressions, gaze, light; identity and
 //! texture held) at 640x480: render, residual, Jacobian, normal equations, solve, and the render
-//! and energy of the candidate step. Inputs from a fixed seed.
+//! and energy of the candidate step. And one iteration of the single-image fit's last phase
+//! (everything free: 50 identity and 20 texture modes, normal derivatives of the shape modes, the
+//! fitter's 1500 samples). Inputs from a fixed seed.
 use criterion::{Criterion, criterion_group, criterion_main};
 use facetrack::fit::params::ParamSet;
 use facetrack::fit::solve::{FitOptions, Fitter};
@@ -82,6 +84,38 @@ fn bench(c: &mut Criterion) {
         b.iter(|| {
             fitter
                 .fit(&m, &cam, &rgb, &start, &set, &grid, &opts)
+                .expect("fit")
+        })
+    });
+
+    let image = facetrack::fit::image::ImageFitConfig::default();
+    let all = ParamSet {
+        identity: image.identity,
+        expression: true,
+        gaze: true,
+        pose: true,
+        light: true,
+        texture: image.texture,
+    };
+    let opts_all = FitOptions {
+        max_iterations: 1,
+        ..image.solver.clone()
+    };
+    let grid_all = fitter
+        .grid_for(&m, &cam, &start, opts_all.samples, 0.15)
+        .expect("render")
+        .expect("face on screen");
+    let r = fitter
+        .fit(&m, &cam, &rgb, &start, &all, &grid_all, &opts_all)
+        .expect("fit");
+    eprintln!(
+        "all-parameter iteration: {} covered sample pixels (grid stride {}), {} in the normal equations, {} rejected steps",
+        r.covered, grid_all.stride, r.jacobian_pixels, r.rejected
+    );
+    c.bench_function("fit/all_parameters_iteration_640x480", |b| {
+        b.iter(|| {
+            fitter
+                .fit(&m, &cam, &rgb, &start, &all, &grid_all, &opts_all)
                 .expect("fit")
         })
     });
