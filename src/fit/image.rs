@@ -79,8 +79,10 @@ impl Default for ImageFitConfig {
 pub struct ImageFit {
     pub face_box: FaceBox,
     pub fit: FitResult,
-    /// In [0, 1]: see [`confidence`].
+    /// In [0, 1]: [`confidence`] of the residual times [`box_factor`] of `box_agreement`.
     pub confidence: f32,
+    /// How well the fitted face sits in the detector's box: see [`box_agreement`].
+    pub box_agreement: f32,
     pub timings_ms: Vec<(&'static str, f64)>,
 }
 
@@ -89,6 +91,39 @@ pub struct ImageFit {
 pub fn confidence(residual: f32) -> f32 {
     (1.0 - (residual - 0.002) / 0.018).clamp(0.0, 1.0)
 }
+
+/// The intersection over union of the fitted face's 68 landmarks' bounding box (projected,
+/// hidden ones included) and the detector's box. On the synthetic and real clips a right fit
+/// scores 0.54-0.78; on seed 9105's skin-coloured background the fits that locked 35-48
+/// degrees off scored 0.36-0.43 (their model lay half over the background beside the face).
+pub fn box_agreement(model: &FaceModel, cam: &Camera, p: &FaceParams, b: &FaceBox) -> f32 {
+    let mut shape = Vec::new();
+    model.shape_of(p, &mut shape);
+    let (mut lo, mut hi) = (glam::Vec2::splat(f32::MAX), glam::Vec2::splat(f32::MIN));
+    for l in &model.landmarks {
+        let x = cam.project(p.pose.apply(model.surface_point(l, &shape)));
+        lo = lo.min(x);
+        hi = hi.max(x);
+    }
+    if !(lo.x < hi.x && lo.y < hi.y) {
+        return 0.0;
+    }
+    let ix = (hi.x.min(b.x + b.width) - lo.x.max(b.x)).max(0.0);
+    let iy = (hi.y.min(b.y + b.height) - lo.y.max(b.y)).max(0.0);
+    let inter = ix * iy;
+    let union = (hi.x - lo.x) * (hi.y - lo.y) + b.width * b.height - inter;
+    if union > 0.0 { inter / union } else { 0.0 }
+}
+
+/// The factor of the box agreement in the confidence: 0 up to [`MIN_BOX_AGREEMENT`], rising
+/// linearly to 1 at [`FULL_BOX_AGREEMENT`].
+pub fn box_factor(agreement: f32) -> f32 {
+    ((agreement - MIN_BOX_AGREEMENT) / (FULL_BOX_AGREEMENT - MIN_BOX_AGREEMENT)).clamp(0.0, 1.0)
+}
+
+/// See [`box_factor`].
+pub const MIN_BOX_AGREEMENT: f32 = 0.4;
+pub const FULL_BOX_AGREEMENT: f32 = 0.55;
 
 /// A start state from a detector box: frontal at `yaw_deg`, placed so that the nose tip falls
 /// where the calibration puts it and the box width matches [`BOX_WIDTH_CM`].
@@ -335,9 +370,11 @@ impl ImageFitter {
         };
         fit.iterations += coarse.iterations;
         let t_refine = t2.elapsed().as_secs_f64() * 1e3;
+        let agreement = box_agreement(model, &self.cam, &fit.params, &face_box);
         Ok(Some(ImageFit {
             face_box,
-            confidence: confidence(fit.residual),
+            confidence: confidence(fit.residual) * box_factor(agreement),
+            box_agreement: agreement,
             fit,
             timings_ms: vec![("coarse", t_coarse), ("refine", t_refine)],
         }))

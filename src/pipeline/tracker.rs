@@ -503,6 +503,7 @@ impl Tracker {
             && let Some(detector) = &mut self.detector
             && let Some(b) = detector.best(rgb, self.cam.width, self.cam.height)?
             && let Some(a) = acquirer.acquire(model, 0, rgb, b)?
+            && a.confidence >= self.cfg.acquire_confidence
         {
             let judge = FitOptions {
                 samples: self.cfg.samples,
