@@ -68,25 +68,20 @@ fn bench(c: &mut Criterion) {
         expression_prior: preset.expression_prior,
         ..FitOptions::default()
     };
-    let grid = fitter
-        .grid_for(&m, &cam, &start, opts.samples, 0.15)
-        .expect("render")
-        .expect("face on screen");
-    let set = ParamSet::tracking();
-    let r = fitter
-        .fit(&m, &cam, &rgb, &start, &set, &grid, &opts)
-        .expect("fit");
-    eprintln!(
-        "tracking-set iteration: {} covered sample pixels (grid stride {}), {} of them in the normal equations (the rest over the cost cap), {} rejected steps",
-        r.covered, grid.stride, r.jacobian_pixels, r.rejected
+    let frame = Frame {
+        m: &m,
+        cam: &cam,
+        rgb: &rgb,
+        start: &start,
+    };
+    one_iteration(
+        c,
+        "fit/tracking_set_iteration_640x480",
+        &mut fitter,
+        &frame,
+        &ParamSet::tracking(),
+        &opts,
     );
-    c.bench_function("fit/tracking_set_iteration_640x480", |b| {
-        b.iter(|| {
-            fitter
-                .fit(&m, &cam, &rgb, &start, &set, &grid, &opts)
-                .expect("fit")
-        })
-    });
 
     let image = facetrack::fit::image::ImageFitConfig::default();
     let all = ParamSet {
@@ -101,21 +96,49 @@ fn bench(c: &mut Criterion) {
         max_iterations: 1,
         ..image.solver.clone()
     };
-    let grid_all = fitter
-        .grid_for(&m, &cam, &start, opts_all.samples, 0.15)
+    one_iteration(
+        c,
+        "fit/all_parameters_iteration_640x480",
+        &mut fitter,
+        &frame,
+        &all,
+        &opts_all,
+    );
+}
+
+/// The frame both benches fit, and the start they fit it from.
+struct Frame<'a> {
+    m: &'a model::FaceModel,
+    cam: &'a Camera,
+    rgb: &'a [u8],
+    start: &'a FaceParams,
+}
+
+/// Benches one solver iteration of `set` under `opts` (`max_iterations` 1) from the frame's start,
+/// on the grid laid over the start's render; prints the pixel counts it works on.
+fn one_iteration(
+    c: &mut Criterion,
+    name: &str,
+    fitter: &mut Fitter,
+    f: &Frame,
+    set: &ParamSet,
+    opts: &FitOptions,
+) {
+    let grid = fitter
+        .grid_for(f.m, f.cam, f.start, opts.samples, 0.15)
         .expect("render")
         .expect("face on screen");
     let r = fitter
-        .fit(&m, &cam, &rgb, &start, &all, &grid_all, &opts_all)
+        .fit(f.m, f.cam, f.rgb, f.start, set, &grid, opts)
         .expect("fit");
     eprintln!(
-        "all-parameter iteration: {} covered sample pixels (grid stride {}), {} in the normal equations, {} rejected steps",
-        r.covered, grid_all.stride, r.jacobian_pixels, r.rejected
+        "{name}: {} covered sample pixels (grid stride {}), {} of them in the normal equations (the rest over the cost cap), {} rejected steps",
+        r.covered, grid.stride, r.jacobian_pixels, r.rejected
     );
-    c.bench_function("fit/all_parameters_iteration_640x480", |b| {
+    c.bench_function(name, |b| {
         b.iter(|| {
             fitter
-                .fit(&m, &cam, &rgb, &start, &all, &grid_all, &opts_all)
+                .fit(f.m, f.cam, f.rgb, f.start, set, &grid, opts)
                 .expect("fit")
         })
     });
