@@ -322,14 +322,15 @@ fn lookup_stage(
     tx: Sender<Result<Job, PipelineError>>,
 ) {
     let detect_for_acquisition = !live;
-    let mut detector = None;
+    let default_face = DetectorConfig::default().min_face_px;
+    let mut detector: DetectorSlot = None;
     let mut check_rgb = Vec::new();
     let mut pending: Option<Option<FaceBox>> = None;
     // The last check's box, and the region of the frame the current check looks at.
     let mut last_box: Option<FaceBox> = None;
     let mut region = Region::default();
-    // The check's detector, made for the smallest face it looks for (see `check_min_face`).
-    let mut check_detector: Option<((u32, u32), Detector)> = None;
+    // The check's own (it looks for faces near the last box's size, see `check_min_face`).
+    let mut check_detector: DetectorSlot = None;
     for msg in rx {
         let cap = match msg {
             Ok(c) => c,
@@ -350,7 +351,7 @@ fn lookup_stage(
         let detection = if tracking || !detect_for_acquisition {
             None
         } else {
-            match detect(&mut detector, &cap.frame.rgb, w, h) {
+            match detect(&mut detector, default_face, &cap.frame.rgb, w, h) {
                 Ok(b) => Some(b),
                 Err(e) => {
                     let _ = tx.send(Err(e));
@@ -389,17 +390,13 @@ fn lookup_stage(
             }
             let t = Instant::now();
             let min_face = check_min_face(last_box);
-            let found = match for_size(&mut check_detector, (min_face, 0), || {
-                Detector::new(DetectorConfig {
-                    min_face_px: min_face,
-                    ..Default::default()
-                })
-            }) {
-                Ok(d) => d
-                    .best(&check_rgb, region.width, region.height)
-                    .map_err(PipelineError::from),
-                Err(e) => Err(e.into()),
-            };
+            let found = detect(
+                &mut check_detector,
+                min_face,
+                &check_rgb,
+                region.width,
+                region.height,
+            );
             tracing::debug!(?region, min_face, ms = ms_since(t), "detector check");
             match found {
                 Ok(b) => {
@@ -497,16 +494,26 @@ impl Region {
     }
 }
 
-/// The best face box, with the detector made on first use.
+/// A detector made on first use for the smallest face it looks for (remade when that changes).
+type DetectorSlot = Option<(u32, Detector)>;
+
+/// The best face box of at least `min_face_px`, with the slot's detector.
 fn detect(
-    detector: &mut Option<Detector>,
+    detector: &mut DetectorSlot,
+    min_face_px: u32,
     rgb: &[u8],
     w: u32,
     h: u32,
 ) -> Result<Option<FaceBox>, PipelineError> {
     let d = match detector {
-        Some(d) => d,
-        None => detector.insert(Detector::new(Default::default())?),
+        Some((m, d)) if *m == min_face_px => d,
+        _ => {
+            let d = Detector::new(DetectorConfig {
+                min_face_px,
+                ..Default::default()
+            })?;
+            &mut detector.insert((min_face_px, d)).1
+        }
     };
     Ok(d.best(rgb, w, h)?)
 }
@@ -549,7 +556,7 @@ fn acquire_stage(
     let mut acquirer: Option<((u32, u32), Acquirer)> = None;
     let mut catch_up: Option<((u32, u32), Tracker)> = None;
     let mut person_fitter: Option<((u32, u32), Fitter)> = None;
-    let mut detector = None;
+    let mut detector: DetectorSlot = None;
     let budget = Duration::from_secs_f64(cfg.budget_ms.max(1.0) as f64 / 1e3);
     // The catch-up's tracker leaves the person to the refinement stage's.
     let catch_up_cfg = TrackConfig {
@@ -583,7 +590,13 @@ fn acquire_stage(
         };
         let face_box = match req.face_box {
             Some(b) => b,
-            None => match detect(&mut detector, &req.rgb, req.width, req.height) {
+            None => match detect(
+                &mut detector,
+                DetectorConfig::default().min_face_px,
+                &req.rgb,
+                req.width,
+                req.height,
+            ) {
                 Ok(Some(b)) => b,
                 Ok(None) => {
                     if tx.send(Ok(None)).is_err() {
