@@ -121,6 +121,20 @@ pub fn box_factor(agreement: f32) -> f32 {
     ((agreement - MIN_BOX_AGREEMENT) / (FULL_BOX_AGREEMENT - MIN_BOX_AGREEMENT)).clamp(0.0, 1.0)
 }
 
+/// The confidence of a fit from detector box `b` (the single-image fit's and each
+/// acquisition's): [`confidence`] of its residual times [`box_factor`] of its
+/// [`box_agreement`], which is returned too.
+pub fn confidence_in_box(
+    model: &FaceModel,
+    cam: &Camera,
+    p: &FaceParams,
+    residual: f32,
+    b: &FaceBox,
+) -> (f32, f32) {
+    let agreement = box_agreement(model, cam, p, b);
+    (confidence(residual) * box_factor(agreement), agreement)
+}
+
 /// See [`box_factor`].
 pub const MIN_BOX_AGREEMENT: f32 = 0.4;
 pub const FULL_BOX_AGREEMENT: f32 = 0.55;
@@ -370,10 +384,11 @@ impl ImageFitter {
         };
         fit.iterations += coarse.iterations;
         let t_refine = t2.elapsed().as_secs_f64() * 1e3;
-        let agreement = box_agreement(model, &self.cam, &fit.params, &face_box);
+        let (confidence, agreement) =
+            confidence_in_box(model, &self.cam, &fit.params, fit.residual, &face_box);
         Ok(Some(ImageFit {
             face_box,
-            confidence: confidence(fit.residual) * box_factor(agreement),
+            confidence,
             box_agreement: agreement,
             fit,
             timings_ms: vec![("coarse", t_coarse), ("refine", t_refine)],

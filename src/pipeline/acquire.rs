@@ -6,9 +6,7 @@
 use super::TrackConfig;
 use crate::aaaam::Database;
 use crate::fit::detect::FaceBox;
-use crate::fit::image::{
-    FitError, ImageFitConfig, ImageFitter, box_agreement, box_factor, confidence,
-};
+use crate::fit::image::{FitError, ImageFitConfig, ImageFitter, confidence_in_box};
 use crate::fit::params::ParamSet;
 use crate::fit::solve::{FitOptions, Fitter};
 use crate::model::{FaceModel, FaceParams};
@@ -101,13 +99,13 @@ impl Acquirer {
             residual = r.residual;
             params = r.params;
         }
-        let agreement = box_agreement(model, &self.cam, &params, &face_box);
+        let (confidence, _) = confidence_in_box(model, &self.cam, &params, residual, &face_box);
         Ok(Some(Acquired {
             seq,
             params,
             previous: None,
             residual,
-            confidence: confidence(residual) * box_factor(agreement),
+            confidence,
             iterations,
             timings_ms: vec![("acquire", t_acquire), ("settle", ms(t))],
         }))
