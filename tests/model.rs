@@ -226,3 +226,25 @@ fn renders_of_the_model_change_with_blink_gaze_and_open_mouth() {
     let n = changed(&render(&p));
     assert!(n > 20, "gaze changed only {n} pixels");
 }
+
+#[test]
+fn fast_texture_instance_matches_the_reference() {
+    // The fitter's byte-mode instance against the plain f32 sum, on fixed-seed weights (some
+    // large enough to clamp), with fewer weights than modes (the rest count as zero).
+    let m = model::embedded().unwrap();
+    let mut rng = common::Rng(0x7e57);
+    let (mut slow, mut fast) = (m.texture.mean.clone(), m.texture.mean.clone());
+    for n in [0, 5, 20, m.texture.modes.len()] {
+        let w: Vec<f32> = (0..n).map(|_| 2.0 * rng.normal()).collect();
+        m.texture.instance(&w, &mut slow);
+        m.texture_instance(&w, &mut fast);
+        assert_eq!(slow.texels.len(), fast.texels.len());
+        let worst = slow
+            .texels
+            .iter()
+            .zip(&fast.texels)
+            .map(|(a, b)| (*a - *b).abs().max_element())
+            .fold(0.0f32, f32::max);
+        assert_approx_eq!(worst, 0.0, 2e-5, "with {n} weights");
+    }
+}

@@ -65,6 +65,7 @@ pub fn shape_model(ict: &ict::Ict, reduced: &reduce::Reduced) -> FaceModel {
         },
         source_index: reduced.source.clone(),
         credits: CREDITS.to_string(),
+        derived: Default::default(),
     }
 }
 

@@ -490,6 +490,7 @@ pub fn build_texture_model(
     model.texture.modes = modes;
     model.texture.sigma = sigma;
     model.texture.explained = explained;
+    model.reset_derived();
     Ok(report)
 }
 

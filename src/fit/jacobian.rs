@@ -36,9 +36,15 @@ pub struct JacobianScratch {
     pivot_cam: Vec3,
     /// Derivatives of the lid weights by gaze yaw and pitch, per eye and lid shape.
     lid_d: [[[f32; 2]; 4]; 2],
+    /// Derivatives of the light direction by its azimuth and elevation.
+    dlight: [Vec3; 2],
     /// Camera-space derivatives of the unit vertex normals by each free shape mode,
-    /// `[slot * n_vertices + v]`; slots are the free identity modes, then the expressions.
-    dnormal: Vec<Vec3>,
+    /// `[(3 v + axis) * n_slots + slot]`; slots are the free identity modes, then the
+    /// expressions.
+    dnormal: Vec<f32>,
+    n_slots: usize,
+    /// Per-triangle scratch: its face normal's derivative by each identity slot, by axis.
+    face_dn: Vec<f32>,
     n_identity_slots: usize,
     with_expression: bool,
     /// Whether expressions turn the normals in the Jacobian (default true; the tracker turns it
@@ -84,7 +90,10 @@ impl JacobianScratch {
             rot: Mat3::IDENTITY,
             pivot_cam: Vec3::ZERO,
             lid_d: [[[0.0; 2]; 4]; 2],
+            dlight: [Vec3::ZERO; 2],
             dnormal: Vec::new(),
+            n_slots: 0,
+            face_dn: Vec::new(),
             n_identity_slots: 0,
             with_expression: false,
             expression_normals: true,
@@ -118,6 +127,12 @@ impl JacobianScratch {
         self.rot = p.pose.rotation;
         self.pivot_cam = p.pose.apply(crate::model::FACE_CENTRE);
         self.lid_d = p.gaze_deg.map(crate::model::lid_weight_derivatives);
+        let (az, el) = light_angles(p.light.direction_cam);
+        let h = 1e-3;
+        self.dlight = [
+            (light_direction(az + h, el) - light_direction(az - h, el)) / (2.0 * h),
+            (light_direction(az, el + h) - light_direction(az, el - h)) / (2.0 * h),
+        ];
         self.prepare_normals(model, vertices_cam, layout);
         let deg = std::f32::consts::PI / 180.0;
         for (e, eye) in model.eyes.iter().enumerate() {
@@ -150,8 +165,9 @@ impl JacobianScratch {
             } else {
                 0
             };
+        self.n_slots = slots;
         self.dnormal.clear();
-        self.dnormal.resize(slots * nv, Vec3::ZERO);
+        self.dnormal.resize(3 * slots * nv, 0.0);
         if slots == 0 {
             return;
         }
@@ -189,44 +205,90 @@ impl JacobianScratch {
             }
             tris.push(Some((n, l, th)));
         }
-        let rot = self.rot;
+        // Each triangle's face-normal derivative, in model axes (the rotation is linear, so it
+        // is applied once per vertex and slot below), spread over its corners by angle. The
+        // identity slots run over plain slices (the modes split by axis), which vectorise.
+        let rt = self.rot.transpose();
+        let fl = model.fit_layout();
+        let (ni, ne) = (fl.n_identity, fl.n_expression);
         let mut dn = std::mem::take(&mut self.dnormal);
+        let mut face = std::mem::take(&mut self.face_dn);
         let n_id = self.n_identity_slots;
+        face.clear();
+        face.resize(3 * n_id, 0.0);
         for (ti, t) in model.triangles.iter().enumerate() {
             let Some((n, l, th)) = tris[ti] else { continue };
             let [a, b, c] = t.map(|v| vc[v as usize]);
-            let (e1, e2) = (b - a, c - a);
-            let mut add = |slot: usize, mode: &[Vec3]| {
-                let [da, db, dc] = t.map(|v| rot * mode[v as usize]);
-                let dcr = (db - da).cross(e2) + e1.cross(dc - da);
-                let dnf = (dcr - n * n.dot(dcr)) / l;
-                for (k, &v) in t.iter().enumerate() {
-                    dn[slot * nv + v as usize] += dnf * th[k];
+            let (e1, e2) = (rt * (b - a), rt * (c - a));
+            let n = rt * n;
+            let corners = t.map(|v| v as usize);
+            if n_id > 0 {
+                let m = |v: usize, a: usize| &fl.identity[(3 * v + a) * ni..][..n_id];
+                let [va, vb, vcx] = corners;
+                let (ax, ay, az) = (m(va, 0), m(va, 1), m(va, 2));
+                let (bx, by, bz) = (m(vb, 0), m(vb, 1), m(vb, 2));
+                let (cx, cy, cz) = (m(vcx, 0), m(vcx, 1), m(vcx, 2));
+                let (fx, rest) = face.split_at_mut(n_id);
+                let (fy, fz) = rest.split_at_mut(n_id);
+                for k in 0..n_id {
+                    let (ux, uy, uz) = (bx[k] - ax[k], by[k] - ay[k], bz[k] - az[k]);
+                    let (wx, wy, wz) = (cx[k] - ax[k], cy[k] - ay[k], cz[k] - az[k]);
+                    // (db - da) x e2 + e1 x (dc - da)
+                    let dx = uy * e2.z - uz * e2.y + e1.y * wz - e1.z * wy;
+                    let dy = uz * e2.x - ux * e2.z + e1.z * wx - e1.x * wz;
+                    let dz = ux * e2.y - uy * e2.x + e1.x * wy - e1.y * wx;
+                    let nd = n.x * dx + n.y * dy + n.z * dz;
+                    fx[k] = (dx - n.x * nd) / l;
+                    fy[k] = (dy - n.y * nd) / l;
+                    fz[k] = (dz - n.z * nd) / l;
                 }
-            };
-            for k in 0..n_id {
-                add(k, &model.identity[k]);
+                for (&v, &w) in corners.iter().zip(&th) {
+                    for (ax, f) in face.chunks_exact(n_id).enumerate() {
+                        let o = (3 * v + ax) * slots;
+                        for (d, &f) in dn[o..o + n_id].iter_mut().zip(f) {
+                            *d += f * w;
+                        }
+                    }
+                }
             }
             if self.with_expression {
+                let ex = &fl.expression;
                 for &j in &self.tri_expr[ti] {
-                    add(n_id + j as usize, &model.expression[j as usize]);
+                    let j = j as usize;
+                    let [da, db, dc] = corners.map(|v| ex[v * ne + j]);
+                    let dcr = (db - da).cross(e2) + e1.cross(dc - da);
+                    let dnf = (dcr - n * n.dot(dcr)) / l;
+                    for (&v, &w) in corners.iter().zip(&th) {
+                        for ax in 0..3 {
+                            dn[(3 * v + ax) * slots + n_id + j] += dnf[ax] * w;
+                        }
+                    }
                 }
             }
         }
-        for slot in 0..slots {
-            for v in (0..nv).filter(|&v| seen[v]) {
-                let s = sum[v];
-                let len = s.length();
-                let d = &mut dn[slot * nv + v];
-                if len > 1e-12 {
-                    let n = s / len;
-                    *d = (*d - n * n.dot(*d)) / len;
-                } else {
-                    *d = Vec3::ZERO;
-                }
+        // To camera axes, and the unit normal's derivative: (I - n n^T) R dN / |N|.
+        let r = self.rot;
+        for v in (0..nv).filter(|&v| seen[v]) {
+            let s = sum[v];
+            let len = s.length();
+            let (dx, rest) = dn[3 * v * slots..3 * (v + 1) * slots].split_at_mut(slots);
+            let (dy, dz) = rest.split_at_mut(slots);
+            if len <= 1e-12 {
+                dx.fill(0.0);
+                dy.fill(0.0);
+                dz.fill(0.0);
+                continue;
+            }
+            let n = s / len;
+            for k in 0..slots {
+                let d = Vec3::new(dx[k], dy[k], dz[k]);
+                let dc = r * d;
+                let out = (dc - n * n.dot(dc)) / len;
+                (dx[k], dy[k], dz[k]) = (out.x, out.y, out.z);
             }
         }
         self.dnormal = dn;
+        self.face_dn = face;
         self.normal_sum = sum;
         self.tri_geometry = tris;
     }
@@ -241,19 +303,6 @@ pub struct Frame<'a> {
     pub texture: &'a Texture,
     pub renderer: &'a Renderer,
     pub target: &'a Target,
-}
-
-/// Bilinear sample of a texel array laid out like `like` at texel coordinates `p`.
-#[inline]
-fn sample_texels(texels: &[Vec3], like: &Texture, p: Vec2) -> Vec3 {
-    let x = p.x.clamp(0.0, (like.width - 1) as f32 - 1e-3);
-    let y = p.y.clamp(0.0, (like.height - 1) as f32 - 1e-3);
-    let (x0, y0) = (x as usize, y as usize);
-    let (fx, fy) = (x - x0 as f32, y - y0 as f32);
-    let i = y0 * like.width + x0;
-    let top = texels[i].lerp(texels[i + 1], fx);
-    let bot = texels[i + like.width].lerp(texels[i + like.width + 1], fx);
-    top.lerp(bot, fy)
 }
 
 /// The three rows (R, G, B) of the Jacobian at pixel `(x, y)`, written channel-major into `rows`
@@ -359,7 +408,7 @@ pub fn pixel_jacobian(
         didq[c] = g1 * di_db1 + g2 * di_db2;
     }
 
-    let mut put = |col: usize, v: [f32; 3]| {
+    let put = |rows: &mut [f32], nz: &mut Vec<u16>, col: usize, v: [f32; 3]| {
         nz.push(col as u16);
         rows[col] = v[0];
         rows[n + col] = v[1];
@@ -376,44 +425,77 @@ pub fn pixel_jacobian(
             }
         }
         for (a, col) in cols.into_iter().enumerate() {
-            put(layout.rotation.start + a, col);
+            put(rows, nz, layout.rotation.start + a, col);
         }
         let [d0, d1, d2] = didq;
         for (a, start) in (layout.translation.start..layout.translation.end).enumerate() {
-            put(start, [d0[a], d1[a], d2[a]]);
+            put(rows, nz, start, [d0[a], d1[a], d2[a]]);
         }
     }
     // Shape modes: dI/dw = (R^T dI/dQ) . sum_c b_c mode[v_c].
     // Plus the turn of the interpolated normal: dI/dN . P(sum_c b_c dn_c) / |N|.
     let u = [0, 1, 2].map(|c| s.rot.transpose() * didq[c]);
     let pdn = [0, 1, 2].map(|c| proj(didn[c]) * len); // P dI/dN (proj divides by len)
-    let blend = |mode: &[Vec3]| mode[i0] * b[0] + mode[i1] * b[1] + mode[i2] * b[2];
-    let nv = model.n_vertices();
-    let dnorm = |slot: usize| {
-        let o = slot * nv;
-        (s.dnormal[o + i0] * b[0] + s.dnormal[o + i1] * b[1] + s.dnormal[o + i2] * b[2]) / len
+    let fl = model.fit_layout();
+    let ne = fl.n_expression;
+    let blend_expr = |j: usize| {
+        let ex = &fl.expression;
+        ex[i0 * ne + j] * b[0] + ex[i1 * ne + j] * b[1] + ex[i2 * ne + j] * b[2]
     };
-    for (k, col) in layout.identity.clone().enumerate() {
-        let mk = blend(&model.identity[k]);
-        let dn = if s.n_identity_slots > 0 {
-            dnorm(k)
-        } else {
-            Vec3::ZERO
+    let ns = s.n_slots;
+    let dnorm = |slot: usize| {
+        let d = &s.dnormal;
+        let at = |v: usize| {
+            Vec3::new(
+                d[3 * v * ns + slot],
+                d[(3 * v + 1) * ns + slot],
+                d[(3 * v + 2) * ns + slot],
+            )
         };
-        put(col, [0, 1, 2].map(|c| u[c].dot(mk) + pdn[c].dot(dn)));
+        (at(i0) * b[0] + at(i1) * b[1] + at(i2) * b[2]) / len
+    };
+    // Identity columns, channel by channel over plain slices of the modes (split by axis):
+    // sum over corners i and axes a of b_i u_c[a] mode[v_i][a] (+ the normal turn).
+    let nl = layout.identity.len();
+    if nl > 0 {
+        let (c0, ni) = (layout.identity.start, fl.n_identity);
+        let with_dn = s.n_identity_slots > 0;
+        for c in 0..3 {
+            let out = &mut rows[c * n + c0..c * n + c0 + nl];
+            out.fill(0.0);
+            for (bi, v) in b.into_iter().zip([i0, i1, i2]) {
+                for a in 0..3 {
+                    let w = bi * u[c][a];
+                    let m = &fl.identity[(3 * v + a) * ni..][..nl];
+                    for (o, &x) in out.iter_mut().zip(m) {
+                        *o += w * x;
+                    }
+                    if with_dn {
+                        let w = bi / len * pdn[c][a];
+                        let d = &s.dnormal[(3 * v + a) * ns..][..nl];
+                        for (o, &x) in out.iter_mut().zip(d) {
+                            *o += w * x;
+                        }
+                    }
+                }
+            }
+        }
+        nz.extend(c0 as u16..(c0 + nl) as u16);
     }
     if !layout.expression.is_empty() {
         for &j in &s.tri_expr[ti as usize] {
             if layout.is_lid(j as usize) {
                 continue; // driven by the gaze (below)
             }
-            let mk = blend(&model.expression[j as usize]);
+            let mk = blend_expr(j as usize);
             let dn = if s.with_expression {
                 dnorm(s.n_identity_slots + j as usize)
             } else {
                 Vec3::ZERO
             };
             put(
+                rows,
+                nz,
                 layout.expression.start + j as usize,
                 [0, 1, 2].map(|c| u[c].dot(mk) + pdn[c].dot(dn)),
             );
@@ -445,7 +527,7 @@ pub fn pixel_jacobian(
                         if d == [0.0, 0.0] {
                             continue;
                         }
-                        let mk = blend(&model.expression[lj]);
+                        let mk = blend_expr(lj);
                         let dn = if s.with_expression {
                             dnorm(s.n_identity_slots + lj)
                         } else {
@@ -464,15 +546,12 @@ pub fn pixel_jacobian(
         }
         if any {
             for (q, col) in cols.into_iter().enumerate() {
-                put(layout.gaze.start + q, col);
+                put(rows, nz, layout.gaze.start + q, col);
             }
         }
     }
     if !layout.light.is_empty() {
-        let (az, el) = light_angles(l);
-        let h = 1e-3;
-        let dl_daz = (light_direction(az + h, el) - light_direction(az - h, el)) / (2.0 * h);
-        let dl_del = (light_direction(az, el + h) - light_direction(az, el - h)) / (2.0 * h);
+        let [dl_daz, dl_del] = s.dlight;
         let spec_l = (nrm * (2.0 * ndv) - view) * spec_d;
         let mut dir = [[0.0f32; 3]; 2];
         for c in 0..3 {
@@ -481,24 +560,48 @@ pub fn pixel_jacobian(
             dir[1][c] = didl.dot(dl_del);
         }
         let lb = layout.light.start;
-        put(lb, dir[0]);
-        put(lb + 1, dir[1]);
-        put(lb + 2, albedo.to_array());
-        put(lb + 3, (albedo * ndl.max(0.0)).to_array());
-        put(lb + 4, [spec_pow; 3]);
+        put(rows, nz, lb, dir[0]);
+        put(rows, nz, lb + 1, dir[1]);
+        put(rows, nz, lb + 2, albedo.to_array());
+        put(rows, nz, lb + 3, (albedo * ndl.max(0.0)).to_array());
+        put(rows, nz, lb + 4, [spec_pow; 3]);
         let dshin = if sb > 0.0 {
             light.specular * spec_pow * sb.ln()
         } else {
             0.0
         };
-        put(lb + 5, [dshin; 3]);
+        put(rows, nz, lb + 5, [dshin; 3]);
     }
     if textured {
-        for (k, col) in layout.texture.clone().enumerate() {
-            let v = sample_texels(&model.texture.modes[k], &model.texture.mean, tex_xy)
-                * (model.texture.sigma[k] * shade);
-            put(col, v.to_array());
+        // Bilinear weights of the four texels around `tex_xy` (as `Texture::sample` clamps).
+        let like = &model.texture.mean;
+        let x = tex_xy.x.clamp(0.0, (like.width - 1) as f32 - 1e-3);
+        let y = tex_xy.y.clamp(0.0, (like.height - 1) as f32 - 1e-3);
+        let (x0, y0) = (x as usize, y as usize);
+        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+        let nt = fl.n_texture;
+        let t00 = y0 * like.width + x0;
+        let texels = [t00, t00 + 1, t00 + like.width, t00 + like.width + 1];
+        let w = [
+            (1.0 - fx) * (1.0 - fy),
+            fx * (1.0 - fy),
+            (1.0 - fx) * fy,
+            fx * fy,
+        ]
+        .map(|w| w * shade);
+        let ntl = layout.texture.len();
+        let c0 = layout.texture.start;
+        for c in 0..3 {
+            let out = &mut rows[c * n + c0..c * n + c0 + ntl];
+            out.fill(0.0);
+            for (&t, &wt) in texels.iter().zip(&w) {
+                let m = &fl.texture[(3 * t + c) * nt..][..ntl];
+                for (o, &x) in out.iter_mut().zip(m) {
+                    *o += wt * x;
+                }
+            }
         }
+        nz.extend(c0 as u16..(c0 + ntl) as u16);
     }
     true
 }
@@ -514,7 +617,7 @@ pub fn render_params(
     shape: &mut Vec<Vec3>,
     texture: &mut Texture,
 ) -> Result<(), RenderError> {
-    model.texture.instance(&p.texture, texture);
+    model.texture_instance(&p.texture, texture);
     renderer.render_face(model, p, shape, texture, cam, Vec3::ZERO, target)
 }
 

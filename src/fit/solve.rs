@@ -380,7 +380,7 @@ impl Fitter {
     fn update_texture(&mut self, model: &FaceModel, p: &FaceParams) {
         // The texture instance only changes with the texture weights (held while tracking).
         if self.texture_weights.as_deref() != Some(p.texture.as_slice()) {
-            model.texture.instance(&p.texture, &mut self.texture);
+            model.texture_instance(&p.texture, &mut self.texture);
             self.texture_weights = Some(p.texture.clone());
         }
     }

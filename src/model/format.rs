@@ -430,5 +430,6 @@ pub fn decode(data: &[u8], file: &str) -> Result<FaceModel, FormatError> {
         },
         source_index,
         credits,
+        derived: Default::default(),
     })
 }

@@ -212,6 +212,54 @@ impl TextureModel {
     }
 }
 
+impl FaceModel {
+    /// [`TextureModel::instance`] from the byte modes of [`FaceModel::fit_layout`], summed in
+    /// blocks of texels that stay in L1: the same texture for a model read from a file, up to
+    /// f32 rounding (`tests/model.rs` checks the two against each other), in about a third of
+    /// the time.
+    pub fn texture_instance(&self, w: &[f32], out: &mut Texture) {
+        const BLOCK: usize = 256;
+        let tex = &self.texture;
+        let fl = self.fit_layout();
+        out.width = tex.mean.width;
+        out.height = tex.mean.height;
+        out.uv_min = tex.mean.uv_min;
+        out.uv_max = tex.mean.uv_max;
+        out.texels.clear();
+        out.texels.resize(tex.mean.texels.len(), Vec3::ZERO);
+        let weight = |k: usize| w.get(k).copied().unwrap_or(0.0) * tex.sigma[k];
+        let base: f32 = (0..tex.modes.len())
+            .map(|k| weight(k) * fl.texture_offset[k])
+            .sum();
+        let mut buf = [0.0f32; 3 * BLOCK];
+        for (bi, (chunk, mean)) in out
+            .texels
+            .chunks_mut(BLOCK)
+            .zip(tex.mean.texels.chunks(BLOCK))
+            .enumerate()
+        {
+            let n = chunk.len();
+            let buf = &mut buf[..3 * n];
+            for (b, m) in buf.chunks_exact_mut(3).zip(mean) {
+                b.copy_from_slice(&(*m + Vec3::splat(base)).to_array());
+            }
+            for (k, bytes) in fl.texture_bytes.iter().enumerate() {
+                let s = weight(k) * fl.texture_scale[k];
+                if s == 0.0 {
+                    continue;
+                }
+                let q = &bytes[3 * BLOCK * bi..3 * BLOCK * bi + 3 * n];
+                for (b, &q) in buf.iter_mut().zip(q) {
+                    *b += s * q as f32;
+                }
+            }
+            for (o, b) in chunk.iter_mut().zip(buf.chunks_exact(3)) {
+                *o = Vec3::new(b[0], b[1], b[2]).clamp(Vec3::ZERO, Vec3::ONE);
+            }
+        }
+    }
+}
+
 /// The reduced statistical face model.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FaceModel {
@@ -239,11 +287,119 @@ pub struct FaceModel {
     pub source_index: Vec<u32>,
     /// Attribution of the data the model was built from.
     pub credits: String,
+    /// The modes as the fitter reads them, made on first use ([`FaceModel::fit_layout`]).
+    pub derived: Derived,
+}
+
+/// The modes in the layouts the fitter's hot loops read; copies of the mode-major arrays.
+///
+/// By vertex (by texel): the Jacobian reads every free mode at the three vertices (four texels)
+/// of a pixel, which this layout makes contiguous runs instead of one scattered read per mode;
+/// the identity and texture modes are split by axis (channel) as well, so that the Jacobian's
+/// loops over the modes are plain `f32` slices the compiler vectorises. As bytes: a texture instance reads every texel of every free mode, and bytes are a
+/// quarter of the f32 modes' memory traffic.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FitLayout {
+    pub n_identity: usize,
+    /// `identity[(3 v + axis) * n_identity + k]`: axis `x, y, z` of vertex `v` in mode `k`, cm.
+    pub identity: Vec<f32>,
+    pub n_expression: usize,
+    /// `expression[v * n_expression + j]`, cm.
+    pub expression: Vec<Vec3>,
+    pub n_texture: usize,
+    /// `texture[(3 t + c) * n_texture + k]`: channel `c` of texel `t` in mode `k`, times the
+    /// mode's sigma.
+    pub texture: Vec<f32>,
+    /// Texture mode `k` as `offset[k] + scale[k] * bytes[k][3 t + c]` (the model file's
+    /// quantisation, [`format::quantise_mode`], so exact for a model read from a file).
+    pub texture_offset: Vec<f32>,
+    pub texture_scale: Vec<f32>,
+    pub texture_bytes: Vec<Vec<u8>>,
+}
+
+impl FitLayout {
+    fn of(m: &FaceModel) -> FitLayout {
+        fn interleave(modes: &[Vec<Vec3>], n: usize) -> Vec<Vec3> {
+            let k = modes.len();
+            let mut out = vec![Vec3::ZERO; n * k];
+            for (j, mode) in modes.iter().enumerate() {
+                for (v, d) in mode.iter().enumerate() {
+                    out[v * k + j] = *d;
+                }
+            }
+            out
+        }
+        fn by_axis(modes: &[Vec<Vec3>], n: usize) -> Vec<f32> {
+            let k = modes.len();
+            let mut out = vec![0.0; 3 * n * k];
+            for (j, mode) in modes.iter().enumerate() {
+                for (v, d) in mode.iter().enumerate() {
+                    for a in 0..3 {
+                        out[(3 * v + a) * k + j] = d[a];
+                    }
+                }
+            }
+            out
+        }
+        let tex = &m.texture;
+        let scaled: Vec<Vec<Vec3>> = tex
+            .modes
+            .iter()
+            .zip(&tex.sigma)
+            .map(|(mode, &s)| mode.iter().map(|&t| t * s).collect())
+            .collect();
+        let (mut texture_offset, mut texture_scale, mut texture_bytes) = (vec![], vec![], vec![]);
+        for mode in &tex.modes {
+            let (o, s, b) = format::quantise_mode(mode);
+            texture_offset.push(o);
+            texture_scale.push(s);
+            texture_bytes.push(b);
+        }
+        FitLayout {
+            texture_offset,
+            texture_scale,
+            texture_bytes,
+            n_identity: m.identity.len(),
+            identity: by_axis(&m.identity, m.n_vertices()),
+            n_expression: m.expression.len(),
+            expression: interleave(&m.expression, m.n_vertices()),
+            n_texture: scaled.len(),
+            texture: by_axis(&scaled, tex.mean.texels.len()),
+        }
+    }
+}
+
+/// A cache derived from the rest of the model: equal to any other (it carries no information of
+/// its own), and reset by [`FaceModel::reset_derived`] when the modes change.
+#[derive(Clone, Default)]
+pub struct Derived(std::sync::OnceLock<FitLayout>);
+
+impl PartialEq for Derived {
+    fn eq(&self, _: &Derived) -> bool {
+        true
+    }
+}
+
+impl std::fmt::Debug for Derived {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Derived")
+    }
 }
 
 impl FaceModel {
     pub fn n_vertices(&self) -> usize {
         self.mean.len()
+    }
+
+    /// The modes as the fitter's hot loops read them, made on the first call (copies of about
+    /// 15 MB).
+    pub fn fit_layout(&self) -> &FitLayout {
+        self.derived.0.get_or_init(|| FitLayout::of(self))
+    }
+
+    /// Drops the by-vertex copy; to be called after changing the modes.
+    pub fn reset_derived(&mut self) {
+        self.derived = Derived::default();
     }
 
     /// Expression indices of [`LID_NAMES`], if the model has them all.

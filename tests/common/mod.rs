@@ -45,6 +45,7 @@ pub fn stats(v: &mut [f32]) -> (f32, f32, f32) {
 macro_rules! assert_approx_eq {
     ($a:expr, $b:expr, $tol:expr $(, $($msg:tt)+)?) => {{
         let (a, b, tol) = ($a as f64, $b as f64, $tol as f64);
-        assert!((a - b).abs() <= tol, "{} = {a} vs {} = {b}: difference {} > {tol} {}", stringify!($a), stringify!($b), (a - b).abs(), format!("" $(, $($msg)+)?));
+        let msg = String::new() $(+ &format!($($msg)+))?;
+        assert!((a - b).abs() <= tol, "{} = {a} vs {} = {b}: difference {} > {tol} {msg}", stringify!($a), stringify!($b), (a - b).abs());
     }};
 }
