@@ -49,6 +49,11 @@ pub struct TrackConfig {
     /// Refinement convergence: stop at the first step that lowers the energy by less than this
     /// fraction (default 2e-3).
     pub tolerance: f32,
+    /// The same for the offline person frames (see [`TrackConfig::person_frames`]; default
+    /// 5e-4). Stopped at 2e-3, the identity they hand on was not settled, and a still face then
+    /// walked along the flat valley of pitch against vertical position, about 0.8 deg over a
+    /// second (jitter 0.29 deg on the shipped still clip, 0.04 at 5e-4).
+    pub person_tolerance: f32,
     /// Weight of the pull of expression weights toward 0 in tracking (default 20).
     pub expression_prior: f32,
     /// Whether expressions turn the normals in the refinement's Jacobian (default false: 15 % of an
@@ -123,6 +128,7 @@ impl TrackConfig {
             samples: if budget_ms < 15.0 { 600 } else { 1200 },
             max_iterations: 8,
             tolerance: 2e-3,
+            person_tolerance: 5e-4,
             expression_prior: 20.0,
             temporal_weight: 10.0,
             expression_normals: false,

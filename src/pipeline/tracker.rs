@@ -397,6 +397,7 @@ impl Tracker {
         };
         if person_frame {
             opts.max_iterations = PERSON_STEPS;
+            opts.tolerance = self.cfg.person_tolerance;
         }
         // Start from the constant-velocity prediction or the last estimate, whichever explains
         // this frame better: extrapolating blindly gives a still face momentum, and it drifts.
