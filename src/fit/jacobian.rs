@@ -589,16 +589,22 @@ pub fn pixel_jacobian(
             fx * fy,
         ]
         .map(|w| w * shade);
+        // The texture modes are bytes (`base + step * byte`, sigma included): the four
+        // texels' bytes are summed by weight, then scaled per mode.
         let ntl = layout.texture.len();
         let c0 = layout.texture.start;
+        let w_sum: f32 = w.iter().sum();
+        let base = &fl.texture_base[..ntl];
+        let step = &fl.texture_step[..ntl];
         for c in 0..3 {
+            let q = texels.map(|t| &fl.texture[(3 * t + c) * nt..][..ntl]);
             let out = &mut rows[c * n + c0..c * n + c0 + ntl];
-            out.fill(0.0);
-            for (&t, &wt) in texels.iter().zip(&w) {
-                let m = &fl.texture[(3 * t + c) * nt..][..ntl];
-                for (o, &x) in out.iter_mut().zip(m) {
-                    *o += wt * x;
-                }
+            for k in 0..ntl {
+                let sum = w[0] * q[0][k] as f32
+                    + w[1] * q[1][k] as f32
+                    + w[2] * q[2][k] as f32
+                    + w[3] * q[3][k] as f32;
+                out[k] = base[k] * w_sum + step[k] * sum;
             }
         }
         nz.extend(c0 as u16..(c0 + ntl) as u16);

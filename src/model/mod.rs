@@ -307,9 +307,11 @@ pub struct FitLayout {
     /// `expression[v * n_expression + j]`, cm.
     pub expression: Vec<Vec3>,
     pub n_texture: usize,
-    /// `texture[(3 t + c) * n_texture + k]`: channel `c` of texel `t` in mode `k`, times the
-    /// mode's sigma.
-    pub texture: Vec<f32>,
+    /// `texture[(3 t + c) * n_texture + k]`: the byte of channel `c` of texel `t` in mode `k`,
+    /// so that the mode times its sigma is `texture_base[k] + texture_step[k] * byte`.
+    pub texture: Vec<u8>,
+    pub texture_base: Vec<f32>,
+    pub texture_step: Vec<f32>,
     /// Texture mode `k` as `offset[k] + scale[k] * bytes[k][3 t + c]` (the model file's
     /// quantisation, [`format::quantise_mode`], so exact for a model read from a file).
     pub texture_offset: Vec<f32>,
@@ -342,12 +344,6 @@ impl FitLayout {
             out
         }
         let tex = &m.texture;
-        let scaled: Vec<Vec<Vec3>> = tex
-            .modes
-            .iter()
-            .zip(&tex.sigma)
-            .map(|(mode, &s)| mode.iter().map(|&t| t * s).collect())
-            .collect();
         let (mut texture_offset, mut texture_scale, mut texture_bytes) = (vec![], vec![], vec![]);
         for mode in &tex.modes {
             let (o, s, b) = format::quantise_mode(mode);
@@ -355,7 +351,20 @@ impl FitLayout {
             texture_scale.push(s);
             texture_bytes.push(b);
         }
+        let nt = texture_bytes.len();
+        let n_texels = tex.mean.texels.len();
+        let mut texture = vec![0u8; 3 * n_texels * nt];
+        for (k, bytes) in texture_bytes.iter().enumerate() {
+            for (i, &b) in bytes.iter().enumerate() {
+                texture[i * nt + k] = b; // i = 3 t + c
+            }
+        }
+        let texture_base = (0..nt).map(|k| tex.sigma[k] * texture_offset[k]).collect();
+        let texture_step = (0..nt).map(|k| tex.sigma[k] * texture_scale[k]).collect();
         FitLayout {
+            texture,
+            texture_base,
+            texture_step,
             texture_offset,
             texture_scale,
             texture_bytes,
@@ -363,8 +372,7 @@ impl FitLayout {
             identity: by_axis(&m.identity, m.n_vertices()),
             n_expression: m.expression.len(),
             expression: interleave(&m.expression, m.n_vertices()),
-            n_texture: scaled.len(),
-            texture: by_axis(&scaled, tex.mean.texels.len()),
+            n_texture: nt,
         }
     }
 }
