@@ -76,7 +76,9 @@ struct BenchArgs {
     /// Per-frame time budget, ms.
     #[arg(long, default_value_t = 30.0)]
     budget_ms: f32,
-    /// Feed frames as fast as the pipeline takes them and measure throughput.
+    /// Feed every frame as fast as the pipeline takes them and measure throughput: the live
+    /// tracker's (acquisition and joint person fits on their own thread; the refinement waits
+    /// for each acquisition, so no frame is passed over).
     #[arg(long)]
     fast: bool,
     /// Print JSON.
@@ -232,6 +234,10 @@ enum EvalCommand {
         /// behind) instead of replaying every frame.
         #[arg(long)]
         realtime: bool,
+        /// Feed every frame as fast as the pipeline takes them, through the live tracker (as
+        /// `bench --fast`: acquisition and person fits on their own thread).
+        #[arg(long, conflicts_with = "realtime")]
+        fast: bool,
         /// Override the texture modes estimated.
         #[arg(long)]
         texture: Option<usize>,
@@ -517,6 +523,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             keyframe_iterations,
             reacquire_every,
             realtime,
+            fast,
         } => {
             let cfg = eval_clip(preset, frames, seed, noise)?;
             let (clip, truth) = facetrack::eval::synth_clip(&m, &cfg)?;
@@ -548,6 +555,8 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
                 &tc,
                 if realtime {
                     facetrack::pipeline::Feed::Realtime
+                } else if fast {
+                    facetrack::pipeline::Feed::Fast
                 } else {
                     facetrack::pipeline::Feed::Offline
                 },
@@ -670,7 +679,7 @@ fn run(cli: Cli) -> Result<(), Exit> {
         }
         Command::Bench(a) => {
             let feed = if a.fast {
-                facetrack::pipeline::Feed::Offline
+                facetrack::pipeline::Feed::Fast
             } else {
                 facetrack::pipeline::Feed::Realtime
             };

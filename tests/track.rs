@@ -289,6 +289,52 @@ fn missing_inputs_are_named() {
 }
 
 #[test]
+fn fast_feed_tracks_every_frame_through_the_live_tracker() {
+    let _serial = serial();
+    // `bench --fast`'s feed: every frame, as fast as the pipeline takes them, with acquisition
+    // and the joint person fits on their own thread. The refinement waits for the acquisition
+    // it asks for and tracks that same frame from it, so no frame is passed over as acquiring:
+    // every frame has a record, in order, the first already tracking.
+    let records = track_with(
+        &recording("synth_pose_s7001.mjpeg.avi"),
+        &TrackConfig::from_budget(12.0),
+        Feed::Fast,
+    );
+    let truth = read_records(Path::new(&recording("synth_pose_s7001.gt.jsonl")));
+    assert_eq!(records.len(), truth.len());
+    for (k, r) in records.iter().enumerate() {
+        assert_eq!(r.frame, k as u64, "records out of order");
+    }
+    assert_eq!(state(&records[0]), "tracking");
+    let f0 = records[0].fit.as_ref().expect("fit fields");
+    assert!(f0.timings_ms.contains_key("acquire"), "{:?}", f0.timings_ms);
+    // The joint person fits ran on the acquisition thread, not inline (offline replay of this
+    // clip times them as `person` on the frames that start them).
+    let inline_person = records
+        .iter()
+        .filter(|r| {
+            r.fit
+                .as_ref()
+                .is_some_and(|f| f.timings_ms.contains_key("person"))
+        })
+        .count();
+    assert_eq!(inline_person, 0, "joint person fits ran inline");
+    let s = score_track(&records, &truth);
+    report("synth_pose_s7001 fast", &s);
+    assert!(
+        s.tracked * 100 >= s.frames * 98,
+        "{} of {} frames tracked",
+        s.tracked,
+        s.frames
+    );
+    let rot = median(s.rotation_err_deg.clone());
+    assert!(
+        rot < 3.0,
+        "median rotation error {rot} deg: expected under 3"
+    );
+}
+
+#[test]
 fn bench_reports_latency_percentiles_as_json() {
     let _serial = serial();
     let out = facetrack(&["bench", &recording("synth_pose_s7001.mjpeg.avi"), "--json"]);

@@ -30,6 +30,13 @@ pub enum Feed {
     /// Files at their container frame rate, as a camera would deliver them; only the newest
     /// frame is kept when the tracker falls behind. Live sources are always fed this way.
     Realtime,
+    /// Every frame, as fast as the pipeline takes them, through the live tracker: acquisition
+    /// and the joint person fits run on their own thread, as live and realtime. The refinement
+    /// waits for each acquisition it asks for and then tracks from it on the same frame, so
+    /// no frame is passed over as `acquiring` while one works. This is the throughput the
+    /// live tracker sustains (`bench --fast`); offline replay instead acquires and fits the
+    /// person inline, for accuracy that does not depend on the machine's load.
+    Fast,
 }
 
 #[derive(Debug, Error)]
@@ -129,6 +136,9 @@ where
 {
     cfg.validate()?;
     let keep_newest = feed == Feed::Realtime || source.info().live;
+    let background = keep_newest || feed == Feed::Fast;
+    // Fast, the refinement waits for each acquisition (live, frames keep flowing meanwhile).
+    let wait_acquisition = feed == Feed::Fast && !keep_newest;
     let (to_lookup, lookup_rx) =
         bounded::<Result<Captured, PipelineError>>(if keep_newest { 1 } else { 4 });
     let stale_rx = lookup_rx.clone();
@@ -167,8 +177,9 @@ where
             )
         });
         // Live and realtime, acquisition runs on its own thread so that frames keep flowing (as
-        // `acquiring` records) while it works; offline the tracker acquires inline.
-        let (acq, acquire) = if keep_newest {
+        // `acquiring` records) while it works; fast, so that the person fits run beside the
+        // refinement; offline the tracker acquires inline.
+        let (acq, acquire) = if background {
             let (req_tx, req_rx) = bounded::<AcquireRequest>(1);
             let (done_tx, done_rx) = bounded::<Result<Option<Acquired>, PipelineError>>(1);
             let (recent_tx, recent_rx) = bounded::<(u64, Vec<u8>)>(CATCH_UP_FRAMES);
@@ -201,7 +212,7 @@ where
                 model,
                 db,
                 cfg,
-                keep_newest,
+                (keep_newest, wait_acquisition),
                 &shared,
                 acq,
                 refine_rx,
@@ -719,7 +730,7 @@ fn refine_stage(
     model: &FaceModel,
     db: &Database,
     cfg: &TrackConfig,
-    keep_newest: bool,
+    (keep_newest, wait_acquisition): (bool, bool),
     shared: &Mutex<Shared>,
     acq: Option<AcquireLink>,
     rx: Receiver<Result<Job, PipelineError>>,
@@ -802,7 +813,7 @@ fn refine_stage(
                 return;
             }
         };
-        let refine_ms = ms_since(t);
+        let mut refine_ms = ms_since(t);
         if acquiring && let Some(link) = &acq {
             // For the acquisition's catch-up (skipped if it is full).
             let _ = link.recent.try_send((f.seq, f.rgb.clone()));
@@ -825,6 +836,40 @@ fn refine_stage(
                 face_box,
             };
             acquiring = link.request.try_send(r).is_ok();
+            if wait_acquisition && acquiring {
+                // Fast: wait for it, and track this frame from it if it is adopted.
+                acquiring = false;
+                let t_wait = Instant::now();
+                let adopted = match link.done.recv() {
+                    Ok(Ok(Some(a))) => tr.adopt(a),
+                    Ok(Ok(None)) | Err(_) => false,
+                    Ok(Err(e)) => {
+                        let _ = tx.send(Err(e));
+                        return;
+                    }
+                };
+                let acquire_ms = ms_since(t_wait);
+                if adopted {
+                    let t_track = Instant::now();
+                    let hints = Hints {
+                        detection: None,
+                        check: None,
+                        acquisition_pending: false,
+                        aaaam: None,
+                    };
+                    match tr.step(model, &f.rgb, hints, t_track + refine_budget) {
+                        Ok(mut s) => {
+                            s.timings_ms.push(("acquire", acquire_ms));
+                            step = s;
+                        }
+                        Err(e) => {
+                            let _ = tx.send(Err(e.into()));
+                            return;
+                        }
+                    }
+                }
+                refine_ms = ms_since(t);
+            }
         }
         {
             let mut sh = shared.lock().unwrap_or_else(|e| e.into_inner());
