@@ -114,9 +114,10 @@ struct Shared {
 }
 
 /// The part of the per-frame budget kept back from the refinement for what follows it: the
-/// output stage (its record takes about 0.5 ms, `cargo bench --bench pipeline`) and the hand-overs
-/// between threads (up to a millisecond on a busy two-core machine), ms.
-pub const OUTPUT_RESERVE_MS: f32 = 2.0;
+/// output stage (its record takes about 0.5 ms, `cargo bench --bench pipeline`, but 3 ms at its
+/// p99 in `bench` on a busy two-core machine) and the hand-overs between threads (up to a
+/// millisecond), ms. At 2 ms the paced p99 was 12.35 ms (median of 8 runs), at 3 ms 11.4.
+pub const OUTPUT_RESERVE_MS: f32 = 3.0;
 
 /// Spare frame buffers in flight at most (the ring that returns them to capture).
 const POOL: usize = 8;
