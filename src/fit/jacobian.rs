@@ -17,7 +17,7 @@
 use super::params::{Layout, apply_step, light_angles, light_direction};
 use crate::model::{FaceModel, FaceParams, Material, Texture};
 use crate::render::{Camera, NO_TRIANGLE, RenderError, Renderer, Target};
-use glam::{Mat3, Vec2, Vec3};
+use glam::{Mat3, Vec3};
 
 /// A threshold (cm) under which a blendshape is taken not to move a vertex.
 pub const MODE_EPS_CM: f32 = 1e-3;
@@ -372,26 +372,22 @@ pub fn pixel_jacobian(
 
     // Albedo and its barycentric derivatives.
     let textured = model.tri_material[ti as usize] == Material::Face;
-    let (albedo, da1, da2, tex_xy) = if textured {
+    let (albedo, da1, da2, cell) = if textured {
         let uv = [i0, i1, i2].map(|v| model.uv[v]);
         let uvp = uv[0] * b[0] + uv[1] * b[1] + uv[2] * b[2];
-        let (a, ddx, ddy) = f.texture.sample(uvp);
         let t = f.texture;
+        let cell = t.bilinear_cell(t.texel_coords(uvp));
+        let (a, ddx, ddy) = t.sample_cell(cell);
         let sx = (t.width - 1) as f32 / (t.uv_max.x - t.uv_min.x);
         let sy = -((t.height - 1) as f32) / (t.uv_max.y - t.uv_min.y);
         let (du, dv) = (ddx * sx, ddy * sy);
         let e1 = uv[1] - uv[0];
         let e2 = uv[2] - uv[0];
-        (
-            a,
-            du * e1.x + dv * e1.y,
-            du * e2.x + dv * e2.y,
-            t.texel_coords(uvp),
-        )
+        (a, du * e1.x + dv * e1.y, du * e2.x + dv * e2.y, cell)
     } else {
         let al = [i0, i1, i2].map(|v| model.albedo[v]);
         let a = al[0] * b[0] + al[1] * b[1] + al[2] * b[2];
-        (a, al[1] - al[0], al[2] - al[0], Vec2::ZERO)
+        (a, al[1] - al[0], al[2] - al[0], (0, 0.0, 0.0))
     };
     // dI/dN per channel: albedo_c * diffuse * lit * L + spec_d * 2 (ndv L + ndl V).
     let spec_n = (l * ndv + view * ndl) * (2.0 * spec_d);
@@ -573,15 +569,12 @@ pub fn pixel_jacobian(
         put(rows, nz, lb + 5, [dshin; 3]);
     }
     if textured {
-        // Bilinear weights of the four texels around `tex_xy` (as `Texture::sample` clamps).
-        let like = &model.texture.mean;
-        let x = tex_xy.x.clamp(0.0, (like.width - 1) as f32 - 1e-3);
-        let y = tex_xy.y.clamp(0.0, (like.height - 1) as f32 - 1e-3);
-        let (x0, y0) = (x as usize, y as usize);
-        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+        // Bilinear weights of the four texels of the albedo's cell (the instance has the
+        // modes' size).
+        let (t00, fx, fy) = cell;
+        let width = f.texture.width;
         let nt = fl.n_texture;
-        let t00 = y0 * like.width + x0;
-        let texels = [t00, t00 + 1, t00 + like.width, t00 + like.width + 1];
+        let texels = [t00, t00 + 1, t00 + width, t00 + width + 1];
         let w = [
             (1.0 - fx) * (1.0 - fy),
             fx * (1.0 - fy),

@@ -152,16 +152,25 @@ impl Texture {
     /// texel coordinates `(d/dx, d/dy)`.
     #[inline]
     pub fn sample(&self, uv: Vec2) -> (Vec3, Vec3, Vec3) {
-        let p = self.texel_coords(uv);
+        self.sample_cell(self.bilinear_cell(self.texel_coords(uv)))
+    }
+
+    /// The bilinear cell of continuous texel coordinates `p`, clamped to the map: the index of
+    /// its top-left texel and the fractions toward the next column and row.
+    #[inline]
+    pub fn bilinear_cell(&self, p: Vec2) -> (usize, f32, f32) {
         let maxx = (self.width - 1) as f32;
         let maxy = (self.height - 1) as f32;
         let x = p.x.clamp(0.0, maxx - 1e-3);
         let y = p.y.clamp(0.0, maxy - 1e-3);
         let x0 = x as usize;
         let y0 = y as usize;
-        let fx = x - x0 as f32;
-        let fy = y - y0 as f32;
-        let i = y0 * self.width + x0;
+        (y0 * self.width + x0, x - x0 as f32, y - y0 as f32)
+    }
+
+    /// [`Texture::sample`] in a cell of [`Texture::bilinear_cell`].
+    #[inline]
+    pub fn sample_cell(&self, (i, fx, fy): (usize, f32, f32)) -> (Vec3, Vec3, Vec3) {
         let a = self.texels[i];
         let b = self.texels[i + 1];
         let c = self.texels[i + self.width];
@@ -296,8 +305,9 @@ pub struct FaceModel {
 /// By vertex (by texel): the Jacobian reads every free mode at the three vertices (four texels)
 /// of a pixel, which this layout makes contiguous runs instead of one scattered read per mode;
 /// the identity and texture modes are split by axis (channel) as well, so that the Jacobian's
-/// loops over the modes are plain `f32` slices the compiler vectorises. As bytes: a texture instance reads every texel of every free mode, and bytes are a
-/// quarter of the f32 modes' memory traffic.
+/// loops over the modes are plain `f32` slices the compiler vectorises. As bytes: a texture
+/// instance reads every texel of every free mode, and bytes are a quarter of the f32 modes'
+/// memory traffic.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FitLayout {
     pub n_identity: usize,
@@ -400,12 +410,12 @@ impl FaceModel {
     }
 
     /// The modes as the fitter's hot loops read them, made on the first call (copies of about
-    /// 15 MB).
+    /// 7.5 MB).
     pub fn fit_layout(&self) -> &FitLayout {
         self.derived.0.get_or_init(|| FitLayout::of(self))
     }
 
-    /// Drops the by-vertex copy; to be called after changing the modes.
+    /// Drops the [`FaceModel::fit_layout`] copy; to be called after changing the modes.
     pub fn reset_derived(&mut self) {
         self.derived = Derived::default();
     }
