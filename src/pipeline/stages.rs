@@ -784,17 +784,9 @@ fn refine_stage(
             && let Ok(result) = link.done.try_recv()
         {
             acquiring = false;
-            match result {
-                Ok(Some(a)) => {
-                    if tr.state() != TrackState::Tracking {
-                        tr.adopt(a);
-                    }
-                }
-                Ok(None) => {}
-                Err(e) => {
-                    let _ = tx.send(Err(e));
-                    return;
-                }
+            if let Err(e) = take_acquired(tr, result) {
+                let _ = tx.send(Err(e));
+                return;
             }
         }
         let hints = Hints {
@@ -841,9 +833,10 @@ fn refine_stage(
                 // Fast: wait for it, and track this frame from it if it is adopted.
                 acquiring = false;
                 let t_wait = Instant::now();
-                let adopted = match link.done.recv() {
-                    Ok(Ok(Some(a))) => tr.adopt(a),
-                    Ok(Ok(None)) | Err(_) => false,
+                // A closed channel (the stage gone) is no acquisition.
+                let adopted = match link.done.recv().map(|r| take_acquired(tr, r)) {
+                    Ok(Ok(adopted)) => adopted,
+                    Err(_) => false,
                     Ok(Err(e)) => {
                         let _ = tx.send(Err(e));
                         return;
@@ -852,13 +845,7 @@ fn refine_stage(
                 let acquire_ms = ms_since(t_wait);
                 if adopted {
                     let t_track = Instant::now();
-                    let hints = Hints {
-                        detection: None,
-                        check: None,
-                        acquisition_pending: false,
-                        aaaam: None,
-                    };
-                    match tr.step(model, &f.rgb, hints, t_track + refine_budget) {
+                    match tr.step(model, &f.rgb, Hints::default(), t_track + refine_budget) {
                         Ok(mut s) => {
                             s.timings_ms.push(("acquire", acquire_ms));
                             step = s;
@@ -896,6 +883,18 @@ fn refine_stage(
             return;
         }
     }
+}
+
+/// Hands a finished acquisition to the tracker, which adopts it unless it is already tracking.
+/// Returns whether it was adopted; an error is the acquisition's.
+fn take_acquired(
+    tr: &mut Tracker,
+    result: Result<Option<Acquired>, PipelineError>,
+) -> Result<bool, PipelineError> {
+    Ok(match result? {
+        Some(a) if tr.state() != TrackState::Tracking => tr.adopt(a),
+        _ => false,
+    })
 }
 
 fn output_stage<S>(
