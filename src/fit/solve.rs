@@ -237,6 +237,9 @@ struct Eval {
 
 impl Fitter {
     pub fn new(model: &FaceModel, cam: &Camera) -> Fitter {
+        // Made here, with the fitter, rather than inside the first fit's timed steps: it is
+        // part of loading the model (about 35 ms, once per model).
+        model.fit_layout();
         Fitter {
             renderer: Renderer::new(),
             target: Target::new(0, 0),

@@ -136,6 +136,8 @@ where
     S: FnMut(&FrameRecord) -> std::io::Result<()> + Send,
 {
     cfg.validate()?;
+    // The model's fit layout is part of loading it, not of the first frame's latency.
+    model.fit_layout();
     let keep_newest = feed == Feed::Realtime || source.info().live;
     let background = keep_newest || feed == Feed::Fast;
     // Fast, the refinement waits for each acquisition (live, frames keep flowing meanwhile).
