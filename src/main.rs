@@ -132,6 +132,12 @@ struct SolverArgs {
     /// AAAAM iterations (0: no AAAAM start).
     #[arg(long)]
     aaaam_iterations: Option<usize>,
+    /// Iterations of the half-resolution all-parameter phase.
+    #[arg(long)]
+    half_iterations: Option<usize>,
+    /// Iterations of the last, full-resolution phase.
+    #[arg(long)]
+    final_iterations: Option<usize>,
 }
 
 impl SolverArgs {
@@ -154,6 +160,12 @@ impl SolverArgs {
         }
         if let Some(v) = self.aaaam_iterations {
             c.aaaam_iterations = v;
+        }
+        if let Some(v) = self.half_iterations {
+            c.half_iterations = v;
+        }
+        if let Some(v) = self.final_iterations {
+            c.final_iterations = v;
         }
         if self.no_shape_normals {
             c.solver.expression_normals = false;

@@ -56,6 +56,9 @@ pub struct ImageFitConfig {
     pub detector: DetectorConfig,
     /// Iterations of the AAAAM start from each start state; 0 skips the AAAAM (default 10).
     pub aaaam_iterations: usize,
+    /// Iteration limit of the half-resolution phase with half the shape and texture modes free
+    /// (default 8).
+    pub half_iterations: usize,
     /// Iteration limit of the last, full-resolution phase with everything free (default 12).
     pub final_iterations: usize,
 }
@@ -69,6 +72,7 @@ impl Default for ImageFitConfig {
             solver: FitOptions::default(),
             detector: DetectorConfig::default(),
             aaaam_iterations: 10,
+            half_iterations: 8,
             final_iterations: 12,
         }
     }
@@ -227,7 +231,7 @@ impl ImageFitter {
         v.push(Phase {
             level: top.min(1),
             set: all(self.config.identity / 2, self.config.texture / 2),
-            iterations: 12,
+            iterations: self.config.half_iterations,
         });
         v.push(Phase {
             level: 0,

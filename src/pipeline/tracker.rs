@@ -7,7 +7,8 @@
 //!   stays acquiring.
 //! - **Tracking**: a constant-velocity prediction of the pose (expressions, gaze and light carry
 //!   over) is the start of a budgeted refinement of the tracking set (pose, 53 expressions, gaze,
-//!   light); the temporal prior pulls toward a half-velocity prediction. Over the first
+//!   light); the temporal prior pulls toward a half-velocity prediction, or, for a face at
+//!   rest, toward the mean pose of its rest (see [`REST_DEG`]). Over the first
 //!   [`TrackConfig::person_frames`] tracked frames identity and texture are refined too, then
 //!   held. Frames at new rotations (see [`TrackConfig::keyframes`]) become keyframes of the
 //!   person, and identity and texture are refitted jointly over them ([`crate::fit::person`]):
@@ -152,6 +153,8 @@ pub struct Tracker {
     /// The last two estimates (newest first) for the constant-velocity prediction.
     prev: Option<FaceParams>,
     prev2: Option<FaceParams>,
+    /// The pose the face has rested at over the last frames, if it has (see [`Rest`]).
+    rest: Option<Rest>,
     tracked: usize,
     last_residual: f32,
     misses: usize,
@@ -171,6 +174,71 @@ pub struct Tracker {
 /// [`EASY_YAW_DEG`]: the single-image fit is least accurate far from frontal.
 pub const HARD_YAW_DEG: f32 = 20.0;
 pub const EASY_YAW_DEG: f32 = 12.0;
+/// A face whose estimates stay within this angle (degrees) and distance (cm) of their running
+/// mean is at rest: the temporal prior then pulls toward that mean rather than toward the last
+/// estimate, so that the frame-to-frame noise averages out instead of adding up to a walk along
+/// the flat valleys of the energy (pitch against vertical position).
+pub const REST_DEG: f32 = 0.75;
+pub const REST_CM: f32 = 0.3;
+/// A rest holds the face once it has lasted this many frames: sooner, a slowly turning head
+/// is held back (`synth --preset easy`, seeds 9101-9108: median rotation errors summing to
+/// 13.35 degrees from 2 frames on, 12.77 from 4, 12.85 with no rest).
+pub const REST_MIN_FRAMES: usize = 4;
+/// The running mean of a rest spans about this many frames (an exponential mean after them).
+pub const REST_FRAMES: usize = 10;
+
+/// The running mean pose of a face at rest.
+#[derive(Clone, Debug)]
+struct Rest {
+    /// The first pose of the rest; the others are kept as rotation vectors relative to it.
+    rotation: glam::Mat3,
+    rotation_sum: Vec3,
+    t_sum: Vec3,
+    n: usize,
+}
+
+impl Rest {
+    fn new(p: &FaceParams) -> Rest {
+        Rest {
+            rotation: p.pose.rotation,
+            rotation_sum: Vec3::ZERO,
+            t_sum: p.pose.t_cm,
+            n: 1,
+        }
+    }
+
+    fn mean(&self) -> (glam::Mat3, Vec3) {
+        let k = 1.0 / self.n as f32;
+        (
+            glam::Mat3::from_axis_angle(
+                self.rotation_sum.normalize_or(Vec3::X),
+                self.rotation_sum.length() * k,
+            ) * self.rotation,
+            self.t_sum * k,
+        )
+    }
+
+    /// Adds `p` if it is within the rest's bounds; `false` if it is not (the face moved).
+    fn add(&mut self, p: &FaceParams) -> bool {
+        let (r, t) = self.mean();
+        if rotation_angle_deg(p.pose.rotation, r) > REST_DEG || (p.pose.t_cm - t).length() > REST_CM
+        {
+            return false;
+        }
+        if self.n == REST_FRAMES {
+            let keep = (self.n - 1) as f32 / self.n as f32;
+            self.rotation_sum *= keep;
+            self.t_sum *= keep;
+        } else {
+            self.n += 1;
+        }
+        self.rotation_sum +=
+            crate::fit::solve::rotation_vector(p.pose.rotation * self.rotation.transpose());
+        self.t_sum += p.pose.t_cm;
+        true
+    }
+}
+
 /// Steps of each offline person frame (identity and texture free).
 pub const PERSON_STEPS: usize = 3;
 /// A residual this many times the acquisition's also calls for a fresh acquisition.
@@ -203,6 +271,7 @@ impl Tracker {
             state: TrackState::Acquiring,
             prev: None,
             prev2: None,
+            rest: None,
             tracked: 0,
             last_residual: 0.0,
             misses: 0,
@@ -315,6 +384,7 @@ impl Tracker {
         self.acquired_yaw = a.params.pose.euler().yaw.abs();
         self.since_acquired = 0;
         self.prev2 = a.previous;
+        self.rest = None;
         self.new_person();
         self.prev = Some(a.params);
         true
@@ -343,6 +413,7 @@ impl Tracker {
         self.state = TrackState::Lost;
         self.prev = None;
         self.prev2 = None;
+        self.rest = None;
         self.tracked = 0;
         self.new_person();
         step.state = TrackState::Lost;
@@ -404,7 +475,12 @@ impl Tracker {
         // The temporal prior then pulls toward the last estimate, moved on by half the last
         // frame's motion if the prediction won (a turning head does not lag).
         // (Judged on every other grid point: a quarter of the pixels is plenty to rank two.)
-        let prev = self.prev.clone().unwrap_or_else(|| pred.clone());
+        // For a face at rest, the mean pose of its rest stands in for the last estimate
+        // (see [`REST_DEG`]).
+        let mut prev = self.prev.clone().unwrap_or_else(|| pred.clone());
+        if let Some(rest) = self.rest.as_ref().filter(|r| r.n >= REST_MIN_FRAMES) {
+            (prev.pose.rotation, prev.pose.t_cm) = rest.mean();
+        }
         let coarse = Grid {
             stride: 2 * grid.stride,
             ..grid
@@ -537,6 +613,14 @@ impl Tracker {
             self.add_keyframe(model, rgb, &grid, &mut r.params, &mut step)?;
         }
         self.last_residual = r.residual;
+        // The rest runs through the person frames too: holding the pose there keeps a still
+        // face from drifting while its identity settles (still seed 9105: 0.070 against 0.211
+        // degrees of jitter).
+        if step.reacquired {
+            self.rest = None;
+        } else if !self.rest.as_mut().is_some_and(|rest| rest.add(&r.params)) {
+            self.rest = Some(Rest::new(&r.params));
+        }
         self.prev2 = self.prev.take();
         self.prev = Some(r.params.clone());
         self.tracked += 1;
@@ -653,4 +737,49 @@ impl Tracker {
 
 fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{Euler, Pose};
+
+    fn at(yaw: f32, pitch: f32, ty: f32) -> FaceParams {
+        let mut p = FaceParams::neutral(0, 0, 0, 50.0);
+        p.pose = Pose::from_euler(
+            Euler {
+                yaw,
+                pitch,
+                roll: 0.0,
+            },
+            Vec3::new(0.0, ty, 50.0),
+        );
+        p
+    }
+
+    #[test]
+    fn a_rest_averages_the_poses_within_its_bounds_and_ends_when_the_face_moves() {
+        let mut rest = Rest::new(&at(10.0, 0.0, 0.0));
+        assert!(rest.add(&at(10.4, -0.2, 0.1)));
+        assert!(rest.add(&at(10.2, 0.2, -0.1)));
+        let (r, t) = rest.mean();
+        let want = at(10.2, 0.0, 0.0).pose;
+        let off = rotation_angle_deg(r, want.rotation);
+        assert!(off < 0.02, "mean rotation {off} deg from the average");
+        assert!((t - want.t_cm).length() < 1e-4, "mean position {t}");
+        // Beyond REST_DEG of the mean, or REST_CM: the face moved, the mean is left as it was.
+        assert!(!rest.add(&at(11.2, 0.0, 0.0)));
+        assert!(!rest.add(&at(10.2, 0.0, 0.5)));
+        assert_eq!(rest.n, 3);
+        // After REST_FRAMES the mean is exponential: it follows a slow shift, and stays bounded.
+        for _ in 0..100 {
+            rest.add(&at(10.5, 0.0, 0.0));
+        }
+        assert_eq!(rest.n, REST_FRAMES);
+        let off = rotation_angle_deg(rest.mean().0, at(10.5, 0.0, 0.0).pose.rotation);
+        assert!(
+            off < 0.01,
+            "mean {off} deg from where the face has rested since"
+        );
+    }
 }
