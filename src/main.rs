@@ -230,6 +230,9 @@ enum EvalCommand {
         /// Override the settling steps after acquisition.
         #[arg(long)]
         settle_iterations: Option<usize>,
+        /// Override the settling's convergence tolerance.
+        #[arg(long)]
+        settle_tolerance: Option<f32>,
         /// Override the person's keyframes (0: no joint identity fit).
         #[arg(long)]
         keyframes: Option<usize>,
@@ -530,6 +533,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             expression_prior,
             expression_normals,
             settle_iterations,
+            settle_tolerance,
             keyframes,
             keyframe_deg,
             keyframe_iterations,
@@ -554,6 +558,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             tc.expression_prior = expression_prior.unwrap_or(tc.expression_prior);
             tc.expression_normals |= expression_normals;
             tc.settle_iterations = settle_iterations.unwrap_or(tc.settle_iterations);
+            tc.settle_tolerance = settle_tolerance.unwrap_or(tc.settle_tolerance);
             tc.keyframes = keyframes.unwrap_or(tc.keyframes);
             tc.keyframe_deg = keyframe_deg.unwrap_or(tc.keyframe_deg);
             tc.keyframe_iterations = keyframe_iterations.unwrap_or(tc.keyframe_iterations);

@@ -88,13 +88,14 @@ impl Acquirer {
             let opts = FitOptions {
                 samples: self.cfg.samples,
                 max_iterations: self.cfg.settle_iterations,
-                tolerance: 1e-5,
+                tolerance: self.cfg.settle_tolerance,
                 expression_prior: self.cfg.expression_prior,
                 ..FitOptions::default()
             };
             let r = self
                 .settle
                 .fit(model, &self.cam, rgb, &params, &set, &grid, &opts)?;
+            tracing::debug!(iterations = r.iterations, ms = ms(t), "settle");
             iterations += r.iterations;
             residual = r.residual;
             params = r.params;
