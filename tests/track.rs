@@ -426,3 +426,76 @@ fn a_live_tracker_lends_its_keyframes_and_takes_the_joint_person_back() {
         "{jobs} joint fits lent out over 60 frames: expected at least 2"
     );
 }
+
+#[test]
+fn a_detector_miss_loses_a_frontal_face_but_not_a_turned_one() {
+    let _serial = serial();
+    // The frontal detector does not see a face turned past DETECTOR_YAW_DEG: its misses there
+    // must not lose the track (pose seed 9105 was lost at 37 degrees and re-acquired onto the
+    // background). Facing the camera again, two misses in a row still lose it. A pose clip
+    // (seed 7206) that turns from 14 to 32 degrees of yaw and back to 10, tracked inline.
+    use facetrack::pipeline::tracker::DETECTOR_YAW_DEG;
+    use facetrack::pipeline::{Hints, TrackState, Tracker};
+    use facetrack::render::Camera;
+    use facetrack::synth::{Preset, SynthConfig};
+    use std::time::{Duration, Instant};
+    let m = model::embedded().unwrap();
+    let db = Database::embedded(&m).unwrap();
+    let clip = SynthConfig {
+        preset: Preset::Pose,
+        frames: 90,
+        seed: 7206,
+        width: 640,
+        height: 480,
+        focal_px: 640.0,
+        noise: 0.0,
+        jpeg_quality: 90,
+    };
+    let (frames, _) = facetrack::eval::synth_clip(&m, &clip).unwrap();
+    let cam = Camera::new(640, 480, None);
+    let cfg = TrackConfig {
+        detect_every: 0, // the misses below are the only checks
+        ..TrackConfig::from_budget(1000.0)
+    };
+    let mut tracker = Tracker::new(&m, &cam, &cfg, Some(db)).unwrap();
+    let (mut turned_misses, mut frontal_misses) = (0, 0);
+    let mut lost_at = None;
+    for (i, rgb) in frames.iter().enumerate() {
+        let yaw = tracker.estimate().map(|p| p.pose.euler().yaw.abs());
+        let turned = yaw.is_some_and(|y| y > DETECTOR_YAW_DEG + 1.0);
+        // Frontal misses only after the turn, once the face is back under 20 degrees.
+        let frontal = turned_misses >= 2 && yaw.is_some_and(|y| y < 20.0);
+        let check = (turned || frontal).then_some(None);
+        let deadline = Instant::now() + Duration::from_secs(1);
+        let hints = Hints {
+            check,
+            ..Hints::default()
+        };
+        let step = tracker.step(&m, rgb, hints, deadline).unwrap();
+        if turned {
+            turned_misses += 1;
+            assert_eq!(
+                step.state,
+                TrackState::Tracking,
+                "frame {i}: lost at {:.1} deg of yaw after {turned_misses} misses",
+                yaw.unwrap_or(0.0)
+            );
+        }
+        if frontal {
+            frontal_misses += 1;
+            if step.state == TrackState::Lost {
+                lost_at = Some(frontal_misses);
+                break;
+            }
+        }
+    }
+    assert!(
+        turned_misses >= 2,
+        "{turned_misses} frames turned past {DETECTOR_YAW_DEG} deg: the clip should give at least 2"
+    );
+    assert_eq!(
+        lost_at,
+        Some(2),
+        "facing the camera, two misses in a row lose the face"
+    );
+}

@@ -16,8 +16,10 @@
 //!   texture when it comes back). When the motion is large or the residual jumps, the AAAAM the lookup stage picked
 //!   gives a coarse pose update first (kept only if it lowers the energy).
 //! - **Lost**: the confidence fell under [`TrackConfig::lost_confidence`], the fitted light went
-//!   dark ([`TrackConfig::min_light`]), the face left the image, or the detector (run every [`TrackConfig::detect_every`] frames) twice in a row saw no
-//!   face where the model is. The next frame acquires again.
+//!   dark ([`TrackConfig::min_light`]), the face left the image, or the detector (run every
+//!   [`TrackConfig::detect_every`] frames) twice in a row saw no face where the model is
+//!   (counted only while the face is turned at most [`DETECTOR_YAW_DEG`]: the detector is
+//!   frontal). The next frame acquires again.
 
 use super::TrackConfig;
 use super::acquire::{Acquired, Acquirer};
@@ -239,6 +241,9 @@ impl Rest {
     }
 }
 
+/// The detector's check counts a miss only while the tracked face is turned at most this far
+/// (|yaw|, degrees); the frontal detector does not see faces turned further.
+pub const DETECTOR_YAW_DEG: f32 = 30.0;
 /// Steps of each offline person frame (identity and texture free).
 pub const PERSON_STEPS: usize = 3;
 /// A residual this many times the acquisition's also calls for a fresh acquisition.
@@ -561,7 +566,17 @@ impl Tracker {
                 }
                 .contains(nose.x, nose.y)
             });
-            self.misses = if near { 0 } else { self.misses + 1 };
+            // The detector is frontal: turned further than DETECTOR_YAW_DEG, a face it misses
+            // is no evidence that there is none (pose seed 9105 was lost at 37 degrees, and
+            // the re-acquisition there locked onto the background).
+            let seen_by_detector = r.params.pose.euler().yaw.abs() <= DETECTOR_YAW_DEG;
+            self.misses = if near {
+                0
+            } else if seen_by_detector {
+                self.misses + 1
+            } else {
+                self.misses
+            };
             if self.misses >= 2 {
                 return Ok(self.lose(step));
             }
