@@ -221,6 +221,7 @@ pub struct Fitter {
     gram: Gram,
     g: Vec<f64>,
     a: nalgebra::DMatrix<f64>,
+    rhs: nalgebra::DVector<f64>,
     candidate: FaceParams,
     delta: Vec<f32>,
     /// The texture weights `texture` was made from.
@@ -255,6 +256,7 @@ impl Fitter {
             gram: Gram::new(),
             g: Vec::new(),
             a: nalgebra::DMatrix::zeros(0, 0),
+            rhs: nalgebra::DVector::zeros(0),
             candidate: FaceParams::neutral(0, 0, 0, 50.0),
             delta: Vec::new(),
             texture_weights: None,
@@ -800,8 +802,13 @@ impl Fitter {
 
     /// Solves `(H + eps (diag H + I)) delta = -g` into `self.delta`.
     fn solve(&mut self, n: usize, eps: f64) -> Option<()> {
+        // `a` and `rhs` are reused: the factorisation takes `a` and gives it back, so a step
+        // allocates nothing (only a failed factorisation drops the buffer, to be made again).
         if self.a.nrows() != n {
             self.a = nalgebra::DMatrix::zeros(n, n);
+        }
+        if self.rhs.nrows() != n {
+            self.rhs = nalgebra::DVector::zeros(n);
         }
         for i in 0..n {
             for j in 0..n {
@@ -809,13 +816,17 @@ impl Fitter {
             }
             self.a[(i, i)] += eps * (self.h[i * n + i] + 1e-6);
         }
-        let chol = self.a.clone().cholesky()?;
-        let rhs = nalgebra::DVector::from_iterator(n, self.g.iter().map(|v| -v));
-        let x = chol.solve(&rhs);
-        if x.iter().any(|v| !v.is_finite()) {
+        let a = std::mem::replace(&mut self.a, nalgebra::DMatrix::zeros(0, 0));
+        let chol = a.cholesky()?;
+        for (r, v) in self.rhs.iter_mut().zip(&self.g) {
+            *r = -v;
+        }
+        chol.solve_mut(&mut self.rhs);
+        self.a = chol.unpack_dirty();
+        if self.rhs.iter().any(|v| !v.is_finite()) {
             return None;
         }
-        for (d, v) in self.delta.iter_mut().zip(x.iter()) {
+        for (d, v) in self.delta.iter_mut().zip(self.rhs.iter()) {
             *d = *v as f32;
         }
         Some(())
