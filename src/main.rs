@@ -227,6 +227,9 @@ enum EvalCommand {
         /// Let expressions turn the normals in the refinement's Jacobian.
         #[arg(long)]
         expression_normals: bool,
+        /// Weight of a linear pull of expressions toward 0 (default 0).
+        #[arg(long)]
+        expression_linear: Option<f32>,
         /// Override the settling steps after acquisition.
         #[arg(long)]
         settle_iterations: Option<usize>,
@@ -532,6 +535,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             texture,
             expression_prior,
             expression_normals,
+            expression_linear,
             settle_iterations,
             settle_tolerance,
             keyframes,
@@ -557,6 +561,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             tc.identity = identity.unwrap_or(tc.identity);
             tc.expression_prior = expression_prior.unwrap_or(tc.expression_prior);
             tc.expression_normals |= expression_normals;
+            tc.expression_linear = expression_linear.unwrap_or(tc.expression_linear);
             tc.settle_iterations = settle_iterations.unwrap_or(tc.settle_iterations);
             tc.settle_tolerance = settle_tolerance.unwrap_or(tc.settle_tolerance);
             tc.keyframes = keyframes.unwrap_or(tc.keyframes);

@@ -229,3 +229,61 @@ fn fit_a_real_photo() {
     println!("London {id}: NME {:.2} %", 100.0 * nme);
     assert!(nme < 0.08, "NME {nme}");
 }
+
+#[test]
+fn the_linear_expression_pull_adds_its_energy_and_its_gradient() {
+    // `FitOptions::expression_linear`: E gains `lambda * sum w / prior_pixels` over the free
+    // (non-lid) expressions, and the halved gradient `lambda / (2 prior_pixels)` on each of
+    // them, nothing elsewhere. Both normal equations are made at the same state and image,
+    // so the data terms cancel in the differences.
+    use facetrack::fit::params::Layout;
+    use facetrack::fit::solve::{FitOptions, Fitter};
+    let m = model::embedded().unwrap();
+    let cam = Camera::new(320, 240, None);
+    let mut p = FaceParams::neutral(m.identity.len(), m.expression.len(), 0, 50.0);
+    let mut rng = Rng::new(5);
+    for w in p.expression.iter_mut() {
+        *w = 0.3 * rng.uniform();
+    }
+    let image = vec![128u8; 320 * 240 * 3];
+    let set = ParamSet::tracking();
+    let layout = Layout::new(&m, &set);
+    let mut fitter = Fitter::new(&m, &cam);
+    let grid = fitter
+        .grid_for(&m, &cam, &p, 800, 0.1)
+        .unwrap()
+        .expect("the face is on screen");
+    let base = FitOptions::default();
+    let linear = FitOptions {
+        expression_linear: 3.0,
+        ..base.clone()
+    };
+    let (e0, _, g0) = fitter
+        .normal_equations(&m, &cam, &image, &p, &set, &grid, &base)
+        .unwrap();
+    let g0 = g0.to_vec();
+    let (e1, _, g1) = fitter
+        .normal_equations(&m, &cam, &image, &p, &set, &grid, &linear)
+        .unwrap();
+    let free: Vec<usize> = (0..p.expression.len())
+        .filter(|&k| !layout.is_lid(k))
+        .collect();
+    let sum: f32 = free.iter().map(|&k| p.expression[k]).sum();
+    let want = 3.0 * sum / base.prior_pixels;
+    assert!(
+        ((e1 - e0) - want).abs() < 1e-4 * want.max(1.0),
+        "energy gained {}, expected {want}",
+        e1 - e0
+    );
+    let step = 0.5 * 3.0 / base.prior_pixels as f64;
+    for (i, (a, b)) in g1.iter().zip(&g0).enumerate() {
+        let is_free =
+            layout.expression.contains(&i) && free.contains(&(i - layout.expression.start));
+        let want = if is_free { step } else { 0.0 };
+        assert!(
+            ((a - b) - want).abs() < 1e-9,
+            "gradient {i} moved by {}, expected {want}",
+            a - b
+        );
+    }
+}

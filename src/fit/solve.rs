@@ -6,6 +6,7 @@
 //! ```text
 //! E = (1 / N_grid) * [ sum_{covered samples} sum_c rho(r_c) / sigma^2  +  N_uncovered * c_out ]
 //!     + (1 / N_prior) * [ |w_id|^2 + |w_tex|^2 + expression_prior * |w_expr|^2
+//!                         + expression_linear * sum w_expr
 //!                         + |gaze / GAZE_SD_DEG|^2
 //!                         + |(gaze_left - gaze_right) / VERGENCE_SD_DEG|^2 + temporal ]
 //! ```
@@ -51,6 +52,10 @@ pub struct FitOptions {
     pub prior_pixels: f32,
     /// Weight of the pull of expression weights toward 0 (default 5).
     pub expression_prior: f32,
+    /// Weight of a linear pull of expression weights toward 0 (`expression_linear * w`; the
+    /// weights are kept in [0, 1], so this is their absolute value): unlike the quadratic pull
+    /// it is as strong on a small spurious weight as on a large true one (default 0).
+    pub expression_linear: f32,
     /// Stop when `patience` accepted steps in a row each lower E by less than this fraction
     /// (default 1e-4).
     pub tolerance: f32,
@@ -111,6 +116,7 @@ impl Default for FitOptions {
             uncovered_residual: 0.1,
             prior_pixels: 400.0,
             expression_prior: 5.0,
+            expression_linear: 0.0,
             tolerance: 1e-4,
             patience: 3,
             eps: 1e-3,
@@ -427,13 +433,17 @@ impl Fitter {
                 .map(|w| w * w)
                 .sum::<f32>();
         if !layout.expression.is_empty() {
-            e += opts.expression_prior
-                * p.expression
+            let free = || {
+                p.expression
                     .iter()
                     .enumerate()
                     .filter(|(j, _)| !layout.is_lid(*j))
-                    .map(|(_, w)| w * w)
-                    .sum::<f32>();
+                    .map(|(_, w)| *w)
+            };
+            e += opts.expression_prior * free().map(|w| w * w).sum::<f32>();
+            if opts.expression_linear != 0.0 {
+                e += opts.expression_linear * free().sum::<f32>();
+            }
         }
         if !layout.gaze.is_empty() {
             e += p
@@ -796,6 +806,15 @@ impl Fitter {
                 self.h[r * n + l] -= w;
                 self.g[l] += w * d;
                 self.g[r] -= w * d;
+            }
+        }
+        if opts.expression_linear != 0.0 {
+            // The linear pull's gradient (halved, as `g` is); it adds nothing to `H`.
+            let gl = 0.5 * s * opts.expression_linear as f64;
+            for (k, i) in layout.expression.clone().enumerate() {
+                if !layout.is_lid(k) {
+                    self.g[i] += gl;
+                }
             }
         }
     }

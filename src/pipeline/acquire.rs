@@ -90,6 +90,7 @@ impl Acquirer {
                 max_iterations: self.cfg.settle_iterations,
                 tolerance: self.cfg.settle_tolerance,
                 expression_prior: self.cfg.expression_prior,
+                expression_linear: self.cfg.expression_linear,
                 ..FitOptions::default()
             };
             let r = self

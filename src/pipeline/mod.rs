@@ -56,6 +56,8 @@ pub struct TrackConfig {
     pub person_tolerance: f32,
     /// Weight of the pull of expression weights toward 0 in tracking (default 20).
     pub expression_prior: f32,
+    /// See [`crate::fit::solve::FitOptions::expression_linear`] (default 0).
+    pub expression_linear: f32,
     /// Whether expressions turn the normals in the refinement's Jacobian (default false: 15 % of an
     /// iteration for a second-order effect over one frame's small steps).
     pub expression_normals: bool,
@@ -134,6 +136,7 @@ impl TrackConfig {
             tolerance: 2e-3,
             person_tolerance: 5e-4,
             expression_prior: 20.0,
+            expression_linear: 0.0,
             temporal_weight: 10.0,
             expression_normals: false,
             settle_iterations: 40,
@@ -179,6 +182,9 @@ impl TrackConfig {
         }
         if !(0.0..=1.0).contains(&self.lost_confidence) {
             return err("lost_confidence", self.lost_confidence, "in [0, 1]");
+        }
+        if !(self.expression_linear.is_finite() && self.expression_linear >= 0.0) {
+            return err("expression_linear", self.expression_linear, "0 or more");
         }
         if !(self.settle_tolerance.is_finite() && self.settle_tolerance >= 0.0) {
             return err("settle_tolerance", self.settle_tolerance, "0 or more");

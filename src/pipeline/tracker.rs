@@ -464,6 +464,7 @@ impl Tracker {
             patience: 1,
             expression_normals: self.cfg.expression_normals,
             expression_prior: self.cfg.expression_prior,
+            expression_linear: self.cfg.expression_linear,
             temporal: None,
             // The person frames of an offline replay take their steps whatever the clock says,
             // so that the identity they settle on does not depend on the machine's load (they
@@ -600,6 +601,7 @@ impl Tracker {
             let judge = FitOptions {
                 samples: self.cfg.samples,
                 expression_prior: self.cfg.expression_prior,
+                expression_linear: self.cfg.expression_linear,
                 ..FitOptions::default()
             };
             let set = ParamSet::tracking();
@@ -664,6 +666,7 @@ impl Tracker {
             opts: FitOptions {
                 samples: self.cfg.samples,
                 expression_prior: self.cfg.expression_prior,
+                expression_linear: self.cfg.expression_linear,
                 expression_normals: self.cfg.expression_normals,
                 ..FitOptions::default()
             },
