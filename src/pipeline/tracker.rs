@@ -184,7 +184,8 @@ pub const REST_DEG: f32 = 0.75;
 pub const REST_CM: f32 = 0.3;
 /// A rest holds the face once it has lasted this many frames: sooner, a slowly turning head
 /// is held back (`synth --preset easy`, seeds 9101-9108: median rotation errors summing to
-/// 13.35 degrees from 2 frames on, 12.77 from 4, 12.85 with no rest).
+/// 13.35 degrees from 2 frames on, 12.77 from 4, 12.85 with no rest; measured while the rest
+/// still began after the person frames).
 pub const REST_MIN_FRAMES: usize = 4;
 /// The running mean of a rest spans about this many frames (an exponential mean after them).
 pub const REST_FRAMES: usize = 10;
