@@ -30,7 +30,7 @@ use super::gram::Gram;
 use super::jacobian::{Frame, JacobianScratch, pixel_jacobian};
 use super::params::{Layout, ParamSet, apply_step};
 use crate::model::{FaceModel, FaceParams, Texture};
-use crate::render::{Camera, NO_TRIANGLE, RenderError, Renderer, Target};
+use crate::render::{Camera, MeshRef, NO_TRIANGLE, RenderError, Renderer, Target};
 use glam::Vec3;
 use std::time::Instant;
 
@@ -206,7 +206,9 @@ impl Grid {
     }
 }
 
-/// Reusable buffers of the fit (no allocation per iteration once sized).
+/// Reusable buffers of the fit (no allocation per iteration once sized). A fitter serves the
+/// model it was made for: it keeps that model's texture instance and identity shape between
+/// calls, keyed by their weights only.
 pub struct Fitter {
     renderer: Renderer,
     /// The render at the grid points only (through `grid_cam`).
@@ -232,6 +234,11 @@ pub struct Fitter {
     delta: Vec<f32>,
     /// The texture weights `texture` was made from.
     texture_weights: Option<Vec<f32>>,
+    /// [`FaceModel::identity_shape`] of `identity_weights`: the identity part of every render's
+    /// shape, made again only when the identity changes (never, between a tracker's
+    /// person fits).
+    identity_shape: Vec<Vec3>,
+    identity_weights: Option<Vec<f32>>,
     /// The residual of the last state evaluated.
     last_residual: f32,
 }
@@ -266,6 +273,8 @@ impl Fitter {
             candidate: FaceParams::neutral(0, 0, 0, 50.0),
             delta: Vec::new(),
             texture_weights: None,
+            identity_shape: Vec::new(),
+            identity_weights: None,
             last_residual: 0.0,
         }
     }
@@ -287,12 +296,13 @@ impl Fitter {
         if (self.full.width, self.full.height) != (cam.width, cam.height) {
             self.full.resize(cam.width, cam.height);
         }
-        self.renderer.render_face(
-            model,
-            p,
-            &mut self.shape,
+        self.update_shape(model, p);
+        self.renderer.render(
+            &MeshRef::of(model, &self.shape),
             &self.texture,
             cam,
+            &p.pose,
+            &p.light,
             Vec3::ZERO,
             &mut self.full,
         )?;
@@ -413,15 +423,30 @@ impl Fitter {
     /// Renders `p` at the grid points (after [`Fitter::bind`]).
     fn render(&mut self, model: &FaceModel, p: &FaceParams) -> Result<(), RenderError> {
         self.update_texture(model, p);
-        self.renderer.render_face(
-            model,
-            p,
-            &mut self.shape,
+        self.update_shape(model, p);
+        self.renderer.render(
+            &MeshRef::of(model, &self.shape),
             &self.texture,
             &self.grid_cam,
+            &p.pose,
+            &p.light,
             Vec3::ZERO,
             &mut self.target,
         )
+    }
+
+    /// `self.shape` = [`FaceModel::shape_of`] `p`, from the kept identity part when the
+    /// identity has not changed (the same sums in the same order, so the same shape).
+    fn update_shape(&mut self, model: &FaceModel, p: &FaceParams) {
+        if self.identity_weights.as_deref() != Some(p.identity.as_slice()) {
+            model.identity_shape(&p.identity, &mut self.identity_shape);
+            self.identity_weights
+                .get_or_insert_with(Vec::new)
+                .clone_from(&p.identity);
+        }
+        self.shape.clear();
+        self.shape.extend_from_slice(&self.identity_shape);
+        model.finish_shape(&p.identity, &p.expression, &p.gaze_deg, &mut self.shape);
     }
 
     fn prior(&self, p: &FaceParams, layout: &Layout, opts: &FitOptions) -> f32 {

@@ -458,9 +458,27 @@ impl FaceModel {
         gaze_deg: &Gaze,
         out: &mut Vec<Vec3>,
     ) {
+        self.identity_shape(identity, out);
+        self.finish_shape(identity, expression, gaze_deg, out);
+    }
+
+    /// The first half of [`FaceModel::shape`]: the mean plus the identity modes. A caller that
+    /// renders one identity many times keeps this and finishes copies of it.
+    pub fn identity_shape(&self, identity: &[f32], out: &mut Vec<Vec3>) {
         out.clear();
         out.extend_from_slice(&self.mean);
         add_modes(&self.identity, identity, out);
+    }
+
+    /// The second half of [`FaceModel::shape`]: adds the expressions to `out` (an
+    /// [`FaceModel::identity_shape`] of `identity`) and turns the eyes.
+    pub fn finish_shape(
+        &self,
+        identity: &[f32],
+        expression: &[f32],
+        gaze_deg: &Gaze,
+        out: &mut [Vec3],
+    ) {
         add_modes(&self.expression, expression, out);
         for (e, eye) in self.eyes.iter().enumerate() {
             let centre = self.eye_centre(e, identity, expression);
