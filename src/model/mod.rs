@@ -518,14 +518,30 @@ impl FaceModel {
 }
 
 fn add_modes(modes: &[Vec<Vec3>], weights: &[f32], out: &mut [Vec3]) {
+    // Over flat f32 slices, so that the loop vectorises: the same products and sums, component
+    // by component, as `*o += *d * w` on each Vec3.
+    let out = flat_mut(out);
     for (mode, &w) in modes.iter().zip(weights) {
         if w == 0.0 {
             continue;
         }
-        for (o, d) in out.iter_mut().zip(mode) {
+        for (o, d) in out.iter_mut().zip(flat(mode)) {
             *o += *d * w;
         }
     }
+}
+
+/// The components of `v`, `x y z` of each in turn.
+fn flat(v: &[Vec3]) -> &[f32] {
+    // SAFETY: `Vec3` is `#[repr(C)]` of three `f32` (size 12, alignment 4, no padding), so a
+    // slice of `n` of them is `3 n` contiguous, initialised, aligned `f32`.
+    unsafe { std::slice::from_raw_parts(v.as_ptr().cast::<f32>(), 3 * v.len()) }
+}
+
+/// [`flat`], mutable.
+fn flat_mut(v: &mut [Vec3]) -> &mut [f32] {
+    // SAFETY: as in `flat`; the borrow of `v` is carried by the result.
+    unsafe { std::slice::from_raw_parts_mut(v.as_mut_ptr().cast::<f32>(), 3 * v.len()) }
 }
 
 /// The model shipped inside the binary (built by `facetrack model build`).
