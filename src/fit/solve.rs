@@ -292,20 +292,10 @@ impl Fitter {
         cam: &Camera,
         p: &FaceParams,
     ) -> Result<&Target, RenderError> {
-        self.update_texture(model, p);
         if (self.full.width, self.full.height) != (cam.width, cam.height) {
             self.full.resize(cam.width, cam.height);
         }
-        self.update_shape(model, p);
-        self.renderer.render(
-            &MeshRef::of(model, &self.shape),
-            &self.texture,
-            cam,
-            &p.pose,
-            &p.light,
-            Vec3::ZERO,
-            &mut self.full,
-        )?;
+        self.draw(model, p, *cam, true)?;
         Ok(&self.full)
     }
 
@@ -398,14 +388,6 @@ impl Fitter {
         }
     }
 
-    fn update_texture(&mut self, model: &FaceModel, p: &FaceParams) {
-        // The texture instance only changes with the texture weights (held while tracking).
-        if self.texture_weights.as_deref() != Some(p.texture.as_slice()) {
-            model.texture_instance(&p.texture, &mut self.texture);
-            self.texture_weights = Some(p.texture.clone());
-        }
-    }
-
     /// Lays the fit over `grid`: its camera, its target size and the observed colours.
     fn bind(&mut self, cam: &Camera, image: &[u8], grid: &Grid) {
         let (nx, ny) = grid.dims();
@@ -422,31 +404,43 @@ impl Fitter {
 
     /// Renders `p` at the grid points (after [`Fitter::bind`]).
     fn render(&mut self, model: &FaceModel, p: &FaceParams) -> Result<(), RenderError> {
-        self.update_texture(model, p);
-        self.update_shape(model, p);
-        self.renderer.render(
-            &MeshRef::of(model, &self.shape),
-            &self.texture,
-            &self.grid_cam,
-            &p.pose,
-            &p.light,
-            Vec3::ZERO,
-            &mut self.target,
-        )
+        self.draw(model, p, self.grid_cam, false)
     }
 
-    /// `self.shape` = [`FaceModel::shape_of`] `p`, from the kept identity part when the
-    /// identity has not changed (the same sums in the same order, so the same shape).
-    fn update_shape(&mut self, model: &FaceModel, p: &FaceParams) {
-        if self.identity_weights.as_deref() != Some(p.identity.as_slice()) {
+    /// Renders `p` through `cam` into `full` (`true`) or `target`: its texture instance and the
+    /// identity part of its shape are made again only when their weights changed (held while
+    /// tracking); the shape is otherwise the same sums in the same order as
+    /// [`FaceModel::shape_of`].
+    fn draw(
+        &mut self,
+        model: &FaceModel,
+        p: &FaceParams,
+        cam: Camera,
+        full: bool,
+    ) -> Result<(), RenderError> {
+        if stale(&mut self.texture_weights, &p.texture) {
+            model.texture_instance(&p.texture, &mut self.texture);
+        }
+        if stale(&mut self.identity_weights, &p.identity) {
             model.identity_shape(&p.identity, &mut self.identity_shape);
-            self.identity_weights
-                .get_or_insert_with(Vec::new)
-                .clone_from(&p.identity);
         }
         self.shape.clear();
         self.shape.extend_from_slice(&self.identity_shape);
         model.finish_shape(&p.identity, &p.expression, &p.gaze_deg, &mut self.shape);
+        let out = if full {
+            &mut self.full
+        } else {
+            &mut self.target
+        };
+        self.renderer.render(
+            &MeshRef::of(model, &self.shape),
+            &self.texture,
+            &cam,
+            &p.pose,
+            &p.light,
+            Vec3::ZERO,
+            out,
+        )
     }
 
     fn prior(&self, p: &FaceParams, layout: &Layout, opts: &FitOptions) -> f32 {
@@ -889,6 +883,18 @@ pub const VERGENCE_SD_DEG: f32 = 3.0;
 /// Temporal prior scales: squared cm and squared radians count as this many squared weights.
 pub const TRANSLATION_SCALE: f32 = 1.0;
 pub const ROTATION_SCALE: f32 = 400.0;
+
+/// Whether the weights `key` was made from differ from `w`; if they do, `key` becomes `w`
+/// (reusing its buffer).
+fn stale(key: &mut Option<Vec<f32>>, w: &[f32]) -> bool {
+    if key.as_deref() == Some(w) {
+        return false;
+    }
+    let k = key.get_or_insert_with(Vec::new);
+    k.clear();
+    k.extend_from_slice(w);
+    true
+}
 
 /// The temporal prior's distance between a state and a prediction.
 pub fn temporal_distance(p: &FaceParams, q: &FaceParams) -> f32 {
