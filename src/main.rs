@@ -138,6 +138,12 @@ struct SolverArgs {
     /// Iterations of the last, full-resolution phase.
     #[arg(long)]
     final_iterations: Option<usize>,
+    /// How many of the scored start rotations are fitted.
+    #[arg(long)]
+    keep_starts: Option<usize>,
+    /// Leave the gaze to the Newton phases (no search over the eyes).
+    #[arg(long)]
+    no_gaze_search: bool,
 }
 
 impl SolverArgs {
@@ -166,6 +172,12 @@ impl SolverArgs {
         }
         if let Some(v) = self.final_iterations {
             c.final_iterations = v;
+        }
+        if let Some(v) = self.keep_starts {
+            c.keep_starts = v;
+        }
+        if self.no_gaze_search {
+            c.gaze_search = false;
         }
         if self.no_shape_normals {
             c.solver.expression_normals = false;

@@ -287,3 +287,71 @@ fn the_linear_expression_pull_adds_its_energy_and_its_gradient() {
         );
     }
 }
+
+/// The gaze search, started at 0 with the rest of the state at the truth, reads the gaze from
+/// the eyes (frames of a pose clip whose gaze moves up to 15-20 degrees); the window's cost
+/// never rises, so started at the truth it stays there.
+#[test]
+fn the_gaze_search_reads_the_gaze_from_the_eyes() {
+    use facetrack::fit::gaze::GazeSearch;
+    use facetrack::fit::solve::{FitOptions, Fitter};
+    let m = model::embedded().unwrap();
+    let cfg = SynthConfig {
+        preset: Preset::Pose,
+        frames: 90,
+        seed: 313,
+        width: 640,
+        height: 480,
+        focal_px: 640.0,
+        noise: 0.0,
+        jpeg_quality: 90,
+    };
+    let cam = Camera::new(cfg.width, cfg.height, Some(cfg.focal_px));
+    let mut fitter = Fitter::new(&m, &cam);
+    let mut search = GazeSearch::new();
+    let opts = FitOptions::default();
+    let (mut from_zero, mut from_truth, mut truth_size) = (Vec::new(), Vec::new(), Vec::new());
+    generate(&m, &cfg, |rgb, rec| {
+        let Some(truth) = rec.params(&m) else {
+            return Ok(());
+        };
+        if rec.frame % 6 != 0 || truth.pose.euler().yaw.abs() > 30.0 {
+            return Ok(());
+        }
+        let err = |p: &FaceParams| {
+            (0..2)
+                .map(|a| (p.gaze_deg[0][a] - truth.gaze_deg[0][a]).abs())
+                .fold(0.0f32, f32::max)
+        };
+        let mut p = truth.clone();
+        p.gaze_deg = [[0.0; 2]; 2];
+        m.set_lids_from_gaze(&p.gaze_deg, &mut p.expression);
+        truth_size.push(err(&p));
+        search
+            .run(&mut fitter, &m, &cam, rgb, &mut p, &opts)
+            .unwrap();
+        from_zero.push(err(&p));
+        let mut p = truth.clone();
+        search
+            .run(&mut fitter, &m, &cam, rgb, &mut p, &opts)
+            .unwrap();
+        from_truth.push(err(&p));
+        Ok(())
+    })
+    .unwrap();
+    let (size, _, _) = common::stats(&mut truth_size);
+    let (zero, _, zero_max) = common::stats(&mut from_zero);
+    let (_, _, truth_max) = common::stats(&mut from_truth);
+    println!(
+        "{} frames: gaze error from 0: median {zero:.2} max {zero_max:.2} deg (start: median \
+         {size:.2}); from the truth: max {truth_max:.2}",
+        from_zero.len()
+    );
+    assert!(from_zero.len() >= 8, "too few frames: {}", from_zero.len());
+    assert!(size > 4.0, "the clip's gaze is too small to test: {size}");
+    assert!(zero < 1.5, "median gaze error from 0: {zero} deg");
+    assert!(
+        truth_max < 1.5,
+        "moved away from the truth by {truth_max} deg"
+    );
+}

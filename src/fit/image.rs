@@ -3,6 +3,7 @@
 //! the thesis's "segmentation" does.
 
 use super::detect::{DetectError, Detector, DetectorConfig, FaceBox};
+use super::gaze::GazeSearch;
 use super::params::ParamSet;
 use super::pyramid::{Phase, PyramidFitter};
 use super::solve::{FitOptions, FitResult};
@@ -20,12 +21,11 @@ pub const BOX_WIDTH_CM: f32 = 17.6;
 /// Where the nose tip (iBUG 30) sits relative to the box centre, in box widths (same calibration).
 pub const NOSE_FROM_BOX_CENTRE: (f32, f32) = (0.014, 0.092);
 /// The rotations tried as starts (yaw x pitch x roll, degrees): each is scored by its energy at
-/// the coarsest level, and the best [`KEEP_STARTS`] go on to the AAAAM and the coarse fit.
+/// the coarsest level, and the best [`ImageFitConfig::keep_starts`] go on to the AAAAM and the
+/// coarse fit.
 pub const START_YAWS: [f32; 5] = [-30.0, -15.0, 0.0, 15.0, 30.0];
 pub const START_PITCHES: [f32; 3] = [-15.0, 0.0, 15.0];
 pub const START_ROLLS: [f32; 3] = [-12.0, 0.0, 12.0];
-/// How many of the scored starts are fitted.
-pub const KEEP_STARTS: usize = 6;
 
 #[derive(Debug, Error)]
 pub enum FitError {
@@ -56,11 +56,16 @@ pub struct ImageFitConfig {
     pub detector: DetectorConfig,
     /// Iterations of the AAAAM start from each start state; 0 skips the AAAAM (default 10).
     pub aaaam_iterations: usize,
+    /// How many of the scored start rotations are fitted (default 6).
+    pub keep_starts: usize,
     /// Iteration limit of the half-resolution phase with half the shape and texture modes free
     /// (default 8).
     pub half_iterations: usize,
     /// Iteration limit of the last, full-resolution phase with everything free (default 12).
     pub final_iterations: usize,
+    /// Search the gaze over every pixel of the eyes before the last phase
+    /// ([`super::gaze`]; default true).
+    pub gaze_search: bool,
 }
 
 impl Default for ImageFitConfig {
@@ -72,8 +77,10 @@ impl Default for ImageFitConfig {
             solver: FitOptions::default(),
             detector: DetectorConfig::default(),
             aaaam_iterations: 10,
+            keep_starts: 6,
             half_iterations: 8,
             final_iterations: 12,
+            gaze_search: true,
         }
     }
 }
@@ -175,6 +182,7 @@ pub struct ImageFitter {
     pub db: Database,
     detector: Detector,
     pyramid: PyramidFitter,
+    gaze: GazeSearch,
     cam: Camera,
 }
 
@@ -189,6 +197,7 @@ impl ImageFitter {
             db,
             detector: Detector::new(config.detector.clone())?,
             pyramid: PyramidFitter::new(model, cam, config.levels),
+            gaze: GazeSearch::new(),
             cam: *cam,
             config,
         })
@@ -356,7 +365,7 @@ impl ImageFitter {
         // Each coarse fit lays its own grid over its own render, so the results are compared
         // by their energy on the common grid over the box.
         let mut best_score = f32::INFINITY;
-        for (_, mut start) in scored.into_iter().take(KEEP_STARTS) {
+        for (_, mut start) in scored.into_iter().take(self.config.keep_starts) {
             self.aaaam_start(model, &mean_shape, rgb, &mut start);
             let Some(r) = self
                 .pyramid
@@ -380,13 +389,32 @@ impl ImageFitter {
         let t_coarse = t1.elapsed().as_secs_f64() * 1e3;
         let Some(coarse) = best else { return Ok(None) };
         let t2 = Instant::now();
-        let Some(mut fit) =
+        // The phases before the last; the gaze search over the eyes; the last phase, which
+        // holds the gaze that the search found (the solver's capped, sampled cost would pull
+        // it back toward the start of the search: see the gaze module).
+        let (middle, last) = rest.split_at(rest.len().saturating_sub(1));
+        let Some(mid) =
             self.pyramid
-                .fit(model, &coarse.params, rest, &self.config.solver, 0.15)?
+                .fit(model, &coarse.params, middle, &self.config.solver, 0.15)?
         else {
             return Ok(None);
         };
-        fit.iterations += coarse.iterations;
+        let mut start = mid.params.clone();
+        let mut last = last.to_vec();
+        if self.config.gaze_search {
+            self.pyramid
+                .search_gaze(&mut self.gaze, model, &mut start, &self.config.solver)?;
+            for ph in &mut last {
+                ph.set.gaze = false;
+            }
+        }
+        let Some(mut fit) = self
+            .pyramid
+            .fit(model, &start, &last, &self.config.solver, 0.15)?
+        else {
+            return Ok(None);
+        };
+        fit.iterations += coarse.iterations + mid.iterations;
         let t_refine = t2.elapsed().as_secs_f64() * 1e3;
         let (confidence, agreement) =
             confidence_in_box(model, &self.cam, &fit.params, fit.residual, &face_box);

@@ -2,6 +2,7 @@
 //! the camera (`f/2`, `c' = (c + 0.5)/2 - 0.5`, keeping pixel centres at integer coordinates).
 //! Coarse levels widen the basin of convergence and make early iterations cheap.
 
+use super::gaze::GazeSearch;
 use super::params::ParamSet;
 use super::solve::{FitOptions, FitResult, Fitter, Grid};
 use crate::model::{FaceModel, FaceParams};
@@ -94,6 +95,18 @@ impl PyramidFitter {
         let l = level.min(self.levels.len() - 1);
         let (cam, img, fitter) = &mut self.levels[l];
         fitter.energy(model, cam, img, p, set, grid, opts)
+    }
+
+    /// [`GazeSearch::run`] on the full-resolution image.
+    pub fn search_gaze(
+        &mut self,
+        search: &mut GazeSearch,
+        model: &FaceModel,
+        p: &mut FaceParams,
+        opts: &FitOptions,
+    ) -> Result<bool, RenderError> {
+        let (cam, img, fitter) = &mut self.levels[0];
+        search.run(fitter, model, cam, img, p, opts)
     }
 
     /// Builds the pyramid of `rgb` (which must match the level-0 camera).

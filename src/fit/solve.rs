@@ -100,7 +100,7 @@ impl FitOptions {
 
     /// A covered pixel's data cost before the cap: the Huber costs of its three channel
     /// residuals over `sigma^2`.
-    fn pixel_cost(&self, r: Vec3) -> f32 {
+    pub fn pixel_cost(&self, r: Vec3) -> f32 {
         let inv_s2 = 1.0 / (self.sigma * self.sigma);
         (0..3).map(|c| huber(r[c], self.huber) * inv_s2).sum()
     }

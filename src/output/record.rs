@@ -189,4 +189,36 @@ impl FrameRecord {
             fit: None,
         }
     }
+    /// The parameters a record holds (the inverse of [`FrameRecord::from_params`]): `None` when
+    /// a face field is missing or an expression of `model` is not named. Expressions the
+    /// model does not have are ignored.
+    pub fn params(&self, model: &FaceModel) -> Option<FaceParams> {
+        let (pose, ex, gaze, light) = (
+            self.pose.as_ref()?,
+            self.expression.as_ref()?,
+            self.gaze_deg.as_ref()?,
+            self.light.as_ref()?,
+        );
+        Some(FaceParams {
+            identity: self.identity.clone()?,
+            expression: model
+                .expression_names
+                .iter()
+                .map(|n| ex.get(n).copied())
+                .collect::<Option<Vec<f32>>>()?,
+            gaze_deg: [gaze.left, gaze.right],
+            pose: Pose {
+                rotation: pose.rotation(),
+                t_cm: Vec3::from_array(pose.t_cm),
+            },
+            light: crate::model::Light {
+                direction_cam: Vec3::from_array(light.direction_cam),
+                ambient: light.ambient,
+                diffuse: light.diffuse,
+                specular: light.specular,
+                shininess: light.shininess,
+            },
+            texture: self.texture.clone()?,
+        })
+    }
 }

@@ -47,6 +47,9 @@ impl Acquirer {
         let image_cfg = ImageFitConfig {
             identity: cfg.identity,
             texture: cfg.texture,
+            // 12 ms that acquisition latency cannot spare; the tracker's own steps move the
+            // gaze from the next frame on.
+            gaze_search: false,
             ..ImageFitConfig::default()
         };
         Ok(Acquirer {
