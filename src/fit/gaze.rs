@@ -9,10 +9,15 @@
 //! [`GazeSearch::run`] looks at every pixel of a window over both eyes (the eye landmarks' box,
 //! grown) and tries gazes, both eyes alike: a line of yaws at the current pitch, a line of
 //! pitches at the best yaw, then finer 3x3 steps around the best (37 renders of the window,
-//! about 12 ms at 640x480). The eyeballs turn and the lid shapes follow
-//! ([`crate::model::lid_weights`]). Its cost is the
-//! solver's per-pixel cost without the cap (Huber over `sigma^2`), summed over the window. The
-//! current gaze is one of the candidates, so the window's cost never rises.
+//! about 12 ms at 640x480). Its cost is the solver's per-pixel cost without the cap (Huber over
+//! `sigma^2`), summed over the window; the current gaze is one of the candidates.
+//!
+//! The pitch is read from the iris alone: while the search runs, the lid shapes follow the
+//! candidate's yaw ([`crate::model::lid_weights`]) but keep the current pitch's. The lids' height
+//! is set as much by the identity and the expressions as by the gaze: with the pitch's lid shapes
+//! following the candidates, the search read the pitch 5-12 degrees off on a synthetic clip (and
+//! 7.5 on average from the true state with only the identity replaced by the fitted one), and the
+//! lid weights with it. Once a gaze is chosen the lids follow it in full, as the model says.
 
 use super::solve::{FitOptions, Fitter};
 use crate::model::{FaceModel, FaceParams};
@@ -45,8 +50,8 @@ impl GazeSearch {
     }
 
     /// Searches the gaze of `p` on `image` (RGB8, the size of `cam`), rendering through
-    /// `fitter`. Returns whether the gaze changed (it changes only to one with a lower cost
-    /// over the eye window).
+    /// `fitter`, and sets `p`'s gaze and lid shapes to the best found. Returns whether the gaze
+    /// changed (only to a candidate scoring lower than the current gaze over the eye window).
     pub fn run(
         &mut self,
         fitter: &mut Fitter,
@@ -81,7 +86,9 @@ impl GazeSearch {
         let mut cost_of =
             |gaze: [[f32; 2]; 2], cand: &mut FaceParams| -> Result<f32, RenderError> {
                 cand.gaze_deg = gaze;
-                model.set_lids_from_gaze(&cand.gaze_deg, &mut cand.expression);
+                // The lids follow the candidate's yaw but keep the current pitch's shapes.
+                let lids = [0, 1].map(|e| [gaze[e][0], current[e][1]]);
+                model.set_lids_from_gaze(&lids, &mut cand.expression);
                 let t = fitter.render_full(model, &win_cam, cand)?;
                 let c_out = opts.uncovered_cost();
                 Ok(obs
