@@ -27,6 +27,12 @@ pub const START_YAWS: [f32; 5] = [-30.0, -15.0, 0.0, 15.0, 30.0];
 pub const START_PITCHES: [f32; 3] = [-15.0, 0.0, 15.0];
 pub const START_ROLLS: [f32; 3] = [-12.0, 0.0, 12.0];
 
+/// The pull of expressions toward 0 in a single-image fit: weaker than the solver's default (5),
+/// since the gaze search took the lids' error out of the expressions (`eval synth --step 3`:
+/// MAE 0.090 against 0.104 at 5, 1.39 against 1.48 degrees; London 3.91 % and 19/20 against
+/// 3.84 % and 18/20; seeds 9002 and 9003 unchanged within 0.01).
+pub const IMAGE_EXPRESSION_PRIOR: f32 = 3.5;
+
 #[derive(Debug, Error)]
 pub enum FitError {
     #[error(transparent)]
@@ -51,7 +57,8 @@ pub struct ImageFitConfig {
     pub identity: usize,
     /// Texture modes fitted (default 20).
     pub texture: usize,
-    /// The solver's options (sample count, robust threshold, priors).
+    /// The solver's options (sample count, robust threshold, priors; default
+    /// [`FitOptions::default`] with [`IMAGE_EXPRESSION_PRIOR`]).
     pub solver: FitOptions,
     pub detector: DetectorConfig,
     /// Iterations of the AAAAM start from each start state; 0 skips the AAAAM (default 10).
@@ -74,7 +81,10 @@ impl Default for ImageFitConfig {
             levels: 3,
             identity: 50,
             texture: 20,
-            solver: FitOptions::default(),
+            solver: FitOptions {
+                expression_prior: IMAGE_EXPRESSION_PRIOR,
+                ..FitOptions::default()
+            },
             detector: DetectorConfig::default(),
             aaaam_iterations: 10,
             keep_starts: 6,

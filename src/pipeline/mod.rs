@@ -87,6 +87,10 @@ pub struct TrackConfig {
     pub identity: usize,
     /// Texture modes estimated (default 20).
     pub texture: usize,
+    /// The pull of expressions toward 0 in the acquisition's single-image fit (default 5, the
+    /// solver's: at the single-image fit's 3.5 the offline sweep lost ground, hard 9101 1.88 ->
+    /// 2.18 degrees and the still clip 7003's jitter 0.082 -> 0.220).
+    pub acquire_expression_prior: f32,
     /// Acquisition succeeds at this confidence (default 0.5).
     pub acquire_confidence: f32,
     /// Tracking is lost under this confidence (default 0.3).
@@ -147,6 +151,7 @@ impl TrackConfig {
             keyframe_iterations: 5,
             identity: 30,
             texture: 20,
+            acquire_expression_prior: 5.0,
             acquire_confidence: 0.5,
             lost_confidence: 0.3,
             min_light: 0.15,
@@ -182,6 +187,13 @@ impl TrackConfig {
         }
         if !(0.0..=1.0).contains(&self.lost_confidence) {
             return err("lost_confidence", self.lost_confidence, "in [0, 1]");
+        }
+        if !(self.acquire_expression_prior.is_finite() && self.acquire_expression_prior >= 0.0) {
+            return err(
+                "acquire_expression_prior",
+                self.acquire_expression_prior,
+                "0 or more",
+            );
         }
         if !(self.expression_linear.is_finite() && self.expression_linear >= 0.0) {
             return err("expression_linear", self.expression_linear, "0 or more");
