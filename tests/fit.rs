@@ -355,3 +355,140 @@ fn the_gaze_search_reads_the_gaze_from_the_eyes() {
         "moved away from the truth by {truth_max} deg"
     );
 }
+
+/// On real frames (`../shared/recordings/single_face`), where the fitted irises sit in their eyes
+/// against where MediaPipe's refined iris centres (mesh points 468 and 473) sit in MediaPipe's
+/// (a reference, not the truth). A guard that the search does not make real eyes worse: measured,
+/// the height came out a little closer with it (median 1.16 against 1.33 px) and across about the
+/// same (1.64 against 1.60 px: this clip's gaze stays near the camera, where the fit without the
+/// search also stays), but with a worst frame of 5.7 px against 2.4. The test asks for the height
+/// no more than 0.25 px worse and the median across within 2.5 px (a twelfth of the eye).
+#[test]
+fn the_gaze_search_against_mediapipes_irises_on_a_real_clip() {
+    use facetrack::capture::{self, Frame};
+    use facetrack::model::Material;
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let clip = shared.join("recordings/single_face.mjpeg.avi");
+    let mp: Vec<serde_json::Value> =
+        std::fs::read_to_string(shared.join("recordings/mediapipe/single_face.mediapipe.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+    let m = model::embedded().unwrap();
+    let db = Database::embedded(&m).unwrap();
+    let mut src = capture::open(clip.to_str().unwrap()).unwrap();
+    let (w, h) = (src.info().width, src.info().height);
+    let cam = Camera::new(w, h, None);
+    let fitter = |gaze_search| {
+        ImageFitter::new(
+            &m,
+            &cam,
+            ImageFitConfig {
+                gaze_search,
+                ..ImageFitConfig::default()
+            },
+            db.clone(),
+        )
+        .unwrap()
+    };
+    let (mut with, mut without) = (fitter(true), fitter(false));
+    // The iris vertices of each eyeball (the subject's left first).
+    let iris: Vec<Vec<usize>> = m
+        .eyes
+        .iter()
+        .map(|e| {
+            let range = e.first as usize..(e.first + e.count) as usize;
+            let mut v: Vec<usize> = m
+                .triangles
+                .iter()
+                .zip(&m.tri_material)
+                .filter(|(_, mat)| **mat == Material::Iris)
+                .flat_map(|(t, _)| t.map(usize::from))
+                .filter(|i| range.contains(i))
+                .collect();
+            v.sort();
+            v.dedup();
+            v
+        })
+        .collect();
+    assert!(iris.iter().all(|v| !v.is_empty()), "no iris vertices");
+    let mut shape = Vec::new();
+    // Per eye: the iris centre's offset from the midpoint of the eye's corners (iBUG 36/39 and
+    // 42/45), ours against MediaPipe's, so that where the head and the eyes are placed drops
+    // out and what is left is where each iris sits in its eye; then the mean of the two eyes'
+    // differences, so that a difference in where the two meshes put the corners (the same
+    // amount inward on both sides: about 4 px here, with or without the search) drops out too.
+    let mut error = |p: &FaceParams, mp: &serde_json::Value| -> Vec2 {
+        m.shape_of(p, &mut shape);
+        let px = |v: Vec3| cam.project(p.pose.apply(v));
+        let mp_pt = |key: &str, k: usize| {
+            let q = &mp[key][k];
+            Vec2::new(q[0].as_f64().unwrap() as f32, q[1].as_f64().unwrap() as f32)
+        };
+        let ours_lm = |k: usize| px(m.surface_point(&m.landmarks[k], &shape));
+        let corners = [(36, 39), (42, 45)];
+        let mp_iris = [468, 473].map(|k| mp_pt("landmarks478_px", k));
+        iris.iter()
+            .map(|v| {
+                let c = px(v.iter().map(|&i| shape[i]).sum::<Vec3>() / v.len() as f32);
+                let (a, b) = *corners
+                    .iter()
+                    .min_by(|x, y| {
+                        let d = |c2: &(usize, usize)| {
+                            ((ours_lm(c2.0) + ours_lm(c2.1)) * 0.5 - c).length()
+                        };
+                        d(x).total_cmp(&d(y))
+                    })
+                    .unwrap();
+                let ours = c - (ours_lm(a) + ours_lm(b)) * 0.5;
+                let mid = (mp_pt("landmarks68_px", a) + mp_pt("landmarks68_px", b)) * 0.5;
+                let r = mp_iris
+                    .iter()
+                    .min_by(|x, y| (**x - mid).length().total_cmp(&(**y - mid).length()))
+                    .unwrap();
+                ours - (*r - mid)
+            })
+            .sum::<Vec2>()
+            / 2.0
+    };
+    let mut frame = Frame::empty();
+    let (mut e_with, mut e_without): (Vec<Vec2>, Vec<Vec2>) = (Vec::new(), Vec::new());
+    while src.read(&mut frame).unwrap() {
+        let i = frame.seq as usize;
+        if i % 8 != 4 || !mp[i]["found"].as_bool().unwrap_or(false) {
+            continue;
+        }
+        let (Some(a), Some(b)) = (
+            with.fit(&m, &frame.rgb).unwrap(),
+            without.fit(&m, &frame.rgb).unwrap(),
+        ) else {
+            panic!("frame {i}: no face fitted");
+        };
+        let (ea, eb) = (error(&a.fit.params, &mp[i]), error(&b.fit.params, &mp[i]));
+        e_with.push(ea.abs());
+        e_without.push(eb.abs());
+    }
+    let n = e_with.len();
+    assert!(n >= 8, "{n} frames");
+    let median = |v: &[Vec2], axis: usize| {
+        let mut a: Vec<f32> = v.iter().map(|d| d[axis]).collect();
+        common::stats(&mut a)
+    };
+    let (across, _, across_max) = median(&e_with, 0);
+    let (across_off, _, across_off_max) = median(&e_without, 0);
+    let (down, _, _) = median(&e_with, 1);
+    let (down_off, _, _) = median(&e_without, 1);
+    println!(
+        "single_face, {n} frames: iris offset in the eye against MediaPipe's, median across \
+         {across:.2} px (max {across_max:.2}) with the gaze search, {across_off:.2} px (max \
+         {across_off_max:.2}) without; down {down:.2} px with, {down_off:.2} px without"
+    );
+    assert!(
+        down < down_off + 0.25,
+        "height: {down} px with the search, {down_off} without"
+    );
+    assert!(across < 2.5, "across: {across} px with the search");
+}
