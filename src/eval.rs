@@ -297,6 +297,9 @@ pub struct TrackScore {
     pub nme: Vec<f32>,
     /// Per tracked frame: |jawOpen_est - jawOpen_true|.
     pub jaw_abs_err: Vec<f32>,
+    /// Per tracked frame: the gaze error, degrees (the length of the `[yaw, pitch]` difference,
+    /// averaged over the two eyes).
+    pub gaze_err_deg: Vec<f32>,
     /// RMS angle between each tracked frame's rotation and their mean rotation, degrees.
     pub jitter_deg: f32,
 }
@@ -341,6 +344,11 @@ pub fn score_track(records: &[FrameRecord], truth: &[FrameRecord]) -> TrackScore
             && let (Some(a), Some(b)) = (ee.get("jawOpen"), et.get("jawOpen"))
         {
             s.jaw_abs_err.push((a - b).abs());
+        }
+        if let (Some(ge), Some(gt)) = (&r.gaze_deg, &t.gaze_deg) {
+            let d = |a: [f32; 2], b: [f32; 2]| Vec2::from(a).distance(Vec2::from(b));
+            s.gaze_err_deg
+                .push(0.5 * (d(ge.left, gt.left) + d(ge.right, gt.right)));
         }
     }
     if !rotations.is_empty() {

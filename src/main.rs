@@ -606,7 +606,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             let s = facetrack::eval::score_track(&records, &truth);
             let lat = &summary.capture_to_result_ms;
             println!(
-                "{} frames, {} tracked ({:.1} %): median rotation error {:.2} deg, median NME {:.2} %, jawOpen MAE {:.3}, rotation jitter (RMS about the mean) {:.3} deg; median capture-to-result {:.1} ms",
+                "{} frames, {} tracked ({:.1} %): median rotation error {:.2} deg, median NME {:.2} %, jawOpen MAE {:.3}, rotation jitter (RMS about the mean) {:.3} deg, median gaze error {:.1} deg; median capture-to-result {:.1} ms",
                 s.frames,
                 s.tracked,
                 100.0 * s.tracked as f32 / s.frames.max(1) as f32,
@@ -614,6 +614,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
                 100.0 * median(s.nme.clone()),
                 facetrack::eval::mean(&s.jaw_abs_err),
                 s.jitter_deg,
+                median(s.gaze_err_deg.clone()),
                 percentile(lat, 50.0)
             );
         }
