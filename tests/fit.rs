@@ -349,6 +349,12 @@ fn the_gaze_search_reads_the_gaze_from_the_eyes() {
     );
     assert!(from_zero.len() >= 8, "too few frames: {}", from_zero.len());
     assert!(size > 4.0, "the clip's gaze is too small to test: {size}");
+    // A wrong-sized image is an error, not a panic.
+    let mut p = FaceParams::neutral(0, 0, 0, 50.0);
+    let err = search
+        .run(&mut fitter, &m, &cam, &[0u8; 12], &mut p, &opts)
+        .unwrap_err();
+    assert!(err.to_string().contains("expected 921600"), "{err}");
     assert!(zero < 1.5, "median gaze error from 0: {zero} deg");
     assert!(
         truth_max < 1.5,

@@ -61,6 +61,15 @@ impl GazeSearch {
         p: &mut FaceParams,
         opts: &FitOptions,
     ) -> Result<bool, RenderError> {
+        let expected = 3 * cam.n_pixels();
+        if image.len() != expected {
+            return Err(RenderError::ImageSize {
+                width: cam.width,
+                height: cam.height,
+                expected,
+                got: image.len(),
+            });
+        }
         let Some(window) = self.eye_window(model, cam, p) else {
             return Ok(false);
         };

@@ -97,6 +97,13 @@ pub enum RenderError {
         got_width: u32,
         got_height: u32,
     },
+    #[error("image has {got} bytes, expected {expected} (RGB8 at the camera's {width}x{height})")]
+    ImageSize {
+        width: u32,
+        height: u32,
+        expected: usize,
+        got: usize,
+    },
     #[error("target buffer `{buffer}` has {got} entries, expected {expected} (width x height)")]
     TargetBuffer {
         buffer: &'static str,
