@@ -68,7 +68,8 @@ pub struct ImageFitConfig {
     /// Iteration limit of the half-resolution phase with half the shape and texture modes free
     /// (default 8).
     pub half_iterations: usize,
-    /// Iteration limit of the last, full-resolution phase with everything free (default 12).
+    /// Iteration limit of the last, full-resolution phase with everything free, but the gaze
+    /// when [`ImageFitConfig::gaze_search`] found it (default 12).
     pub final_iterations: usize,
     /// Search the gaze over every pixel of the eyes before the last phase
     /// ([`super::gaze`]; default true).
