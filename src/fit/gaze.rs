@@ -19,7 +19,7 @@
 //! 7.5 on average from the true state with only the identity replaced by the fitted one), and the
 //! lid weights with it. Once a gaze is chosen the lids follow it in full, as the model says.
 
-use super::solve::{FitOptions, Fitter};
+use super::solve::{FitOptions, Fitter, observed};
 use crate::model::{FaceModel, FaceParams};
 use crate::render::{Camera, NO_TRIANGLE, RenderError};
 use glam::{Vec2, Vec3};
@@ -78,14 +78,7 @@ impl GazeSearch {
         self.obs.clear();
         for y in y0..y0 + h {
             for x in x0..x0 + w {
-                let i = (y * cam.width + x) as usize * 3;
-                self.obs.push(
-                    Vec3::new(
-                        f32::from(image[i]),
-                        f32::from(image[i + 1]),
-                        f32::from(image[i + 2]),
-                    ) * (1.0 / 255.0),
-                );
+                self.obs.push(observed(image, (y * cam.width + x) as usize));
             }
         }
         let mut cand = self.candidate.take().unwrap_or_else(|| p.clone());

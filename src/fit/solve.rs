@@ -923,7 +923,8 @@ pub fn rotation_vector(r: glam::Mat3) -> Vec3 {
 }
 
 #[inline]
-fn observed(image: &[u8], i: usize) -> Vec3 {
+/// The RGB8 colour of pixel `i` of `image`, in [0, 1].
+pub(super) fn observed(image: &[u8], i: usize) -> Vec3 {
     Vec3::new(
         image[3 * i] as f32,
         image[3 * i + 1] as f32,

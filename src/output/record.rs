@@ -189,6 +189,7 @@ impl FrameRecord {
             fit: None,
         }
     }
+
     /// The parameters a record holds (the inverse of [`FrameRecord::from_params`]): `None` when
     /// a face field is missing or an expression of `model` is not named. Expressions the
     /// model does not have are ignored.

@@ -44,19 +44,15 @@ impl Acquirer {
         cfg: &TrackConfig,
         db: Database,
     ) -> Result<Acquirer, FitError> {
-        let defaults = ImageFitConfig::default();
-        let image_cfg = ImageFitConfig {
+        let mut image_cfg = ImageFitConfig {
             identity: cfg.identity,
             texture: cfg.texture,
-            solver: FitOptions {
-                expression_prior: cfg.acquire_expression_prior,
-                ..defaults.solver.clone()
-            },
             // 12 ms that acquisition latency cannot spare; the tracker's own steps move the
             // gaze from the next frame on.
             gaze_search: false,
-            ..defaults
+            ..ImageFitConfig::default()
         };
+        image_cfg.solver.expression_prior = cfg.acquire_expression_prior;
         Ok(Acquirer {
             image: ImageFitter::new(model, cam, image_cfg, db)?,
             settle: Fitter::new(model, cam),
