@@ -139,6 +139,9 @@ where
     // The model's fit layout is part of loading it, not of the first frame's latency.
     model.fit_layout();
     let keep_newest = feed == Feed::Realtime || source.info().live;
+    // Every frame has the source's size (capture checks it): the stages build their fitters
+    // for it before the first frame arrives, not on its latency.
+    let size = (source.info().width, source.info().height);
     let background = keep_newest || feed == Feed::Fast;
     // Fast, the refinement waits for each acquisition (live, frames keep flowing meanwhile).
     let wait_acquisition = feed == Feed::Fast && !keep_newest;
@@ -193,6 +196,7 @@ where
                     model,
                     db,
                     cfg,
+                    size,
                     (req_rx, recent_rx, person_rx),
                     (done_tx, person_done_tx),
                 )
@@ -215,6 +219,7 @@ where
                 model,
                 db,
                 cfg,
+                size,
                 (keep_newest, wait_acquisition),
                 &shared,
                 acq,
@@ -553,10 +558,12 @@ const CATCH_UP_FRAMES: usize = 32;
 /// takes a state for now, not for two thirds of a second ago. If the catch-up loses the face,
 /// the acquisition reports no face.
 #[allow(clippy::type_complexity)]
+#[allow(clippy::too_many_arguments)]
 fn acquire_stage(
     model: &FaceModel,
     db: &Database,
     cfg: &TrackConfig,
+    size: (u32, u32),
     (rx, recent, person_rx): (
         Receiver<AcquireRequest>,
         Receiver<(u64, Vec<u8>)>,
@@ -567,8 +574,8 @@ fn acquire_stage(
         Sender<Result<PersonJob, PipelineError>>,
     ),
 ) {
-    let mut acquirer: Option<((u32, u32), Acquirer)> = None;
-    let mut catch_up: Option<((u32, u32), Tracker)> = None;
+    let mut acquirer: Option<((u32, u32), Acquirer)>;
+    let mut catch_up: Option<((u32, u32), Tracker)>;
     let mut person_fitter: Option<((u32, u32), Fitter)> = None;
     let mut detector: DetectorSlot = None;
     let budget = Duration::from_secs_f64(cfg.budget_ms.max(1.0) as f64 / 1e3);
@@ -577,6 +584,16 @@ fn acquire_stage(
         keyframes: 0,
         ..cfg.clone()
     };
+    // Built ahead for the source's size (an error is reported by the first request instead).
+    {
+        let cam = Camera::new(size.0, size.1, cfg.focal_px);
+        acquirer = Acquirer::new(model, &cam, cfg, db.clone())
+            .ok()
+            .map(|a| (size, a));
+        catch_up = Tracker::new(model, &cam, &catch_up_cfg, None)
+            .ok()
+            .map(|t| (size, t));
+    }
     loop {
         let req = crossbeam_channel::select! {
             recv(rx) -> m => match m {
@@ -733,6 +750,7 @@ fn refine_stage(
     model: &FaceModel,
     db: &Database,
     cfg: &TrackConfig,
+    size: (u32, u32),
     (keep_newest, wait_acquisition): (bool, bool),
     shared: &Mutex<Shared>,
     acq: Option<AcquireLink>,
@@ -740,7 +758,14 @@ fn refine_stage(
     tx: Sender<Result<Done, PipelineError>>,
     pool: &mut impl Producer<Item = Frame>,
 ) {
-    let mut tracker: Option<(Camera, Tracker)> = None;
+    // Built ahead for the source's size (an error is reported on the first frame instead).
+    let mut tracker: Option<(Camera, Tracker)> = {
+        let cam = Camera::new(size.0, size.1, cfg.focal_px);
+        let inline = acq.is_none().then(|| db.clone());
+        Tracker::new(model, &cam, cfg, inline)
+            .ok()
+            .map(|t| (cam, t))
+    };
     let mut acquiring = false;
     // The refinement's share of the budget: what the output stage needs after it is kept back.
     let refine_budget =
