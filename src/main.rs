@@ -257,6 +257,9 @@ enum EvalCommand {
         /// Override the steps of each joint fit over the keyframes.
         #[arg(long)]
         keyframe_iterations: Option<usize>,
+        /// Override the identity modes of the acquisition's fit and settling.
+        #[arg(long)]
+        acquire_identity: Option<usize>,
         /// Override how often a fresh acquisition may compete (0: never).
         #[arg(long)]
         reacquire_every: Option<usize>,
@@ -553,6 +556,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             keyframes,
             keyframe_deg,
             keyframe_iterations,
+            acquire_identity,
             reacquire_every,
             realtime,
             fast,
@@ -579,6 +583,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             tc.keyframes = keyframes.unwrap_or(tc.keyframes);
             tc.keyframe_deg = keyframe_deg.unwrap_or(tc.keyframe_deg);
             tc.keyframe_iterations = keyframe_iterations.unwrap_or(tc.keyframe_iterations);
+            tc.acquire_identity = acquire_identity.unwrap_or(tc.acquire_identity);
             tc.reacquire_every = reacquire_every.unwrap_or(tc.reacquire_every);
             tc.texture = texture.unwrap_or(tc.texture);
             let records = std::sync::Mutex::new(Vec::new());

@@ -45,7 +45,7 @@ impl Acquirer {
         db: Database,
     ) -> Result<Acquirer, FitError> {
         let mut image_cfg = ImageFitConfig {
-            identity: cfg.identity,
+            identity: cfg.acquire_identity,
             texture: cfg.texture,
             // 12 ms that acquisition latency cannot spare; the tracker's own steps move the
             // gaze from the next frame on.
@@ -85,7 +85,7 @@ impl Acquirer {
                     .grid_for_quick(model, &self.cam, &params, self.cfg.samples, 0.15)?
         {
             let set = ParamSet {
-                identity: self.cfg.identity,
+                identity: self.cfg.acquire_identity,
                 texture: self.cfg.texture,
                 ..ParamSet::tracking()
             };

@@ -83,8 +83,16 @@ pub struct TrackConfig {
     pub keyframe_deg: f32,
     /// Accepted steps of each joint fit over the keyframes (default 5).
     pub keyframe_iterations: usize,
-    /// Identity modes estimated (default 30).
+    /// Identity modes estimated over the first tracked frames and the keyframes of an offline
+    /// replay (default 60; at 30 the offline sweep had 12 of 15 clips under 2 degrees, at 60
+    /// 14 of 15).
     pub identity: usize,
+    /// Identity modes of the joint keyframe fits when they run in the background (live,
+    /// realtime and `bench --fast`; default 30: at 60 each fit takes about twice as long beside
+    /// the refinement, and the paced p99 went from 11.2 to 14.9 ms, medians of five runs).
+    pub live_identity: usize,
+    /// Identity modes of the acquisition's single-image fit and settling (default 30).
+    pub acquire_identity: usize,
     /// Texture modes estimated (default 20).
     pub texture: usize,
     /// The pull of expressions toward 0 in the acquisition's single-image fit (default 5, the
@@ -149,7 +157,9 @@ impl TrackConfig {
             keyframes: 5,
             keyframe_deg: 8.0,
             keyframe_iterations: 5,
-            identity: 30,
+            identity: 60,
+            live_identity: 30,
+            acquire_identity: 30,
             texture: 20,
             acquire_expression_prior: 5.0,
             acquire_confidence: 0.5,

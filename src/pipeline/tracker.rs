@@ -660,7 +660,12 @@ impl Tracker {
             keyframes: std::mem::take(&mut self.keyframes),
             cam: self.cam,
             set: ParamSet {
-                identity: self.cfg.identity,
+                // Offline the fit runs inline; live it is lent to the acquisition stage.
+                identity: if self.acquirer.is_some() {
+                    self.cfg.identity
+                } else {
+                    self.cfg.live_identity
+                },
                 texture: self.cfg.texture,
                 ..ParamSet::tracking()
             },
