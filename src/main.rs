@@ -257,6 +257,9 @@ enum EvalCommand {
         /// Override the steps of each joint fit over the keyframes.
         #[arg(long)]
         keyframe_iterations: Option<usize>,
+        /// Override jawOpen's pull toward 0 in tracking, as a fraction of the expression prior.
+        #[arg(long)]
+        jaw_prior_scale: Option<f32>,
         /// Override the identity modes of the acquisition's fit and settling.
         #[arg(long)]
         acquire_identity: Option<usize>,
@@ -557,6 +560,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             keyframe_deg,
             keyframe_iterations,
             acquire_identity,
+            jaw_prior_scale,
             reacquire_every,
             realtime,
             fast,
@@ -584,6 +588,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             tc.keyframe_deg = keyframe_deg.unwrap_or(tc.keyframe_deg);
             tc.keyframe_iterations = keyframe_iterations.unwrap_or(tc.keyframe_iterations);
             tc.acquire_identity = acquire_identity.unwrap_or(tc.acquire_identity);
+            tc.jaw_prior_scale = jaw_prior_scale.unwrap_or(tc.jaw_prior_scale);
             tc.reacquire_every = reacquire_every.unwrap_or(tc.reacquire_every);
             tc.texture = texture.unwrap_or(tc.texture);
             let records = std::sync::Mutex::new(Vec::new());

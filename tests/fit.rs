@@ -288,6 +288,70 @@ fn the_linear_expression_pull_adds_its_energy_and_its_gradient() {
     }
 }
 
+#[test]
+fn a_scaled_expression_pull_changes_that_expression_alone() {
+    // `FitOptions::expression_scale` `(j, s)`: E gains `prior (s - 1) w_j^2 / prior_pixels`, and
+    // the halved gradient `prior (s - 1) w_j / prior_pixels` on w_j alone, and H's diagonal
+    // entry of w_j `prior (s - 1) / prior_pixels`; nothing else moves.
+    use facetrack::fit::params::Layout;
+    use facetrack::fit::solve::{FitOptions, Fitter};
+    let m = model::embedded().unwrap();
+    let j = m
+        .expression_names
+        .iter()
+        .position(|n| n == "jawOpen")
+        .expect("the model has jawOpen");
+    let cam = Camera::new(320, 240, None);
+    let mut p = FaceParams::neutral(m.identity.len(), m.expression.len(), 0, 50.0);
+    p.expression[j] = 0.6;
+    let image = vec![128u8; 320 * 240 * 3];
+    let set = ParamSet::tracking();
+    let layout = Layout::new(&m, &set);
+    let mut fitter = Fitter::new(&m, &cam);
+    let grid = fitter
+        .grid_for(&m, &cam, &p, 800, 0.1)
+        .unwrap()
+        .expect("the face is on screen");
+    let base = FitOptions {
+        expression_prior: 20.0,
+        ..FitOptions::default()
+    };
+    let scaled = FitOptions {
+        expression_scale: Some((j, 0.5)),
+        ..base.clone()
+    };
+    let (e0, h0, g0) = fitter
+        .normal_equations(&m, &cam, &image, &p, &set, &grid, &base)
+        .unwrap();
+    let (h0, g0) = (h0.to_vec(), g0.to_vec());
+    let (e1, h1, g1) = fitter
+        .normal_equations(&m, &cam, &image, &p, &set, &grid, &scaled)
+        .unwrap();
+    let k = 20.0 * (0.5 - 1.0) / base.prior_pixels;
+    let want = k * 0.6 * 0.6;
+    assert!(
+        ((e1 - e0) - want).abs() < 1e-5,
+        "energy moved by {}, expected {want}",
+        e1 - e0
+    );
+    let col = layout.expression.start + j;
+    let n = layout.n;
+    for i in 0..n {
+        let want = if i == col { k as f64 * 0.6 } else { 0.0 };
+        assert!(
+            ((g1[i] - g0[i]) - want).abs() < 1e-6,
+            "gradient {i} moved by {}, expected {want}",
+            g1[i] - g0[i]
+        );
+        let want = if i == col { k as f64 } else { 0.0 };
+        assert!(
+            ((h1[i * n + i] - h0[i * n + i]) - want).abs() < 1e-6,
+            "H[{i}, {i}] moved by {}, expected {want}",
+            h1[i * n + i] - h0[i * n + i]
+        );
+    }
+}
+
 /// The gaze search, started at 0 with the rest of the state at the truth, reads the gaze from
 /// the eyes (frames of a pose clip whose gaze moves up to 15-20 degrees); the window's cost
 /// never rises, so started at the truth it stays there.

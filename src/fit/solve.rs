@@ -6,6 +6,7 @@
 //! ```text
 //! E = (1 / N_grid) * [ sum_{covered samples} sum_c rho(r_c) / sigma^2  +  N_uncovered * c_out ]
 //!     + (1 / N_prior) * [ |w_id|^2 + |w_tex|^2 + expression_prior * |w_expr|^2
+//!                         + expression_prior * (scale - 1) * w_j^2   (expression_scale)
 //!                         + expression_linear * sum w_expr
 //!                         + |gaze / GAZE_SD_DEG|^2
 //!                         + |(gaze_left - gaze_right) / VERGENCE_SD_DEG|^2 + temporal ]
@@ -52,6 +53,9 @@ pub struct FitOptions {
     pub prior_pixels: f32,
     /// Weight of the pull of expression weights toward 0 (default 5).
     pub expression_prior: f32,
+    /// One expression whose pull toward 0 is scaled: `(index, scale)` gives it the weight
+    /// `expression_prior * scale` (default `None`).
+    pub expression_scale: Option<(usize, f32)>,
     /// Weight of a linear pull of expression weights toward 0 (`expression_linear * w`; the
     /// weights are kept in [0, 1], so this is their absolute value): unlike the quadratic pull
     /// it is as strong on a small spurious weight as on a large true one (default 0).
@@ -116,6 +120,7 @@ impl Default for FitOptions {
             uncovered_residual: 0.1,
             prior_pixels: 400.0,
             expression_prior: 5.0,
+            expression_scale: None,
             expression_linear: 0.0,
             tolerance: 1e-4,
             patience: 3,
@@ -460,6 +465,11 @@ impl Fitter {
                     .map(|(_, w)| *w)
             };
             e += opts.expression_prior * free().map(|w| w * w).sum::<f32>();
+            if let Some((j, scale)) = opts.expression_scale
+                && !layout.is_lid(j)
+            {
+                e += opts.expression_prior * (scale - 1.0) * p.expression[j] * p.expression[j];
+            }
             if opts.expression_linear != 0.0 {
                 e += opts.expression_linear * free().sum::<f32>();
             }
@@ -783,7 +793,15 @@ impl Fitter {
         }
         for (k, i) in layout.expression.clone().enumerate() {
             if !layout.is_lid(k) {
-                add(i, opts.expression_prior as f64, p.expression[k] as f64);
+                let scale = match opts.expression_scale {
+                    Some((j, scale)) if j == k => scale,
+                    _ => 1.0,
+                };
+                add(
+                    i,
+                    (opts.expression_prior * scale) as f64,
+                    p.expression[k] as f64,
+                );
             }
         }
         for (k, i) in layout.gaze.clone().enumerate() {

@@ -94,6 +94,7 @@ impl Acquirer {
                 max_iterations: self.cfg.settle_iterations,
                 tolerance: self.cfg.settle_tolerance,
                 expression_prior: self.cfg.expression_prior,
+                expression_scale: self.cfg.expression_scale(model),
                 expression_linear: self.cfg.expression_linear,
                 ..FitOptions::default()
             };

@@ -56,6 +56,13 @@ pub struct TrackConfig {
     pub person_tolerance: f32,
     /// Weight of the pull of expression weights toward 0 in tracking (default 20).
     pub expression_prior: f32,
+    /// jawOpen's pull toward 0 in tracking, as a fraction of `expression_prior` (default 0.5).
+    /// The jaw is a large motion with a strong mark on the image (the mouth's inside), and at
+    /// the full pull hard 9105's jaw, truly open at 0.8 for 20 frames, was fitted at 0.35-0.43
+    /// (jawOpen MAE 0.137); at 0.5 it is 0.095, and the offline sweep stays 14 of 15 clips under
+    /// 2 degrees. At 0.25, 0.079, but the still clips' jitter rose to 0.456 degrees (seed
+    /// 9103): the jaw's opening trades against the pitch.
+    pub jaw_prior_scale: f32,
     /// See [`crate::fit::solve::FitOptions::expression_linear`] (default 0).
     pub expression_linear: f32,
     /// Whether expressions turn the normals in the refinement's Jacobian (default false: 15 % of an
@@ -139,6 +146,16 @@ pub struct ConfigError {
 }
 
 impl TrackConfig {
+    /// [`TrackConfig::jaw_prior_scale`] for the solver: jawOpen's index in `model` and its
+    /// scale (`None` for a model without jawOpen).
+    pub fn expression_scale(&self, model: &crate::model::FaceModel) -> Option<(usize, f32)> {
+        model
+            .expression_names
+            .iter()
+            .position(|n| n == "jawOpen")
+            .map(|j| (j, self.jaw_prior_scale))
+    }
+
     /// The preset for a per-frame budget in ms: fewer sample pixels under 15 ms.
     pub fn from_budget(budget_ms: f32) -> TrackConfig {
         TrackConfig {
@@ -148,6 +165,7 @@ impl TrackConfig {
             tolerance: 2e-3,
             person_tolerance: 5e-4,
             expression_prior: 20.0,
+            jaw_prior_scale: 0.5,
             expression_linear: 0.0,
             temporal_weight: 10.0,
             expression_normals: false,
@@ -207,6 +225,9 @@ impl TrackConfig {
         }
         if !(self.expression_linear.is_finite() && self.expression_linear >= 0.0) {
             return err("expression_linear", self.expression_linear, "0 or more");
+        }
+        if !(self.jaw_prior_scale.is_finite() && self.jaw_prior_scale >= 0.0) {
+            return err("jaw_prior_scale", self.jaw_prior_scale, "0 or more");
         }
         if !(self.settle_tolerance.is_finite() && self.settle_tolerance >= 0.0) {
             return err("settle_tolerance", self.settle_tolerance, "0 or more");

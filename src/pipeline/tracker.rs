@@ -465,6 +465,7 @@ impl Tracker {
             patience: 1,
             expression_normals: self.cfg.expression_normals,
             expression_prior: self.cfg.expression_prior,
+            expression_scale: self.cfg.expression_scale(model),
             expression_linear: self.cfg.expression_linear,
             temporal: None,
             // The person frames of an offline replay take their steps whatever the clock says,
@@ -602,6 +603,7 @@ impl Tracker {
             let judge = FitOptions {
                 samples: self.cfg.samples,
                 expression_prior: self.cfg.expression_prior,
+                expression_scale: self.cfg.expression_scale(model),
                 expression_linear: self.cfg.expression_linear,
                 ..FitOptions::default()
             };
@@ -654,7 +656,7 @@ impl Tracker {
     }
 
     /// The keyframes, taken out as the job of their joint fit (run here offline, lent out live).
-    fn person_job(&mut self) -> PersonJob {
+    fn person_job(&mut self, model: &FaceModel) -> PersonJob {
         PersonJob {
             generation: self.generation,
             keyframes: std::mem::take(&mut self.keyframes),
@@ -672,6 +674,7 @@ impl Tracker {
             opts: FitOptions {
                 samples: self.cfg.samples,
                 expression_prior: self.cfg.expression_prior,
+                expression_scale: self.cfg.expression_scale(model),
                 expression_linear: self.cfg.expression_linear,
                 expression_normals: self.cfg.expression_normals,
                 ..FitOptions::default()
@@ -735,7 +738,7 @@ impl Tracker {
         if self.keyframes.len() < 2 {
             return Ok(());
         }
-        let mut job = self.person_job();
+        let mut job = self.person_job(model);
         if self.acquirer.is_none() {
             // Live: the joint fit (100-200 ms) runs on the acquisition stage's thread.
             step.person = Some(job);
