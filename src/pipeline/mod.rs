@@ -56,12 +56,14 @@ pub struct TrackConfig {
     pub person_tolerance: f32,
     /// Weight of the pull of expression weights toward 0 in tracking (default 20).
     pub expression_prior: f32,
-    /// jawOpen's pull toward 0 in tracking, as a fraction of `expression_prior` (default 0.5).
-    /// The jaw is a large motion with a strong mark on the image (the mouth's inside), and at
-    /// the full pull hard 9105's jaw, truly open at 0.8 for 20 frames, was fitted at 0.35-0.43
-    /// (jawOpen MAE 0.137); at 0.5 it is 0.095, and the offline sweep stays 14 of 15 clips under
-    /// 2 degrees. At 0.25, 0.079, but the still clips' jitter rose to 0.456 degrees (seed
-    /// 9103): the jaw's opening trades against the pitch.
+    /// jawOpen's pull toward 0 in tracking, as a fraction of `expression_prior` (default 0.5;
+    /// 1 under a 15 ms budget). The jaw is a large motion with a strong mark on the image (the
+    /// mouth's inside), and at the full pull hard 9105's jaw, truly open at 0.8 for 20 frames,
+    /// was fitted at 0.35-0.43 (jawOpen MAE 0.137); at 0.5 it is 0.095, and the offline sweep
+    /// stays 14 of 15 clips under 2 degrees. At 0.25, 0.079, but the still clips' jitter rose to
+    /// 0.456 degrees (seed 9103): the jaw's opening trades against the pitch. Under a tight
+    /// budget the full pull: at 0.5 the paced `bench --budget-ms 12` p99 had a median of 13.6 ms
+    /// over 18 runs, against 12.1 and 12.3 for the two builds before it in the same runs.
     pub jaw_prior_scale: f32,
     /// See [`crate::fit::solve::FitOptions::expression_linear`] (default 0).
     pub expression_linear: f32,
@@ -156,7 +158,8 @@ impl TrackConfig {
             .map(|j| (j, self.jaw_prior_scale))
     }
 
-    /// The preset for a per-frame budget in ms: fewer sample pixels under 15 ms.
+    /// The preset for a per-frame budget in ms: under 15 ms fewer sample pixels and the full
+    /// jaw pull ([`TrackConfig::jaw_prior_scale`]).
     pub fn from_budget(budget_ms: f32) -> TrackConfig {
         TrackConfig {
             budget_ms,
@@ -165,7 +168,7 @@ impl TrackConfig {
             tolerance: 2e-3,
             person_tolerance: 5e-4,
             expression_prior: 20.0,
-            jaw_prior_scale: 0.5,
+            jaw_prior_scale: if budget_ms < 15.0 { 1.0 } else { 0.5 },
             expression_linear: 0.0,
             temporal_weight: 10.0,
             expression_normals: false,
