@@ -62,8 +62,10 @@ pub struct TrackConfig {
     /// was fitted at 0.35-0.43 (jawOpen MAE 0.137); at 0.5 it is 0.095, and the offline sweep
     /// stays 14 of 15 clips under 2 degrees. At 0.25, 0.079, but the still clips' jitter rose to
     /// 0.456 degrees (seed 9103): the jaw's opening trades against the pitch. Under a tight
-    /// budget the full pull: at 0.5 the paced `bench --budget-ms 12` p99 had a median of 13.6 ms
-    /// over 18 runs, against 12.1 and 12.3 for the two builds before it in the same runs.
+    /// budget the full pull, as the live tracker was tuned with: at 0.5 the paced
+    /// `bench --budget-ms 12` p99 had a median of 13.6 ms over 18 runs, against 12.1 for the
+    /// build before in the same runs; weak evidence, since one build against itself differed by
+    /// 0.8 ms over 10 runs.
     pub jaw_prior_scale: f32,
     /// See [`crate::fit::solve::FitOptions::expression_linear`] (default 0).
     pub expression_linear: f32,
