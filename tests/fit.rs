@@ -230,6 +230,26 @@ fn fit_a_real_photo() {
     assert!(nme < 0.08, "NME {nme}");
 }
 
+/// A flat grey 320x240 image, a fitter for it and the 800-sample grid over `p`'s render: the
+/// prior tests compare normal equations at one state and image, so the data terms cancel.
+fn grey_frame(
+    m: &model::FaceModel,
+    cam: &Camera,
+    p: &FaceParams,
+) -> (
+    Vec<u8>,
+    facetrack::fit::solve::Fitter,
+    facetrack::fit::solve::Grid,
+) {
+    let image = vec![128u8; 320 * 240 * 3];
+    let mut fitter = facetrack::fit::solve::Fitter::new(m, cam);
+    let grid = fitter
+        .grid_for(m, cam, p, 800, 0.1)
+        .unwrap()
+        .expect("the face is on screen");
+    (image, fitter, grid)
+}
+
 #[test]
 fn the_linear_expression_pull_adds_its_energy_and_its_gradient() {
     // `FitOptions::expression_linear`: E gains `lambda * sum w / prior_pixels` over the free
@@ -237,7 +257,7 @@ fn the_linear_expression_pull_adds_its_energy_and_its_gradient() {
     // them, nothing elsewhere. Both normal equations are made at the same state and image,
     // so the data terms cancel in the differences.
     use facetrack::fit::params::Layout;
-    use facetrack::fit::solve::{FitOptions, Fitter};
+    use facetrack::fit::solve::FitOptions;
     let m = model::embedded().unwrap();
     let cam = Camera::new(320, 240, None);
     let mut p = FaceParams::neutral(m.identity.len(), m.expression.len(), 0, 50.0);
@@ -245,14 +265,9 @@ fn the_linear_expression_pull_adds_its_energy_and_its_gradient() {
     for w in p.expression.iter_mut() {
         *w = 0.3 * rng.uniform();
     }
-    let image = vec![128u8; 320 * 240 * 3];
+    let (image, mut fitter, grid) = grey_frame(&m, &cam, &p);
     let set = ParamSet::tracking();
     let layout = Layout::new(&m, &set);
-    let mut fitter = Fitter::new(&m, &cam);
-    let grid = fitter
-        .grid_for(&m, &cam, &p, 800, 0.1)
-        .unwrap()
-        .expect("the face is on screen");
     let base = FitOptions::default();
     let linear = FitOptions {
         expression_linear: 3.0,
@@ -294,7 +309,7 @@ fn a_scaled_expression_pull_changes_that_expression_alone() {
     // the halved gradient `prior (s - 1) w_j / prior_pixels` on w_j alone, and H's diagonal
     // entry of w_j `prior (s - 1) / prior_pixels`; nothing else moves.
     use facetrack::fit::params::Layout;
-    use facetrack::fit::solve::{FitOptions, Fitter};
+    use facetrack::fit::solve::FitOptions;
     let m = model::embedded().unwrap();
     let j = m
         .expression_names
@@ -304,14 +319,9 @@ fn a_scaled_expression_pull_changes_that_expression_alone() {
     let cam = Camera::new(320, 240, None);
     let mut p = FaceParams::neutral(m.identity.len(), m.expression.len(), 0, 50.0);
     p.expression[j] = 0.6;
-    let image = vec![128u8; 320 * 240 * 3];
+    let (image, mut fitter, grid) = grey_frame(&m, &cam, &p);
     let set = ParamSet::tracking();
     let layout = Layout::new(&m, &set);
-    let mut fitter = Fitter::new(&m, &cam);
-    let grid = fitter
-        .grid_for(&m, &cam, &p, 800, 0.1)
-        .unwrap()
-        .expect("the face is on screen");
     let base = FitOptions {
         expression_prior: 20.0,
         ..FitOptions::default()
