@@ -574,8 +574,6 @@ fn acquire_stage(
         Sender<Result<PersonJob, PipelineError>>,
     ),
 ) {
-    let mut acquirer: Option<((u32, u32), Acquirer)>;
-    let mut catch_up: Option<((u32, u32), Tracker)>;
     let mut person_fitter: Option<((u32, u32), Fitter)> = None;
     let mut detector: DetectorSlot = None;
     let budget = Duration::from_secs_f64(cfg.budget_ms.max(1.0) as f64 / 1e3);
@@ -585,15 +583,14 @@ fn acquire_stage(
         ..cfg.clone()
     };
     // Built ahead for the source's size (an error is reported by the first request instead).
-    {
-        let cam = Camera::new(size.0, size.1, cfg.focal_px);
-        acquirer = Acquirer::new(model, &cam, cfg, db.clone())
-            .ok()
-            .map(|a| (size, a));
-        catch_up = Tracker::new(model, &cam, &catch_up_cfg, None)
+    let cam = Camera::new(size.0, size.1, cfg.focal_px);
+    let mut acquirer: Option<((u32, u32), Acquirer)> = Acquirer::new(model, &cam, cfg, db.clone())
+        .ok()
+        .map(|a| (size, a));
+    let mut catch_up: Option<((u32, u32), Tracker)> =
+        Tracker::new(model, &cam, &catch_up_cfg, None)
             .ok()
             .map(|t| (size, t));
-    }
     loop {
         let req = crossbeam_channel::select! {
             recv(rx) -> m => match m {
