@@ -35,6 +35,8 @@ pub struct Acquirer {
     settle: Fitter,
     cfg: TrackConfig,
     cam: Camera,
+    /// [`TrackConfig::expression_scale`] of the model.
+    expression_scale: Option<(usize, f32)>,
 }
 
 impl Acquirer {
@@ -58,6 +60,7 @@ impl Acquirer {
             settle: Fitter::new(model, cam),
             cfg: cfg.clone(),
             cam: *cam,
+            expression_scale: cfg.expression_scale(model),
         })
     }
 
@@ -94,7 +97,7 @@ impl Acquirer {
                 max_iterations: self.cfg.settle_iterations,
                 tolerance: self.cfg.settle_tolerance,
                 expression_prior: self.cfg.expression_prior,
-                expression_scale: self.cfg.expression_scale(model),
+                expression_scale: self.expression_scale,
                 expression_linear: self.cfg.expression_linear,
                 ..FitOptions::default()
             };

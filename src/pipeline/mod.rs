@@ -151,12 +151,11 @@ pub struct ConfigError {
 
 impl TrackConfig {
     /// [`TrackConfig::jaw_prior_scale`] for the solver: jawOpen's index in `model` and its
-    /// scale (`None` for a model without jawOpen).
+    /// scale (`None` for a model without jawOpen). The tracker and the acquirer look it up once,
+    /// when they are made.
     pub fn expression_scale(&self, model: &crate::model::FaceModel) -> Option<(usize, f32)> {
         model
-            .expression_names
-            .iter()
-            .position(|n| n == "jawOpen")
+            .expression_index("jawOpen")
             .map(|j| (j, self.jaw_prior_scale))
     }
 

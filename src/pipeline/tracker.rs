@@ -170,6 +170,8 @@ pub struct Tracker {
     /// The person estimate the keyframes belong to, and whether they are lent out.
     generation: u64,
     lent: bool,
+    /// [`TrackConfig::expression_scale`] of the model.
+    expression_scale: Option<(usize, f32)>,
 }
 
 /// A state acquired beyond this |yaw| (degrees) is re-acquired once the face turns within
@@ -288,6 +290,7 @@ impl Tracker {
             keyframes: Vec::new(),
             generation: 0,
             lent: false,
+            expression_scale: cfg.expression_scale(model),
         })
     }
 
@@ -465,7 +468,7 @@ impl Tracker {
             patience: 1,
             expression_normals: self.cfg.expression_normals,
             expression_prior: self.cfg.expression_prior,
-            expression_scale: self.cfg.expression_scale(model),
+            expression_scale: self.expression_scale,
             expression_linear: self.cfg.expression_linear,
             temporal: None,
             // The person frames of an offline replay take their steps whatever the clock says,
@@ -603,7 +606,7 @@ impl Tracker {
             let judge = FitOptions {
                 samples: self.cfg.samples,
                 expression_prior: self.cfg.expression_prior,
-                expression_scale: self.cfg.expression_scale(model),
+                expression_scale: self.expression_scale,
                 expression_linear: self.cfg.expression_linear,
                 ..FitOptions::default()
             };
@@ -656,7 +659,7 @@ impl Tracker {
     }
 
     /// The keyframes, taken out as the job of their joint fit (run here offline, lent out live).
-    fn person_job(&mut self, model: &FaceModel) -> PersonJob {
+    fn person_job(&mut self) -> PersonJob {
         PersonJob {
             generation: self.generation,
             keyframes: std::mem::take(&mut self.keyframes),
@@ -674,7 +677,7 @@ impl Tracker {
             opts: FitOptions {
                 samples: self.cfg.samples,
                 expression_prior: self.cfg.expression_prior,
-                expression_scale: self.cfg.expression_scale(model),
+                expression_scale: self.expression_scale,
                 expression_linear: self.cfg.expression_linear,
                 expression_normals: self.cfg.expression_normals,
                 ..FitOptions::default()
@@ -738,7 +741,7 @@ impl Tracker {
         if self.keyframes.len() < 2 {
             return Ok(());
         }
-        let mut job = self.person_job(model);
+        let mut job = self.person_job();
         if self.acquirer.is_none() {
             // Live: the joint fit (100-200 ms) runs on the acquisition stage's thread.
             step.person = Some(job);
