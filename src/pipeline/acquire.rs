@@ -25,6 +25,8 @@ pub struct Acquired {
     pub residual: f32,
     pub confidence: f32,
     pub iterations: usize,
+    /// The detector's box the fit started from, in frame pixels.
+    pub face_box: FaceBox,
     /// `acquire` (the single-image fit) and `settle`, ms.
     pub timings_ms: Vec<(&'static str, f64)>,
 }
@@ -117,6 +119,7 @@ impl Acquirer {
             residual,
             confidence,
             iterations,
+            face_box,
             timings_ms: vec![("acquire", t_acquire), ("settle", ms(t))],
         }))
     }

@@ -108,6 +108,8 @@ struct Done {
 struct Shared {
     state: TrackState,
     rotation: Option<glam::Mat3>,
+    /// [`Tracker::acquired_box`]: where the detector's first check of a tracking run looks.
+    acquired_box: Option<FaceBox>,
     /// The last frame whose record the output stage wrote (signalled on the pipeline's
     /// `written` condvar).
     written: Option<u64>,
@@ -154,6 +156,7 @@ where
     let shared = Mutex::new(Shared {
         state: TrackState::Acquiring,
         rotation: None,
+        acquired_box: None,
         written: None,
     });
     let written = Condvar::new();
@@ -345,8 +348,12 @@ fn lookup_stage(
     let mut detector: DetectorSlot = None;
     let mut check_rgb = Vec::new();
     let mut pending: Option<Option<FaceBox>> = None;
-    // The last check's box, and the region of the frame the current check looks at.
+    // The last check's box (at the start of a tracking run, the acquisition's), and the region
+    // of the frame the current check looks at. Seeded, the run's first check looks for a face
+    // of about the acquired size near where it was found, not for any face in the whole frame
+    // (on the shipped pose clip: 7-19 ms instead of 20-47).
     let mut last_box: Option<FaceBox> = None;
+    let mut seeded = false;
     let mut region = Region::default();
     // The check's own (it looks for faces near the last box's size, see `check_min_face`).
     let mut check_detector: DetectorSlot = None;
@@ -380,6 +387,10 @@ fn lookup_stage(
         };
         if !tracking {
             last_box = None;
+            seeded = false;
+        } else if !seeded {
+            last_box = s.acquired_box;
+            seeded = true;
         }
         if check {
             region = Region::around(last_box, w, h);
@@ -887,6 +898,7 @@ fn refine_stage(
             let mut sh = shared.lock().unwrap_or_else(|e| e.into_inner());
             sh.state = tr.state();
             sh.rotation = tr.estimate().map(|p| p.pose.rotation);
+            sh.acquired_box = tr.acquired_box();
         }
         let mut timings = vec![
             ("capture", job.cap.capture_ms),

@@ -165,6 +165,8 @@ pub struct Tracker {
     since_acquired: usize,
     acquired_residual: f32,
     acquired_yaw: f32,
+    /// The detector's box of the acquisition tracked from.
+    acquired_box: Option<FaceBox>,
     /// The person's keyframes (see [`TrackConfig::keyframes`]).
     keyframes: Vec<Keyframe>,
     /// The person estimate the keyframes belong to, and whether they are lent out.
@@ -287,6 +289,7 @@ impl Tracker {
             since_acquired: 0,
             acquired_residual: f32::INFINITY,
             acquired_yaw: 0.0,
+            acquired_box: None,
             keyframes: Vec::new(),
             generation: 0,
             lent: false,
@@ -302,6 +305,12 @@ impl Tracker {
     /// The latest estimate, if tracking.
     pub fn estimate(&self) -> Option<&FaceParams> {
         self.prev.as_ref()
+    }
+
+    /// The detector's box of the acquisition this tracking run started from (`None` before the
+    /// first): where the face was when it was found.
+    pub fn acquired_box(&self) -> Option<FaceBox> {
+        self.acquired_box
     }
 
     /// The estimate before the latest (with it, the last frame's motion).
@@ -391,6 +400,7 @@ impl Tracker {
         self.last_residual = a.residual;
         self.acquired_residual = a.residual;
         self.acquired_yaw = a.params.pose.euler().yaw.abs();
+        self.acquired_box = Some(a.face_box);
         self.since_acquired = 0;
         self.prev2 = a.previous;
         self.rest = None;
