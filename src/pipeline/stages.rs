@@ -178,7 +178,7 @@ where
             lookup_stage(
                 db,
                 cfg,
-                keep_newest,
+                (keep_newest, wait_acquisition),
                 &shared,
                 &written,
                 lookup_rx,
@@ -337,7 +337,7 @@ fn capture_stage(
 fn lookup_stage(
     db: &Database,
     cfg: &TrackConfig,
-    live: bool,
+    (live, wait_acquisition): (bool, bool),
     shared: &Mutex<Shared>,
     written: &Condvar,
     rx: Receiver<Result<Captured, PipelineError>>,
@@ -357,6 +357,8 @@ fn lookup_stage(
     let mut region = Region::default();
     // The check's own (it looks for faces near the last box's size, see `check_min_face`).
     let mut check_detector: DetectorSlot = None;
+    // The last frame sent with a box for an acquisition the refinement waits for (fast feed).
+    let mut awaiting: Option<u64> = None;
     for msg in rx {
         let cap = match msg {
             Ok(c) => c,
@@ -374,11 +376,19 @@ fn lookup_stage(
         let (w, h) = (cap.frame.width, cap.frame.height);
         // Not tracking: the detector's box is needed now. Tracking: the periodic check runs on
         // a copy after the frame has gone on, and its answer rides with a later frame.
-        let detection = if tracking || !detect_for_acquisition {
+        // Fast, the refinement waits for the acquisition of the frame it got a box with: the
+        // frames behind it need none, since its outcome decides them (and one still acquiring
+        // without a box has the acquisition stage run the detector). Beside the acquisition,
+        // their detection slowed it: 287 against 270 ms median over 8 interleaved runs.
+        let behind_acquisition = awaiting.is_some_and(|j| s.written.is_none_or(|w| w < j));
+        let detection = if tracking || !detect_for_acquisition || behind_acquisition {
             None
         } else {
             match detect(&mut detector, default_face, &cap.frame.rgb, w, h) {
-                Ok(b) => Some(b),
+                Ok(b) => {
+                    tracing::debug!(seq = cap.frame.seq, ms = ms_since(t), "detection");
+                    Some(b)
+                }
                 Err(e) => {
                     let _ = tx.send(Err(e));
                     return;
@@ -397,6 +407,9 @@ fn lookup_stage(
             region.copy(&cap.frame.rgb, w, &mut check_rgb);
         }
         let job_seq = cap.frame.seq;
+        if wait_acquisition && matches!(detection, Some(Some(_))) {
+            awaiting = Some(job_seq);
+        }
         let job = Job {
             cap,
             aaaam,
