@@ -161,7 +161,17 @@ fn joint_fit_over_three_rotations_beats_each_frame_alone() {
     let alone = single_fits(&s, &opts);
     let before = shape_rms(&s.m, &s.frames[0].params.identity, &s.identity);
     let mut fitter = Fitter::new(&s.m, &s.cam);
-    let r = fit_person(&mut fitter, &s.m, &s.cam, &mut s.frames, &s.set, &opts, 15).unwrap();
+    let r = fit_person(
+        &mut fitter,
+        &s.m,
+        &s.cam,
+        &mut s.frames,
+        &s.set,
+        &opts,
+        15,
+        &|| false,
+    )
+    .unwrap();
     let after = shape_rms(&s.m, &s.frames[0].params.identity, &s.identity);
     let rot: Vec<f32> = s
         .frames
@@ -194,5 +204,89 @@ fn joint_fit_over_three_rotations_beats_each_frame_alone() {
     assert!(
         rot.iter().all(|&e| e < 1.0),
         "rotation errors {rot:?} deg: expected each under 1"
+    );
+}
+
+#[test]
+fn a_cancelled_joint_fit_stops_at_its_last_accepted_step() {
+    let s = scene();
+    let opts = options(true);
+    let mut fitter = Fitter::new(&s.m, &s.cam);
+    // Cancelled from the start: nothing moves.
+    let mut frames = s.frames.clone();
+    let r = fit_person(
+        &mut fitter,
+        &s.m,
+        &s.cam,
+        &mut frames,
+        &s.set,
+        &opts,
+        15,
+        &|| true,
+    )
+    .unwrap();
+    assert_eq!(r.iterations, 0);
+    assert_eq!(r.energy, r.start_energy);
+    for (a, b) in frames.iter().zip(&s.frames) {
+        assert_eq!(a.params, b.params);
+    }
+    // Cancelled after a few questions: it stops early, the frames hold its last accepted step
+    // (their energy is the one reported), and that is no worse than the start.
+    let asked = std::cell::Cell::new(0);
+    let cancel_after = 3 * s.frames.len() + 2;
+    let cancelled = || {
+        asked.set(asked.get() + 1);
+        asked.get() > cancel_after
+    };
+    let mut frames = s.frames.clone();
+    let r = fit_person(
+        &mut fitter,
+        &s.m,
+        &s.cam,
+        &mut frames,
+        &s.set,
+        &opts,
+        15,
+        &cancelled,
+    )
+    .unwrap();
+    let shared_identity = frames
+        .windows(2)
+        .all(|w| w[0].params.identity == w[1].params.identity);
+    let mut energy = 0.0;
+    for f in &frames {
+        energy += fitter
+            .energy(
+                &s.m,
+                &s.cam,
+                &f.rgb,
+                &f.params,
+                &s.set,
+                &f.grid,
+                &FitOptions {
+                    person_prior_scale: opts.person_prior_scale / frames.len() as f32,
+                    ..opts.clone()
+                },
+            )
+            .unwrap();
+    }
+    println!(
+        "cancelled after {} questions: {} steps, energy {} -> {} (frames {energy})",
+        asked.get(),
+        r.iterations,
+        r.start_energy,
+        r.energy
+    );
+    assert!(
+        r.iterations >= 1 && r.iterations < 15,
+        "{} steps",
+        r.iterations
+    );
+    assert!(r.energy <= r.start_energy);
+    assert!(shared_identity, "the identity is shared");
+    assert!(
+        (energy - r.energy).abs() <= 1e-5 * r.energy.abs(),
+        "frames' energy {energy}, reported {}",
+        r.energy
     );
 }

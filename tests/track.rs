@@ -411,7 +411,7 @@ fn a_live_tracker_lends_its_keyframes_and_takes_the_joint_person_back() {
         if let Some(mut job) = step.person.take() {
             assert!(job.keyframes.len() >= 2);
             let before = tracker.estimate().unwrap().identity.clone();
-            let fit = job.run(&mut fitter, &m).unwrap();
+            let fit = job.run(&mut fitter, &m, &|| false).unwrap();
             assert!(fit.energy <= fit.start_energy);
             let joint = job.keyframes[0].params.identity.clone();
             assert!(tracker.person_done(job), "frame {}", frame.seq);

@@ -47,7 +47,10 @@ pub struct PersonFit {
 
 /// Fits the identity and texture modes of `set`, shared by `frames` (which must start with equal
 /// identity and texture), and each frame's other parameters of `set`, in place: at most
-/// `iterations` accepted steps. Never raises the summed energy.
+/// `iterations` accepted steps, fewer if `cancelled` answers true (asked before each frame's
+/// linearisation and each trial step; the frames then hold the last accepted step). Never raises
+/// the summed energy.
+#[allow(clippy::too_many_arguments)]
 pub fn fit_person(
     fitter: &mut Fitter,
     model: &FaceModel,
@@ -56,6 +59,7 @@ pub fn fit_person(
     set: &ParamSet,
     opts: &FitOptions,
     iterations: usize,
+    cancelled: &dyn Fn() -> bool,
 ) -> Result<PersonFit, RenderError> {
     let layout = Layout::new(model, set);
     let n = layout.n;
@@ -86,10 +90,13 @@ pub fn fit_person(
     let mut gs: Vec<DVector<f64>> = Vec::with_capacity(frames.len());
     let mut cands: Vec<FaceParams> = frames.iter().map(|f| f.params.clone()).collect();
     let mut delta = vec![0.0f32; n];
-    while done.iterations < iterations {
+    'steps: while done.iterations < iterations {
         hs.clear();
         gs.clear();
         for f in frames.iter() {
+            if cancelled() {
+                break 'steps;
+            }
             let (_, h, g) =
                 fitter.normal_equations(model, cam, &f.rgb, &f.params, set, &f.grid, &opts)?;
             hs.push(DMatrix::from_row_slice(n, n, h));
@@ -97,6 +104,9 @@ pub fn fit_person(
         }
         let mut accepted = false;
         for _ in 0..8 {
+            if cancelled() {
+                break 'steps;
+            }
             let Some(steps) = schur_step(&hs, &gs, &shared, &local, eps) else {
                 eps *= 10.0;
                 continue;

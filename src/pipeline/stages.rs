@@ -17,7 +17,7 @@ use crossbeam_channel::{Receiver, Sender, TrySendError, bounded};
 use ringbuf::HeapRb;
 use ringbuf::traits::{Consumer, Producer, Split};
 use std::collections::BTreeMap;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Condvar, Mutex};
 use std::time::{Duration, Instant};
 use thiserror::Error;
@@ -161,6 +161,10 @@ where
     });
     let written = Condvar::new();
     let dropped = AtomicUsize::new(0);
+    // Raised when the refinement stops: a joint person fit still running is then of no use,
+    // and the acquisition stage abandons it rather than hold the pipeline's end (up to 80 ms
+    // after the last record of the shipped pose clip in `--fast`).
+    let closing = AtomicBool::new(false);
     let t_start = Instant::now();
     let result = std::thread::scope(|sc| {
         let capture = sc.spawn(|| {
@@ -194,12 +198,13 @@ where
             let (recent_tx, recent_rx) = bounded::<(u64, Vec<u8>)>(CATCH_UP_FRAMES);
             let (person_tx, person_rx) = bounded::<PersonJob>(1);
             let (person_done_tx, person_done_rx) = bounded::<Result<PersonJob, PipelineError>>(1);
+            let closing = &closing;
             let h = sc.spawn(move || {
                 acquire_stage(
                     model,
                     db,
                     cfg,
-                    size,
+                    (size, closing),
                     (req_rx, recent_rx, person_rx),
                     (done_tx, person_done_tx),
                 )
@@ -218,6 +223,7 @@ where
             (None, None)
         };
         let refine = sc.spawn(|| {
+            let _raise = RaiseOnDrop(&closing);
             refine_stage(
                 model,
                 db,
@@ -255,6 +261,15 @@ where
     summary.dropped = dropped.load(Ordering::Relaxed);
     summary.wall_s = t_start.elapsed().as_secs_f64();
     Ok(summary)
+}
+
+/// Raises its flag when dropped: on every way out of a stage, a panic included.
+struct RaiseOnDrop<'a>(&'a AtomicBool);
+
+impl Drop for RaiseOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Relaxed);
+    }
 }
 
 fn ms_since(t: Instant) -> f64 {
@@ -580,14 +595,15 @@ const CATCH_UP_FRAMES: usize = 32;
 /// a tracker of its own follows the state from `s` through the copies of those frames
 /// (`recent`, each under the frame budget) until it holds the newest: the refinement stage then
 /// takes a state for now, not for two thirds of a second ago. If the catch-up loses the face,
-/// the acquisition reports no face.
+/// the acquisition reports no face. It also runs the tracker's joint person fits, abandoned
+/// once `closing` is raised.
 #[allow(clippy::type_complexity)]
 #[allow(clippy::too_many_arguments)]
 fn acquire_stage(
     model: &FaceModel,
     db: &Database,
     cfg: &TrackConfig,
-    size: (u32, u32),
+    (size, closing): ((u32, u32), &AtomicBool),
     (rx, recent, person_rx): (
         Receiver<AcquireRequest>,
         Receiver<(u64, Vec<u8>)>,
@@ -628,7 +644,8 @@ fn acquire_stage(
                     Ok::<_, std::convert::Infallible>(Fitter::new(model, &job.cam))
                 });
                 let t = Instant::now();
-                let r = job.run(fitter, model).map_err(PipelineError::from);
+                let cancelled = || closing.load(Ordering::Relaxed);
+                let r = job.run(fitter, model, &cancelled).map_err(PipelineError::from);
                 tracing::debug!(
                     keyframes = job.keyframes.len(),
                     ms = ms_since(t),

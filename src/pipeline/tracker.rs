@@ -106,11 +106,13 @@ pub struct PersonJob {
 }
 
 impl PersonJob {
-    /// The joint fit of the keyframes, in place (`fitter` made for [`PersonJob::cam`]).
+    /// The joint fit of the keyframes, in place (`fitter` made for [`PersonJob::cam`]), cut
+    /// short where `cancelled` answers true (see [`fit_person`]).
     pub fn run(
         &mut self,
         fitter: &mut Fitter,
         model: &FaceModel,
+        cancelled: &dyn Fn() -> bool,
     ) -> Result<crate::fit::person::PersonFit, FitError> {
         Ok(fit_person(
             fitter,
@@ -120,6 +122,7 @@ impl PersonJob {
             &self.set,
             &self.opts,
             self.iterations,
+            cancelled,
         )?)
     }
 }
@@ -758,7 +761,7 @@ impl Tracker {
             self.lent = true;
             return Ok(());
         }
-        let fit = job.run(&mut self.fitter, model)?;
+        let fit = job.run(&mut self.fitter, model, &|| false)?;
         self.keyframes = job.keyframes;
         tracing::debug!(
             keyframes = self.keyframes.len(),
