@@ -141,8 +141,9 @@ impl Default for Light {
 /// Gaze of both eyes, degrees, `[yaw, pitch]` (index 0: the subject's left eye, 1: the right eye).
 pub type Gaze = [[f32; 2]; 2];
 
-/// The full parameter vector of one face instance.
-#[derive(Clone, Debug, PartialEq)]
+/// The full parameter vector of one face instance. `clone_from` reuses the target's buffers
+/// (the fit's per-iteration candidates and the tracker's per-frame states allocate nothing).
+#[derive(Debug, PartialEq)]
 pub struct FaceParams {
     /// Identity weights, unit variance (prior N(0, 1) each).
     pub identity: Vec<f32>,
@@ -153,6 +154,28 @@ pub struct FaceParams {
     pub light: Light,
     /// Texture weights, unit variance (prior N(0, 1) each).
     pub texture: Vec<f32>,
+}
+
+impl Clone for FaceParams {
+    fn clone(&self) -> Self {
+        FaceParams {
+            identity: self.identity.clone(),
+            expression: self.expression.clone(),
+            gaze_deg: self.gaze_deg,
+            pose: self.pose,
+            light: self.light,
+            texture: self.texture.clone(),
+        }
+    }
+
+    fn clone_from(&mut self, source: &Self) {
+        self.identity.clone_from(&source.identity);
+        self.expression.clone_from(&source.expression);
+        self.gaze_deg = source.gaze_deg;
+        self.pose = source.pose;
+        self.light = source.light;
+        self.texture.clone_from(&source.texture);
+    }
 }
 
 impl FaceParams {
@@ -180,6 +203,31 @@ impl FaceParams {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn clone_from_reuses_the_targets_buffers() {
+        let mut a = FaceParams::neutral(100, 53, 40, 60.0);
+        a.identity[3] = 0.5;
+        a.pose.t_cm.x = 2.0;
+        let mut b = FaceParams::neutral(100, 53, 40, 50.0);
+        let ptrs = (
+            b.identity.as_ptr(),
+            b.expression.as_ptr(),
+            b.texture.as_ptr(),
+        );
+        b.clone_from(&a);
+        assert_eq!(b, a);
+        assert_eq!(
+            (
+                b.identity.as_ptr(),
+                b.expression.as_ptr(),
+                b.texture.as_ptr()
+            ),
+            ptrs,
+            "clone_from allocated new buffers"
+        );
+        assert_eq!(a.clone(), a);
+    }
 
     #[test]
     fn euler_round_trip() {
