@@ -260,6 +260,9 @@ enum EvalCommand {
         /// Override jawOpen's pull toward 0 in tracking, as a fraction of the expression prior.
         #[arg(long)]
         jaw_prior_scale: Option<f32>,
+        /// Override the joint keyframe fits' identity and texture prior, as a fraction.
+        #[arg(long)]
+        keyframe_prior_scale: Option<f32>,
         /// Override the identity modes of the acquisition's fit and settling.
         #[arg(long)]
         acquire_identity: Option<usize>,
@@ -561,6 +564,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             keyframe_iterations,
             acquire_identity,
             jaw_prior_scale,
+            keyframe_prior_scale,
             reacquire_every,
             realtime,
             fast,
@@ -589,6 +593,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             tc.keyframe_iterations = keyframe_iterations.unwrap_or(tc.keyframe_iterations);
             tc.acquire_identity = acquire_identity.unwrap_or(tc.acquire_identity);
             tc.jaw_prior_scale = jaw_prior_scale.unwrap_or(tc.jaw_prior_scale);
+            tc.keyframe_prior_scale = keyframe_prior_scale.unwrap_or(tc.keyframe_prior_scale);
             tc.reacquire_every = reacquire_every.unwrap_or(tc.reacquire_every);
             tc.texture = texture.unwrap_or(tc.texture);
             let records = std::sync::Mutex::new(Vec::new());

@@ -94,6 +94,16 @@ pub struct TrackConfig {
     pub keyframe_deg: f32,
     /// Accepted steps of each joint fit over the keyframes (default 5).
     pub keyframe_iterations: usize,
+    /// The identity and texture prior of the joint keyframe fits, as a fraction of the one
+    /// the single frames are fitted with (default 0.5). The keyframes' different rotations
+    /// are the evidence for the face's depth, and at the full prior the mean face's depth won:
+    /// easy 9106's pitch was 2.5 degrees under the truth all clip long (median error 2.63). At
+    /// 0.5 the offline sweep has 15 of 15 clips under 2 degrees (easy 9106 1.25) and hard
+    /// 9105's jawOpen MAE is 0.099; the neighbours are chaotic (easy 9106 at 0.3 / 0.4 / 0.6 /
+    /// 0.7: 0.98 / 1.35 / 2.62 / 1.53; that jaw 0.120 / 0.113 / 0.092 / 0.102). The first
+    /// tracked frames keep the full prior, since they are all at one rotation: at half there
+    /// too, the still clips' jitter rose to 0.254 degrees as the identity settled.
+    pub keyframe_prior_scale: f32,
     /// Identity modes estimated over the first tracked frames and the keyframes of an offline
     /// replay (default 60; at 30 the offline sweep had 12 of 15 clips under 2 degrees, at 60
     /// 14 of 15).
@@ -179,6 +189,7 @@ impl TrackConfig {
             keyframes: 5,
             keyframe_deg: 8.0,
             keyframe_iterations: 5,
+            keyframe_prior_scale: 0.5,
             identity: 60,
             live_identity: 30,
             acquire_identity: 30,
@@ -233,6 +244,13 @@ impl TrackConfig {
         if !(self.jaw_prior_scale.is_finite() && self.jaw_prior_scale >= 0.0) {
             return err("jaw_prior_scale", self.jaw_prior_scale, "0 or more");
         }
+        if !(self.keyframe_prior_scale.is_finite() && self.keyframe_prior_scale > 0.0) {
+            return err(
+                "keyframe_prior_scale",
+                self.keyframe_prior_scale,
+                "a positive fraction",
+            );
+        }
         if !(self.settle_tolerance.is_finite() && self.settle_tolerance >= 0.0) {
             return err("settle_tolerance", self.settle_tolerance, "0 or more");
         }
@@ -245,5 +263,32 @@ impl TrackConfig {
             return err("focal_px", f, "a positive focal length in pixels");
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn settings_out_of_range_are_refused_by_name() {
+        assert_eq!(TrackConfig::default().validate(), Ok(()));
+        assert_eq!(TrackConfig::from_budget(12.0).validate(), Ok(()));
+        let bad: [(&str, fn(&mut TrackConfig)); 5] = [
+            ("budget_ms", |c| c.budget_ms = 0.0),
+            ("keyframe_prior_scale", |c| c.keyframe_prior_scale = 0.0),
+            ("keyframe_prior_scale", |c| {
+                c.keyframe_prior_scale = f32::NAN
+            }),
+            ("jaw_prior_scale", |c| c.jaw_prior_scale = -1.0),
+            ("focal_px", |c| c.focal_px = Some(-5.0)),
+        ];
+        for (name, spoil) in bad {
+            let mut c = TrackConfig::default();
+            spoil(&mut c);
+            let e = c.validate().unwrap_err();
+            assert_eq!(e.name, name);
+            assert!(e.to_string().starts_with(name), "{e}");
+        }
     }
 }

@@ -693,6 +693,7 @@ impl Tracker {
                 expression_scale: self.expression_scale,
                 expression_linear: self.cfg.expression_linear,
                 expression_normals: self.cfg.expression_normals,
+                person_prior_scale: self.cfg.keyframe_prior_scale,
                 ..FitOptions::default()
             },
             iterations: self.cfg.keyframe_iterations,
