@@ -274,7 +274,8 @@ mod tests {
     fn settings_out_of_range_are_refused_by_name() {
         assert_eq!(TrackConfig::default().validate(), Ok(()));
         assert_eq!(TrackConfig::from_budget(12.0).validate(), Ok(()));
-        let bad: [(&str, fn(&mut TrackConfig)); 5] = [
+        type Spoil = fn(&mut TrackConfig);
+        let bad: [(&str, Spoil); 5] = [
             ("budget_ms", |c| c.budget_ms = 0.0),
             ("keyframe_prior_scale", |c| c.keyframe_prior_scale = 0.0),
             ("keyframe_prior_scale", |c| {
