@@ -102,7 +102,11 @@ pub struct TrackConfig {
     /// 9105's jawOpen MAE is 0.099; the neighbours are chaotic (easy 9106 at 0.3 / 0.4 / 0.6 /
     /// 0.7: 0.98 / 1.35 / 2.62 / 1.53; that jaw 0.120 / 0.113 / 0.092 / 0.102). The first
     /// tracked frames keep the full prior, since they are all at one rotation: at half there
-    /// too, the still clips' jitter rose to 0.254 degrees as the identity settled.
+    /// too, the still clips' jitter rose to 0.254 degrees as the identity settled. Offline
+    /// only: the background joint fits of live, realtime and `--fast` keep the full prior (over
+    /// six clips, two runs each, `--fast` summed 11.97 degrees of median error at 0.5 against
+    /// 10.09 and 10.22 for two builds at 1, pose 9102 4.54 against 3.27-3.40; realtime at
+    /// 12 ms 6.68 against 7.62 and 6.82: no gain to take).
     pub keyframe_prior_scale: f32,
     /// Identity modes estimated over the first tracked frames and the keyframes of an offline
     /// replay (default 60; at 30 the offline sweep had 12 of 15 clips under 2 degrees, at 60

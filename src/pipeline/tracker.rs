@@ -693,7 +693,12 @@ impl Tracker {
                 expression_scale: self.expression_scale,
                 expression_linear: self.cfg.expression_linear,
                 expression_normals: self.cfg.expression_normals,
-                person_prior_scale: self.cfg.keyframe_prior_scale,
+                // Offline only, as the identity modes (see the field's doc).
+                person_prior_scale: if self.acquirer.is_some() {
+                    self.cfg.keyframe_prior_scale
+                } else {
+                    1.0
+                },
                 ..FitOptions::default()
             },
             iterations: self.cfg.keyframe_iterations,
