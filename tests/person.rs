@@ -212,19 +212,24 @@ fn a_cancelled_joint_fit_stops_at_its_last_accepted_step() {
     let s = scene();
     let opts = options(true);
     let mut fitter = Fitter::new(&s.m, &s.cam);
+    // The joint fit of fresh copies of the frames, asking `cancelled`.
+    let mut run = |cancelled: &dyn Fn() -> bool| {
+        let mut frames = s.frames.clone();
+        let r = fit_person(
+            &mut fitter,
+            &s.m,
+            &s.cam,
+            &mut frames,
+            &s.set,
+            &opts,
+            15,
+            cancelled,
+        )
+        .unwrap();
+        (frames, r)
+    };
     // Cancelled from the start: nothing moves.
-    let mut frames = s.frames.clone();
-    let r = fit_person(
-        &mut fitter,
-        &s.m,
-        &s.cam,
-        &mut frames,
-        &s.set,
-        &opts,
-        15,
-        &|| true,
-    )
-    .unwrap();
+    let (frames, r) = run(&|| true);
     assert_eq!(r.iterations, 0);
     assert_eq!(r.energy, r.start_energy);
     for (a, b) in frames.iter().zip(&s.frames) {
@@ -238,18 +243,7 @@ fn a_cancelled_joint_fit_stops_at_its_last_accepted_step() {
         asked.set(asked.get() + 1);
         asked.get() > cancel_after
     };
-    let mut frames = s.frames.clone();
-    let r = fit_person(
-        &mut fitter,
-        &s.m,
-        &s.cam,
-        &mut frames,
-        &s.set,
-        &opts,
-        15,
-        &cancelled,
-    )
-    .unwrap();
+    let (frames, r) = run(&cancelled);
     let shared_identity = frames
         .windows(2)
         .all(|w| w[0].params.identity == w[1].params.identity);
