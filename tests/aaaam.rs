@@ -34,6 +34,14 @@ fn damaged_databases_are_refused_with_the_file_named() {
     // The lookup's parameter distance: a frontal rotation finds the frontal entry.
     let e = db.nearest(model::FRONTAL).unwrap().euler;
     assert_eq!((e.yaw, e.pitch), (0.0, 0.0));
+    // The k nearest, nearest first: the frontal entry, then its neighbours 15 degrees away.
+    let near = db.nearest_indices(model::FRONTAL, 3);
+    assert_eq!(near.len(), 3);
+    assert_eq!(Some(near[0]), db.nearest_index(model::FRONTAL));
+    for &i in &near[1..] {
+        let e = db.entries[i].euler;
+        assert_eq!(e.yaw.abs() + e.pitch.abs(), 15.0, "{e:?}");
+    }
 }
 
 #[test]
@@ -42,7 +50,6 @@ fn a_persons_own_aaaam_is_measured_against_the_generic_one_and_stops_when_cancel
     use facetrack::model::Euler;
     use facetrack::render::{Renderer, Target, composite_rgb8};
     use facetrack::synth::{Rng, random_person};
-    use std::sync::atomic::AtomicBool;
 
     let m = model::embedded().unwrap();
     let cfg = AaaamConfig {
@@ -60,14 +67,12 @@ fn a_persons_own_aaaam_is_measured_against_the_generic_one_and_stops_when_cancel
         identity: &identity,
         texture: &texture,
     };
-    let cancel = AtomicBool::new(true);
     assert!(
-        Aaaam::build_for(&m, e, &cfg, who, &cancel)
+        Aaaam::build_for(&m, e, &cfg, who, &|| true)
             .unwrap()
             .is_none()
     );
-    cancel.store(false, std::sync::atomic::Ordering::Relaxed);
-    let mine = Aaaam::build_for(&m, e, &cfg, who, &cancel)
+    let mine = Aaaam::build_for(&m, e, &cfg, who, &|| false)
         .unwrap()
         .unwrap();
     let generic = Aaaam::build(&m, e, &cfg).unwrap();

@@ -207,8 +207,7 @@ pub struct Person<'a> {
 impl Aaaam {
     /// Builds the AAAAM around the mean face at `euler`.
     pub fn build(model: &FaceModel, euler: Euler, cfg: &AaaamConfig) -> Result<Aaaam, RenderError> {
-        let never = std::sync::atomic::AtomicBool::new(false);
-        match Self::build_inner(model, euler, cfg, None, &never)? {
+        match Self::build_inner(model, euler, cfg, None, &|| false)? {
             Some(a) => Ok(a),
             None => unreachable!("a build that is never cancelled returns its AAAAM"),
         }
@@ -216,15 +215,16 @@ impl Aaaam {
 
     /// Builds the AAAAM around `person` at `euler`: the training renders vary light and
     /// expression but keep the person's shape and texture, and the estimate samples with their
-    /// shape. Returns `Ok(None)` as soon as `cancel` is set (the tracker's background rebuild).
+    /// shape. Returns `Ok(None)` as soon as `cancelled` answers true (asked before each
+    /// perturbed render: the pipeline's background rebuild gives way to other work).
     pub fn build_for(
         model: &FaceModel,
         euler: Euler,
         cfg: &AaaamConfig,
         person: Person,
-        cancel: &std::sync::atomic::AtomicBool,
+        cancelled: &dyn Fn() -> bool,
     ) -> Result<Option<Aaaam>, RenderError> {
-        Self::build_inner(model, euler, cfg, Some(person), cancel)
+        Self::build_inner(model, euler, cfg, Some(person), cancelled)
     }
 
     fn build_inner(
@@ -232,7 +232,7 @@ impl Aaaam {
         euler: Euler,
         cfg: &AaaamConfig,
         person: Option<Person>,
-        cancel: &std::sync::atomic::AtomicBool,
+        cancelled: &dyn Fn() -> bool,
     ) -> Result<Option<Aaaam>, RenderError> {
         let cam = reference_camera();
         let mut p0 = state(model, euler);
@@ -315,7 +315,7 @@ impl Aaaam {
         let mut sample = Vec::new();
         let mut est_shape = Vec::new();
         for i in 0..n {
-            if cancel.load(std::sync::atomic::Ordering::Relaxed) {
+            if cancelled() {
                 return Ok(None);
             }
             let mut truth = p0.clone();
@@ -522,14 +522,29 @@ impl Database {
 
     /// The index of [`Database::nearest`]'s entry.
     pub fn nearest_index(&self, rotation: glam::Mat3) -> Option<usize> {
-        let dist = |a: &Aaaam| {
-            crate::model::rotation_angle_deg(
-                rotation,
-                crate::model::params::rotation_from_euler(a.euler),
-            )
-        };
-        (0..self.entries.len())
-            .min_by(|&a, &b| dist(&self.entries[a]).total_cmp(&dist(&self.entries[b])))
+        (0..self.entries.len()).min_by(|&a, &b| {
+            self.distance_deg(a, rotation)
+                .total_cmp(&self.distance_deg(b, rotation))
+        })
+    }
+
+    /// The indices of the `k` entries nearest `rotation` by the same distance, nearest first.
+    pub fn nearest_indices(&self, rotation: glam::Mat3, k: usize) -> Vec<usize> {
+        let mut order: Vec<usize> = (0..self.entries.len()).collect();
+        order.sort_by(|&a, &b| {
+            self.distance_deg(a, rotation)
+                .total_cmp(&self.distance_deg(b, rotation))
+        });
+        order.truncate(k);
+        order
+    }
+
+    /// The lookup's parameter distance: the angle between `rotation` and entry `i`'s state.
+    fn distance_deg(&self, i: usize, rotation: glam::Mat3) -> f32 {
+        crate::model::rotation_angle_deg(
+            rotation,
+            crate::model::params::rotation_from_euler(self.entries[i].euler),
+        )
     }
 
     /// Serialises: magic, version, entry count, then per entry: euler (3 f32), point count,
