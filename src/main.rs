@@ -263,6 +263,9 @@ enum EvalCommand {
         /// Override the joint keyframe fits' identity and texture prior, as a fraction.
         #[arg(long)]
         keyframe_prior_scale: Option<f32>,
+        /// Override the AAAAMs rebuilt for the person once known (live, realtime, fast; 0: none).
+        #[arg(long)]
+        person_aaaams: Option<usize>,
         /// Override the identity modes of the acquisition's fit and settling.
         #[arg(long)]
         acquire_identity: Option<usize>,
@@ -565,6 +568,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             acquire_identity,
             jaw_prior_scale,
             keyframe_prior_scale,
+            person_aaaams,
             reacquire_every,
             realtime,
             fast,
@@ -594,6 +598,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             tc.acquire_identity = acquire_identity.unwrap_or(tc.acquire_identity);
             tc.jaw_prior_scale = jaw_prior_scale.unwrap_or(tc.jaw_prior_scale);
             tc.keyframe_prior_scale = keyframe_prior_scale.unwrap_or(tc.keyframe_prior_scale);
+            tc.person_aaaams = person_aaaams.unwrap_or(tc.person_aaaams);
             tc.reacquire_every = reacquire_every.unwrap_or(tc.reacquire_every);
             tc.texture = texture.unwrap_or(tc.texture);
             let records = std::sync::Mutex::new(Vec::new());

@@ -499,3 +499,34 @@ fn a_detector_miss_loses_a_frontal_face_but_not_a_turned_one() {
         "facing the camera, two misses in a row lose the face"
     );
 }
+
+#[test]
+fn once_the_person_is_known_their_aaaams_are_rebuilt_in_the_background() {
+    let _serial = serial();
+    // Realtime on the shipped pose clip, the person known after two keyframes (about frame 20):
+    // the acquisition thread then builds the AAAAM nearest the person's last keyframe with
+    // their identity and texture (about 0.5 s), and the refinement takes it while tracking.
+    let m = model::embedded().unwrap();
+    let db = Database::embedded(&m).unwrap();
+    let source = facetrack::capture::open(&recording("synth_pose_s7001.mjpeg.avi")).unwrap();
+    let cfg = TrackConfig {
+        keyframes: 2,
+        person_aaaams: 1,
+        ..TrackConfig::from_budget(30.0)
+    };
+    let s = run(&m, &db, source, &cfg, Feed::Realtime, |_| Ok(())).unwrap();
+    println!(
+        "{} records, {} tracked, {} person AAAAMs taken",
+        s.records, s.tracked, s.person_aaaams
+    );
+    assert_eq!(s.person_aaaams, 1, "expected the one person AAAAM taken");
+    assert!(s.tracked >= 60, "{} of {} tracked", s.tracked, s.records);
+    // Without the rebuild nothing is taken.
+    let source = facetrack::capture::open(&recording("synth_pose_s7001.mjpeg.avi")).unwrap();
+    let none = TrackConfig {
+        person_aaaams: 0,
+        ..cfg
+    };
+    let s = run(&m, &db, source, &none, Feed::Realtime, |_| Ok(())).unwrap();
+    assert_eq!(s.person_aaaams, 0);
+}

@@ -32,6 +32,10 @@ pub mod stages;
 pub mod tracker;
 
 pub use stages::{Feed, RunSummary, run};
+
+/// Perturbed renders of each AAAAM rebuilt for the person ([`TrackConfig::person_aaaams`];
+/// the shipped database's have 600): about 0.7 s each on one core of this machine.
+pub const PERSON_AAAAM_PERTURBATIONS: usize = 300;
 pub use tracker::{Hints, Step, TrackState, Tracker};
 
 use thiserror::Error;
@@ -108,6 +112,15 @@ pub struct TrackConfig {
     /// 10.09 and 10.22 for two builds at 1, pose 9102 4.54 against 3.27-3.40; realtime at
     /// 12 ms 6.68 against 7.62 and 6.82: no gain to take).
     pub keyframe_prior_scale: f32,
+    /// Live, realtime and `--fast`: once the person's keyframes are complete, the acquisition
+    /// thread rebuilds this many AAAAMs, those nearest the last keyframe's rotation, with the
+    /// person's identity and texture ([`crate::aaaam::Aaaam::build_for`],
+    /// [`PERSON_AAAAM_PERTURBATIONS`] perturbed renders each, about 0.7 s), giving way to any
+    /// other work that arrives, and the refinement's coarse updates use them in place of the
+    /// generic ones (default 2; 0: none). Measured, not needed: on a +-7 degree pose error of
+    /// one synthetic person the person's AAAAM corrects no better than the generic one, and the
+    /// coarse update is seldom tried (README, "AAAAM lookup").
+    pub person_aaaams: usize,
     /// Identity modes estimated over the first tracked frames and the keyframes of an offline
     /// replay (default 60; at 30 the offline sweep had 12 of 15 clips under 2 degrees, at 60
     /// 14 of 15).
@@ -194,6 +207,7 @@ impl TrackConfig {
             keyframe_deg: 8.0,
             keyframe_iterations: 5,
             keyframe_prior_scale: 0.5,
+            person_aaaams: 2,
             identity: 60,
             live_identity: 30,
             acquire_identity: 30,

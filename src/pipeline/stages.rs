@@ -4,7 +4,7 @@
 use super::TrackConfig;
 use super::acquire::{Acquired, Acquirer};
 use super::tracker::{Hints, PersonJob, Step, TrackState, Tracker};
-use crate::aaaam::Database;
+use crate::aaaam::{Aaaam, AaaamConfig, Database, Person};
 use crate::capture::{CaptureError, Frame, Source};
 use crate::fit::detect::{DetectError, Detector, DetectorConfig, FaceBox};
 use crate::fit::image::FitError;
@@ -70,6 +70,8 @@ pub struct RunSummary {
     pub dropped: usize,
     /// Frames whose first refinement step could not finish before the deadline.
     pub over_budget: usize,
+    /// AAAAMs rebuilt for the person in the background and taken by the refinement.
+    pub person_aaaams: usize,
     /// Wall time of the run, seconds.
     pub wall_s: f64,
     /// Seconds from the first record to the last (the steady state after the first frame's
@@ -110,6 +112,9 @@ struct Shared {
     rotation: Option<glam::Mat3>,
     /// [`Tracker::acquired_box`]: where the detector's first check of a tracking run looks.
     acquired_box: Option<FaceBox>,
+    /// AAAAMs rebuilt for the person that the refinement took (see
+    /// [`TrackConfig::person_aaaams`]).
+    person_aaaams: usize,
     /// The last frame whose record the output stage wrote (signalled on the pipeline's
     /// `written` condvar).
     written: Option<u64>,
@@ -157,6 +162,7 @@ where
         state: TrackState::Acquiring,
         rotation: None,
         acquired_box: None,
+        person_aaaams: 0,
         written: None,
     });
     let written = Condvar::new();
@@ -198,6 +204,7 @@ where
             let (recent_tx, recent_rx) = bounded::<(u64, Vec<u8>)>(CATCH_UP_FRAMES);
             let (person_tx, person_rx) = bounded::<PersonJob>(1);
             let (person_done_tx, person_done_rx) = bounded::<Result<PersonJob, PipelineError>>(1);
+            let (aaaam_tx, aaaam_rx) = bounded::<Result<PersonAaaam, PipelineError>>(4);
             let closing = &closing;
             let h = sc.spawn(move || {
                 acquire_stage(
@@ -206,7 +213,7 @@ where
                     cfg,
                     (size, closing),
                     (req_rx, recent_rx, person_rx),
-                    (done_tx, person_done_tx),
+                    (done_tx, person_done_tx, aaaam_tx),
                 )
             });
             (
@@ -216,6 +223,7 @@ where
                     done: done_rx,
                     person: person_tx,
                     person_done: person_done_rx,
+                    aaaams: aaaam_rx,
                 }),
                 Some(h),
             )
@@ -259,8 +267,14 @@ where
         return Err(e);
     }
     summary.dropped = dropped.load(Ordering::Relaxed);
+    summary.person_aaaams = lock(&shared).person_aaaams;
     summary.wall_s = t_start.elapsed().as_secs_f64();
     Ok(summary)
+}
+
+/// The shared state, also after a stage panicked while holding it.
+fn lock(shared: &Mutex<Shared>) -> std::sync::MutexGuard<'_, Shared> {
+    shared.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// Raises its flag when dropped: on every way out of a stage, a panic included.
@@ -383,7 +397,7 @@ fn lookup_stage(
             }
         };
         let t = Instant::now();
-        let s = *shared.lock().unwrap_or_else(|e| e.into_inner());
+        let s = *lock(shared);
         let aaaam = s.rotation.and_then(|r| db.nearest_index(r));
         let tracking = s.state == TrackState::Tracking;
         let check =
@@ -441,7 +455,7 @@ fn lookup_stage(
             // the next frame. Beside the refinement, on two cores, it slowed the refinement's
             // steps two- to threefold; beside the output stage, it delayed the record.
             if live {
-                let guard = shared.lock().unwrap_or_else(|e| e.into_inner());
+                let guard = lock(shared);
                 let _ = written.wait_timeout_while(guard, Duration::from_millis(50), |s| {
                     s.written.is_none_or(|r| r < job_seq)
                 });
@@ -609,9 +623,10 @@ fn acquire_stage(
         Receiver<(u64, Vec<u8>)>,
         Receiver<PersonJob>,
     ),
-    (tx, person_tx): (
+    (tx, person_tx, aaaam_tx): (
         Sender<Result<Option<Acquired>, PipelineError>>,
         Sender<Result<PersonJob, PipelineError>>,
+        Sender<Result<PersonAaaam, PipelineError>>,
     ),
 ) {
     let mut person_fitter: Option<((u32, u32), Fitter)> = None;
@@ -631,7 +646,53 @@ fn acquire_stage(
         Tracker::new(model, &cam, &catch_up_cfg, None)
             .ok()
             .map(|t| (size, t));
+    // The person AAAAMs still to build, and the person estimate they were last started for.
+    let mut rebuild: Option<Rebuild> = None;
+    let mut rebuilt_for: Option<u64> = None;
+    let aaaam_cfg = AaaamConfig {
+        perturbations: super::PERSON_AAAAM_PERTURBATIONS,
+        ..AaaamConfig::default()
+    };
     loop {
+        // Idle: the next person AAAAM, given up as soon as other work arrives (and taken up
+        // again from its start when the stage is idle again).
+        if let Some(rb) = &mut rebuild
+            && !closing.load(Ordering::Relaxed)
+            && rx.is_empty()
+            && person_rx.is_empty()
+        {
+            let busy =
+                || closing.load(Ordering::Relaxed) || !rx.is_empty() || !person_rx.is_empty();
+            let i = rb.entries[0];
+            let t = Instant::now();
+            let who = Person {
+                identity: &rb.identity,
+                texture: &rb.texture,
+            };
+            match Aaaam::build_for(model, db.entries[i].euler, &aaaam_cfg, who, &busy) {
+                Ok(Some(aaaam)) => {
+                    tracing::debug!(entry = i, ms = ms_since(t), "person AAAAM rebuilt");
+                    let done = PersonAaaam {
+                        generation: rb.generation,
+                        index: i,
+                        aaaam,
+                    };
+                    rb.entries.remove(0);
+                    if rb.entries.is_empty() {
+                        rebuild = None;
+                    }
+                    if aaaam_tx.send(Ok(done)).is_err() {
+                        return;
+                    }
+                }
+                Ok(None) => {}
+                Err(e) => {
+                    let _ = aaaam_tx.send(Err(e.into()));
+                    return;
+                }
+            }
+            continue;
+        }
         let req = crossbeam_channel::select! {
             recv(rx) -> m => match m {
                 Ok(r) => r,
@@ -651,12 +712,29 @@ fn acquire_stage(
                     ms = ms_since(t),
                     "background person fit"
                 );
+                // The keyframes complete: the person is known, and their AAAAMs can be built.
+                if r.is_ok()
+                    && cfg.person_aaaams > 0
+                    && job.keyframes.len() >= cfg.keyframes
+                    && rebuilt_for != Some(job.generation)
+                    && let (Some(first), Some(last)) = (job.keyframes.first(), job.keyframes.last())
+                {
+                    rebuilt_for = Some(job.generation);
+                    rebuild = Some(Rebuild {
+                        generation: job.generation,
+                        identity: first.params.identity.clone(),
+                        texture: first.params.texture.clone(),
+                        entries: db.nearest_indices(last.params.pose.rotation, cfg.person_aaaams),
+                    });
+                }
                 if person_tx.send(r.map(|_| job)).is_err() {
                     return;
                 }
                 continue;
             }
         };
+        // A new acquisition: another person estimate is coming.
+        rebuild = None;
         let face_box = match req.face_box {
             Some(b) => b,
             None => match detect(
@@ -781,6 +859,24 @@ struct AcquireLink {
     /// The person's keyframes out for a joint fit, and back.
     person: Sender<PersonJob>,
     person_done: Receiver<Result<PersonJob, PipelineError>>,
+    /// AAAAMs rebuilt for the person.
+    aaaams: Receiver<Result<PersonAaaam, PipelineError>>,
+}
+
+/// An AAAAM of the database rebuilt for one person estimate ([`TrackConfig::person_aaaams`]).
+struct PersonAaaam {
+    generation: u64,
+    /// The database entry it stands in for.
+    index: usize,
+    aaaam: Aaaam,
+}
+
+/// The person AAAAMs still to build for one person estimate, nearest entry first.
+struct Rebuild {
+    generation: u64,
+    identity: Vec<f32>,
+    texture: Vec<f32>,
+    entries: Vec<usize>,
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -805,6 +901,9 @@ fn refine_stage(
             .map(|t| (cam, t))
     };
     let mut acquiring = false;
+    // The AAAAMs rebuilt for the current person estimate, by database entry.
+    let mut person_aaaams: Vec<Option<Aaaam>> = db.entries.iter().map(|_| None).collect();
+    let mut person_generation = None;
     // The refinement's share of the budget: what the output stage needs after it is kept back.
     let refine_budget =
         Duration::from_secs_f64((cfg.budget_ms - OUTPUT_RESERVE_MS).max(0.5) as f64 / 1e3);
@@ -854,11 +953,38 @@ fn refine_stage(
                 return;
             }
         }
+        if person_generation != Some(tr.generation()) {
+            person_generation = Some(tr.generation());
+            person_aaaams.iter_mut().for_each(|a| *a = None);
+        }
+        if let Some(link) = &acq {
+            while let Ok(result) = link.aaaams.try_recv() {
+                match result {
+                    Ok(pa) if pa.generation == tr.generation() => {
+                        tracing::debug!(entry = pa.index, "person AAAAM taken");
+                        if let Some(slot) = person_aaaams.get_mut(pa.index) {
+                            *slot = Some(pa.aaaam);
+                            lock(shared).person_aaaams += 1;
+                        }
+                    }
+                    Ok(_) => {} // built for an earlier person estimate
+                    Err(e) => {
+                        let _ = tx.send(Err(e));
+                        return;
+                    }
+                }
+            }
+        }
         let hints = Hints {
             detection: job.detection,
             check: job.check,
             acquisition_pending: acquiring,
-            aaaam: job.aaaam.map(|i| &db.entries[i]),
+            aaaam: job.aaaam.map(|i| {
+                person_aaaams
+                    .get(i)
+                    .and_then(Option::as_ref)
+                    .unwrap_or(&db.entries[i])
+            }),
         };
         let t = Instant::now();
         // Offline, the budget runs from the moment this stage takes the frame, so that queueing
@@ -925,7 +1051,7 @@ fn refine_stage(
             }
         }
         {
-            let mut sh = shared.lock().unwrap_or_else(|e| e.into_inner());
+            let mut sh = lock(shared);
             sh.state = tr.state();
             sh.rotation = tr.estimate().map(|p| p.pose.rotation);
             sh.acquired_box = tr.acquired_box();
@@ -1017,7 +1143,7 @@ where
             first_error.get_or_insert(PipelineError::Output(e));
             continue;
         }
-        shared.lock().unwrap_or_else(|e| e.into_inner()).written = Some(d.seq);
+        lock(shared).written = Some(d.seq);
         written.notify_all();
         s.records += 1;
         let now = Instant::now();

@@ -310,6 +310,12 @@ impl Tracker {
         self.prev.as_ref()
     }
 
+    /// Which person estimate is current: a new acquisition or a loss starts another (the
+    /// person's keyframes and AAAAMs belong to one).
+    pub fn generation(&self) -> u64 {
+        self.generation
+    }
+
     /// The detector's box of the acquisition this tracking run started from (`None` before the
     /// first): where the face was when it was found.
     pub fn acquired_box(&self) -> Option<FaceBox> {
