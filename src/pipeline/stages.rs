@@ -663,7 +663,10 @@ fn acquire_stage(
         {
             let busy =
                 || closing.load(Ordering::Relaxed) || !rx.is_empty() || !person_rx.is_empty();
-            let i = rb.entries[0];
+            let Some(&i) = rb.entries.first() else {
+                rebuild = None; // nothing to build (a database without entries)
+                continue;
+            };
             let t = Instant::now();
             let who = Person {
                 identity: &rb.identity,
