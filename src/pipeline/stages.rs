@@ -646,9 +646,8 @@ fn acquire_stage(
         Tracker::new(model, &cam, &catch_up_cfg, None)
             .ok()
             .map(|t| (size, t));
-    // The person AAAAMs still to build, and the person estimate they were last started for.
+    // The person AAAAMs still to build.
     let mut rebuild: Option<Rebuild> = None;
-    let mut rebuilt_for: Option<u64> = None;
     let aaaam_cfg = AaaamConfig {
         perturbations: super::PERSON_AAAAM_PERTURBATIONS,
         ..AaaamConfig::default()
@@ -663,27 +662,12 @@ fn acquire_stage(
         {
             let busy =
                 || closing.load(Ordering::Relaxed) || !rx.is_empty() || !person_rx.is_empty();
-            let Some(&i) = rb.entries.first() else {
-                rebuild = None; // nothing to build (a database without entries)
-                continue;
-            };
-            let t = Instant::now();
-            let who = Person {
-                identity: &rb.identity,
-                texture: &rb.texture,
-            };
-            match Aaaam::build_for(model, db.entries[i].euler, &aaaam_cfg, who, &busy) {
-                Ok(Some(aaaam)) => {
-                    tracing::debug!(entry = i, ms = ms_since(t), "person AAAAM rebuilt");
-                    let done = PersonAaaam {
-                        generation: rb.generation,
-                        index: i,
-                        aaaam,
-                    };
-                    rb.entries.remove(0);
-                    if rb.entries.is_empty() {
-                        rebuild = None;
-                    }
+            let built = rb.next(model, db, &aaaam_cfg, &busy);
+            if rb.entries.is_empty() {
+                rebuild = None;
+            }
+            match built {
+                Ok(Some(done)) => {
                     if aaaam_tx.send(Ok(done)).is_err() {
                         return;
                     }
@@ -715,14 +699,13 @@ fn acquire_stage(
                     ms = ms_since(t),
                     "background person fit"
                 );
-                // The keyframes complete: the person is known, and their AAAAMs can be built.
+                        // The keyframes complete: the person is known, and their AAAAMs can be built
+                // (once: the tracker lends no more keyframes for this person estimate).
                 if r.is_ok()
                     && cfg.person_aaaams > 0
                     && job.keyframes.len() >= cfg.keyframes
-                    && rebuilt_for != Some(job.generation)
                     && let (Some(first), Some(last)) = (job.keyframes.first(), job.keyframes.last())
                 {
-                    rebuilt_for = Some(job.generation);
                     rebuild = Some(Rebuild {
                         generation: job.generation,
                         identity: first.params.identity.clone(),
@@ -880,6 +863,38 @@ struct Rebuild {
     identity: Vec<f32>,
     texture: Vec<f32>,
     entries: Vec<usize>,
+}
+
+impl Rebuild {
+    /// Builds the first entry still to build and takes it off the list; `Ok(None)` if
+    /// `cancelled` stopped it (the entry stays) or none is left.
+    fn next(
+        &mut self,
+        model: &FaceModel,
+        db: &Database,
+        cfg: &AaaamConfig,
+        cancelled: &dyn Fn() -> bool,
+    ) -> Result<Option<PersonAaaam>, RenderError> {
+        let Some(&index) = self.entries.first() else {
+            return Ok(None);
+        };
+        let t = Instant::now();
+        let who = Person {
+            identity: &self.identity,
+            texture: &self.texture,
+        };
+        let Some(aaaam) = Aaaam::build_for(model, db.entries[index].euler, cfg, who, cancelled)?
+        else {
+            return Ok(None);
+        };
+        tracing::debug!(entry = index, ms = ms_since(t), "person AAAAM rebuilt");
+        self.entries.remove(0);
+        Ok(Some(PersonAaaam {
+            generation: self.generation,
+            index,
+            aaaam,
+        }))
+    }
 }
 
 #[allow(clippy::too_many_arguments)]
