@@ -679,13 +679,15 @@ impl Tracker {
 
     /// The keyframes, taken out as the job of their joint fit (run here offline, lent out live).
     fn person_job(&mut self) -> PersonJob {
+        // Offline the fit runs inline; live it is lent to the acquisition stage, with the live
+        // identity modes and the full prior (see their fields' docs).
+        let offline = self.acquirer.is_some();
         PersonJob {
             generation: self.generation,
             keyframes: std::mem::take(&mut self.keyframes),
             cam: self.cam,
             set: ParamSet {
-                // Offline the fit runs inline; live it is lent to the acquisition stage.
-                identity: if self.acquirer.is_some() {
+                identity: if offline {
                     self.cfg.identity
                 } else {
                     self.cfg.live_identity
@@ -699,8 +701,7 @@ impl Tracker {
                 expression_scale: self.expression_scale,
                 expression_linear: self.cfg.expression_linear,
                 expression_normals: self.cfg.expression_normals,
-                // Offline only, as the identity modes (see the field's doc).
-                person_prior_scale: if self.acquirer.is_some() {
+                person_prior_scale: if offline {
                     self.cfg.keyframe_prior_scale
                 } else {
                     1.0
