@@ -137,9 +137,11 @@ impl Default for FitOptions {
 }
 
 /// The outcome of a fit.
+/// What a fit ended at: the state `params` (of [`Fitter::fit`]; `()` from
+/// [`Fitter::fit_in_place`], which leaves it in the caller's buffer) and how it got there.
 #[derive(Clone, Debug)]
-pub struct FitResult {
-    pub params: FaceParams,
+pub struct FitResult<P = FaceParams> {
+    pub params: P,
     pub energy: f32,
     /// Mean squared colour error per covered sample pixel and channel.
     pub residual: f32,
@@ -157,6 +159,24 @@ pub struct FitResult {
     pub jacobian_pixels: usize,
     /// The residual of the start.
     pub start_residual: f32,
+}
+
+impl FitResult<()> {
+    /// The same result with its state.
+    pub fn with_params<P>(self, params: P) -> FitResult<P> {
+        FitResult {
+            params,
+            energy: self.energy,
+            residual: self.residual,
+            iterations: self.iterations,
+            converged: self.converged,
+            covered: self.covered,
+            rejected: self.rejected,
+            first_step_done: self.first_step_done,
+            jacobian_pixels: self.jacobian_pixels,
+            start_residual: self.start_residual,
+        }
+    }
 }
 
 /// A rectangular region of interest and the sampling grid over it.
@@ -282,6 +302,17 @@ impl Fitter {
             identity_weights: None,
             last_residual: 0.0,
         }
+    }
+
+    /// Makes room for grids of fits of about `samples` sample pixels (see
+    /// [`FitOptions::samples`]) on images of `cam`: up to 16 times as many grid points (the
+    /// grid spans the face's box and a margin, and its stride is rounded down), at most one per
+    /// pixel. A warm fit then allocates nothing however its region grows (a tracker calls this
+    /// once).
+    pub fn reserve_samples(&mut self, cam: &Camera, samples: usize) {
+        let points = (16 * samples).min(cam.width as usize * cam.height as usize);
+        self.target.reserve(points);
+        self.obs.reserve(points.saturating_sub(self.obs.len()));
     }
 
     /// The residual (mean squared colour error per covered sample and channel) of the state
@@ -561,13 +592,32 @@ impl Fitter {
         grid: &Grid,
         opts: &FitOptions,
     ) -> Result<FitResult, RenderError> {
+        let mut params = start.clone();
+        let r = self.fit_in_place(model, cam, image, &mut params, set, grid, opts)?;
+        Ok(r.with_params(params))
+    }
+
+    /// [`Fitter::fit`] from the state in `cur`, which it leaves holding the fitted state: with
+    /// a warm fitter (its buffers grown by an earlier fit of as many parameters) and a `cur`
+    /// of the model's sizes, it allocates nothing. (The buffers behind `cur` may come back
+    /// swapped with the fitter's own, of the same sizes.)
+    #[allow(clippy::too_many_arguments)]
+    pub fn fit_in_place(
+        &mut self,
+        model: &FaceModel,
+        cam: &Camera,
+        image: &[u8],
+        cur: &mut FaceParams,
+        set: &ParamSet,
+        grid: &Grid,
+        opts: &FitOptions,
+    ) -> Result<FitResult<()>, RenderError> {
         let layout = Layout::new(model, set);
         let n = layout.n;
         self.rows.resize(3 * n, 0.0);
         self.delta.resize(n, 0.0);
-        let mut cur = start.clone();
         self.bind(cam, image, grid);
-        let mut ev = self.evaluate(model, &cur, &layout, opts)?;
+        let mut ev = self.evaluate(model, cur, &layout, opts)?;
         let start_residual = ev.residual;
         let mut eps = opts.eps as f64;
         let mut iterations = 0;
@@ -585,14 +635,14 @@ impl Fitter {
                 break;
             }
             // The target holds the render of `cur` here (from evaluate).
-            jacobian_pixels = self.linearise(model, &cur, &layout, grid, opts)?;
+            jacobian_pixels = self.linearise(model, cur, &layout, grid, opts)?;
             let mut accepted = false;
             for _ in 0..8 {
                 if self.solve(n, eps).is_none() {
                     eps *= 10.0;
                     continue;
                 }
-                apply_step(&cur, &layout, &self.delta, &mut self.candidate);
+                apply_step(cur, &layout, &self.delta, &mut self.candidate);
                 // Moved out and back (no copy): `evaluate` borrows the fitter mutably.
                 let cand =
                     std::mem::replace(&mut self.candidate, FaceParams::neutral(0, 0, 0, 0.0));
@@ -603,7 +653,7 @@ impl Fitter {
                     let gain = (ev.energy - ev_c.energy) / ev.energy.max(1e-12);
                     // The accepted state becomes current; the old one is the next candidate's
                     // buffer.
-                    std::mem::swap(&mut cur, &mut self.candidate);
+                    std::mem::swap(cur, &mut self.candidate);
                     ev = ev_c;
                     eps = (eps / 3.0).max(1e-7);
                     accepted = true;
@@ -626,7 +676,7 @@ impl Fitter {
             if !accepted {
                 converged = true; // no direction lowers E at any damping: a minimum
                 // Leave the target holding the render of `cur`.
-                self.render(model, &cur)?;
+                self.render(model, cur)?;
                 break;
             }
             if converged {
@@ -634,7 +684,7 @@ impl Fitter {
             }
         }
         Ok(FitResult {
-            params: cur,
+            params: (),
             energy: ev.energy,
             residual: ev.residual,
             iterations,

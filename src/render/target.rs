@@ -73,6 +73,17 @@ impl Target {
         self.invalidate();
     }
 
+    /// Makes room for targets of up to `pixels` pixels, so that resizing to them later does
+    /// not allocate.
+    pub fn reserve(&mut self, pixels: usize) {
+        let n = self.len();
+        let more = pixels.saturating_sub(n);
+        self.color.reserve_exact(more);
+        self.depth.reserve_exact(more);
+        self.tri_id.reserve_exact(more);
+        self.bary.reserve_exact(more);
+    }
+
     /// The number of pixels.
     #[inline]
     pub fn len(&self) -> usize {
