@@ -116,10 +116,12 @@ pub fn sample_appearance(
     img: &[u8],
     out: &mut Vec<f32>,
 ) {
+    // The colours go into `out` first (NaN: outside the image), then are normalised in place:
+    // no buffer of its own, so a warm `out` allocates nothing.
     out.clear();
+    out.reserve(3 * points.len());
     let mut valid = 0usize;
     let mut sum = Vec3::ZERO;
-    let mut colours = Vec::with_capacity(points.len());
     for sp in points {
         let x = pose.apply(model.surface_point(sp, shape));
         let c = if x.z > 1.0 {
@@ -131,17 +133,18 @@ pub fn sample_appearance(
             sum += c;
             valid += 1;
         }
-        colours.push(c);
+        out.extend_from_slice(&c.unwrap_or(Vec3::NAN).to_array());
     }
+    let colour = |v: &[f32]| Some(Vec3::new(v[0], v[1], v[2])).filter(|c| !c.x.is_nan());
     let mean = sum / valid.max(1) as f32;
     let mut var = Vec3::ZERO;
-    for c in colours.iter().flatten() {
-        var += (*c - mean) * (*c - mean);
+    for c in out.chunks_exact(3).filter_map(colour) {
+        var += (c - mean) * (c - mean);
     }
     let sd = (var / valid.max(1) as f32).max(Vec3::splat(1e-6)).powf(0.5);
-    for c in &colours {
-        let v = c.map_or(Vec3::ZERO, |c| (c - mean) / sd);
-        out.extend_from_slice(&v.to_array());
+    for v in out.chunks_exact_mut(3) {
+        let n = colour(v).map_or(Vec3::ZERO, |c| (c - mean) / sd);
+        v.copy_from_slice(&n.to_array());
     }
 }
 
@@ -418,7 +421,9 @@ impl Aaaam {
     /// Iterates predict-and-correct from `start` on `img` (camera `cam`) up to `iterations`
     /// times, each correction damped by [`DAMPING`]; stops early when the predicted correction
     /// stops shrinking (the estimate has reached the predictor's fixed point or is leaving its
-    /// range). Returns the corrected pose and its residual norm.
+    /// range). Returns the corrected pose and its residual norm. `scratch` holds the samples
+    /// (reused: once it has grown to them, a fit allocates nothing).
+    #[allow(clippy::too_many_arguments)]
     pub fn fit(
         &self,
         model: &FaceModel,
@@ -427,14 +432,14 @@ impl Aaaam {
         cam: &Camera,
         img: &[u8],
         iterations: usize,
+        scratch: &mut Vec<f32>,
     ) -> (Pose, f32) {
-        let mut scratch = Vec::with_capacity(3 * self.points.len());
         let mut pose = *start;
-        let (mut d, mut norm) = self.predict(model, shape, &pose, cam, img, &mut scratch);
+        let (mut d, mut norm) = self.predict(model, shape, &pose, cam, img, scratch);
         let size = |d: &[f32; 6]| d.iter().map(|v| v * v).sum::<f32>();
         for _ in 0..iterations {
             let cand = perturb(&pose, &d.map(|v| -v * DAMPING));
-            let (d2, n2) = self.predict(model, shape, &cand, cam, img, &mut scratch);
+            let (d2, n2) = self.predict(model, shape, &cand, cam, img, scratch);
             if size(&d2) >= size(&d) {
                 break;
             }

@@ -280,6 +280,7 @@ impl ImageFitter {
                 &self.cam,
                 rgb,
                 self.config.aaaam_iterations,
+                &mut Vec::new(),
             );
             start.pose = pose;
         }

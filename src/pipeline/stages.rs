@@ -96,6 +96,8 @@ struct Job {
     lookup_ms: f64,
 }
 
+/// A frame's result on its way to the output stage, which hands it back (through the `spare`
+/// ring) to carry a later frame's: its buffers are reused rather than made per frame.
 struct Done {
     seq: u64,
     t: f64,
@@ -103,6 +105,19 @@ struct Done {
     cam: Camera,
     step: Step,
     timings: Vec<(&'static str, f64)>,
+}
+
+impl Done {
+    fn new(cam: Camera) -> Done {
+        Done {
+            seq: 0,
+            t: 0.0,
+            captured: Instant::now(),
+            cam,
+            step: Step::empty(TrackState::Acquiring),
+            timings: Vec::new(),
+        }
+    }
 }
 
 /// The refinement stage's state as the lookup stage sees it.
@@ -158,6 +173,7 @@ where
     let (to_refine, refine_rx) = bounded::<Result<Job, PipelineError>>(1);
     let (to_output, output_rx) = bounded::<Result<Done, PipelineError>>(64);
     let (mut pool_in, mut pool_out) = HeapRb::<Frame>::new(POOL).split();
+    let (mut spare_in, mut spare_out) = HeapRb::<Done>::new(POOL).split();
     let shared = Mutex::new(Shared {
         state: TrackState::Acquiring,
         rotation: None,
@@ -242,10 +258,10 @@ where
                 acq,
                 refine_rx,
                 to_output,
-                &mut pool_in,
+                (&mut pool_in, &mut spare_out),
             )
         });
-        let out = output_stage(model, (&shared, &written), output_rx, sink);
+        let out = output_stage(model, (&shared, &written), output_rx, &mut spare_in, sink);
         let mut panicked = None;
         for (stage, h) in [("capture", capture), ("lookup", lookup), ("refine", refine)] {
             if h.join().is_err() {
@@ -908,15 +924,22 @@ fn refine_stage(
     acq: Option<AcquireLink>,
     rx: Receiver<Result<Job, PipelineError>>,
     tx: Sender<Result<Done, PipelineError>>,
-    pool: &mut impl Producer<Item = Frame>,
+    (pool, spare): (
+        &mut impl Producer<Item = Frame>,
+        &mut impl Consumer<Item = Done>,
+    ),
 ) {
+    let make_tracker = |cam: &Camera| {
+        let inline = acq.is_none().then(|| db.clone());
+        Tracker::new(model, cam, cfg, inline).map(|mut t| {
+            t.reserve_aaaam(db);
+            t
+        })
+    };
     // Built ahead for the source's size (an error is reported on the first frame instead).
     let mut tracker: Option<(Camera, Tracker)> = {
         let cam = Camera::new(size.0, size.1, cfg.focal_px);
-        let inline = acq.is_none().then(|| db.clone());
-        Tracker::new(model, &cam, cfg, inline)
-            .ok()
-            .map(|t| (cam, t))
+        make_tracker(&cam).ok().map(|t| (cam, t))
     };
     let mut acquiring = false;
     // The AAAAMs rebuilt for the current person estimate, by database entry.
@@ -938,8 +961,7 @@ fn refine_stage(
             Some(t) => t,
             None => {
                 let cam = Camera::new(f.width, f.height, cfg.focal_px);
-                let inline = acq.is_none().then(|| db.clone());
-                match Tracker::new(model, &cam, cfg, inline) {
+                match make_tracker(&cam) {
                     Ok(t) => tracker.insert((cam, t)),
                     Err(e) => {
                         let _ = tx.send(Err(e.into()));
@@ -1008,13 +1030,12 @@ fn refine_stage(
         // Offline, the budget runs from the moment this stage takes the frame, so that queueing
         // behind earlier frames does not eat it; live, from its capture.
         let deadline = if keep_newest { f.captured } else { t } + refine_budget;
-        let mut step = match tr.step(model, &f.rgb, hints, deadline) {
-            Ok(s) => s,
-            Err(e) => {
-                let _ = tx.send(Err(e.into()));
-                return;
-            }
-        };
+        let mut done = spare.try_pop().unwrap_or_else(|| Done::new(*cam));
+        if let Err(e) = tr.step_into(model, &f.rgb, hints, deadline, &mut done.step) {
+            let _ = tx.send(Err(e.into()));
+            return;
+        }
+        let step = &mut done.step;
         let mut refine_ms = ms_since(t);
         if acquiring && let Some(link) = &acq {
             // For the acquisition's catch-up (skipped if it is full).
@@ -1054,16 +1075,12 @@ fn refine_stage(
                 let acquire_ms = ms_since(t_wait);
                 if adopted {
                     let t_track = Instant::now();
-                    match tr.step(model, &f.rgb, Hints::default(), t_track + refine_budget) {
-                        Ok(mut s) => {
-                            s.timings_ms.push(("acquire", acquire_ms));
-                            step = s;
-                        }
-                        Err(e) => {
-                            let _ = tx.send(Err(e.into()));
-                            return;
-                        }
+                    let deadline = t_track + refine_budget;
+                    if let Err(e) = tr.step_into(model, &f.rgb, Hints::default(), deadline, step) {
+                        let _ = tx.send(Err(e.into()));
+                        return;
                     }
+                    step.timings_ms.push(("acquire", acquire_ms));
                 }
                 refine_ms = ms_since(t);
             }
@@ -1074,20 +1091,15 @@ fn refine_stage(
             sh.rotation = tr.estimate().map(|p| p.pose.rotation);
             sh.acquired_box = tr.acquired_box();
         }
-        let mut timings = vec![
+        done.timings.clear();
+        done.timings.extend([
             ("capture", job.cap.capture_ms),
             ("lookup", job.lookup_ms),
             ("refine", refine_ms),
-        ];
-        timings.extend(step.timings_ms.iter().filter(|(k, _)| *k != "refine"));
-        let done = Done {
-            seq: f.seq,
-            t: f.stream_time_s,
-            captured: f.captured,
-            cam: *cam,
-            step,
-            timings,
-        };
+        ]);
+        done.timings
+            .extend(done.step.timings_ms.iter().filter(|(k, _)| *k != "refine"));
+        (done.seq, done.t, done.captured, done.cam) = (f.seq, f.stream_time_s, f.captured, *cam);
         let _ = pool.try_push(job.cap.frame); // back to capture (dropped if the ring is full)
         if tx.send(Ok(done)).is_err() {
             return;
@@ -1111,6 +1123,7 @@ fn output_stage<S>(
     model: &FaceModel,
     (shared, written): (&Mutex<Shared>, &Condvar),
     rx: Receiver<Result<Done, PipelineError>>,
+    spare: &mut impl Producer<Item = Done>,
     mut sink: S,
 ) -> (RunSummary, Option<PipelineError>)
 where
@@ -1173,6 +1186,7 @@ where
         for (k, v) in d.timings.iter().chain([("output", output_ms)].iter()) {
             s.stages_ms.entry(k).or_default().push(*v);
         }
+        let _ = spare.try_push(d); // back to the refinement (dropped if the ring is full)
     }
     if let (Some(a), Some(b)) = (first_at, last_at) {
         s.after_first_s = (b - a).as_secs_f64();

@@ -90,6 +90,8 @@ pub struct Step {
     pub person: Option<PersonJob>,
     /// Per-part timings, milliseconds (`detect`, `acquire`, `refine`).
     pub timings_ms: Vec<(&'static str, f64)>,
+    /// The buffer of an estimate no longer held (see [`Step::set_params`]).
+    spare: Option<FaceParams>,
 }
 
 /// The keyframes of one person estimate, lent for a joint fit.
@@ -128,7 +130,8 @@ impl PersonJob {
 }
 
 impl Step {
-    fn empty(state: TrackState) -> Step {
+    /// A step of `state` with nothing else known.
+    pub fn empty(state: TrackState) -> Step {
         Step {
             state,
             params: None,
@@ -141,6 +144,90 @@ impl Step {
             acquire: None,
             person: None,
             timings_ms: Vec::new(),
+            spare: None,
+        }
+    }
+
+    /// Makes this step [`Step::empty`] again, keeping its buffers (the estimate's, the
+    /// timings') for the next frame.
+    fn clear(&mut self, state: TrackState) {
+        self.state = state;
+        self.clear_params();
+        self.residual = None;
+        self.confidence = 0.0;
+        self.iterations = 0;
+        self.over_budget = false;
+        self.used_aaaam = false;
+        self.reacquired = false;
+        self.acquire = None;
+        self.person = None;
+        self.timings_ms.clear();
+    }
+
+    /// Sets the estimate to a copy of `p`, in the buffer of the last one held.
+    fn set_params(&mut self, p: &FaceParams) {
+        let mut held = self
+            .params
+            .take()
+            .or_else(|| self.spare.take())
+            .unwrap_or_else(|| FaceParams::neutral(0, 0, 0, 0.0));
+        held.clone_from(p);
+        self.params = Some(held);
+    }
+
+    /// No estimate (its buffer is kept).
+    fn clear_params(&mut self) {
+        if let Some(p) = self.params.take() {
+            self.spare = Some(p);
+        }
+    }
+}
+
+/// The tracker's per-frame states, reused from frame to frame (see [`Tracker::step_into`]).
+struct Scratch {
+    /// The constant-velocity prediction.
+    pred: FaceParams,
+    /// The temporal prior's anchor (and, before it, the last estimate or the rest's mean).
+    anchor: FaceParams,
+    /// The state being fitted.
+    work: FaceParams,
+    /// The AAAAM's start, fitted beside `work`.
+    cand: FaceParams,
+    /// The AAAAM's appearance samples.
+    samples: Vec<f32>,
+}
+
+impl Scratch {
+    /// States of `model`'s sizes (copying one into another then allocates nothing).
+    fn new(model: &FaceModel) -> Scratch {
+        let state = || {
+            FaceParams::neutral(
+                model.identity.len(),
+                model.expression.len(),
+                model.texture.modes.len(),
+                0.0,
+            )
+        };
+        Scratch {
+            pred: state(),
+            anchor: state(),
+            work: state(),
+            cand: state(),
+            samples: Vec::new(),
+        }
+    }
+}
+
+impl Default for Scratch {
+    /// Empty states (no allocation: a placeholder while the scratch is lent out).
+    fn default() -> Scratch {
+        let empty = || FaceParams::neutral(0, 0, 0, 0.0);
+        Scratch {
+            pred: empty(),
+            anchor: empty(),
+            work: empty(),
+            cand: empty(),
+            samples: Vec::new(),
         }
     }
 }
@@ -177,6 +264,7 @@ pub struct Tracker {
     lent: bool,
     /// [`TrackConfig::expression_scale`] of the model.
     expression_scale: Option<(usize, f32)>,
+    scratch: Scratch,
 }
 
 /// A state acquired beyond this |yaw| (degrees) is re-acquired once the face turns within
@@ -278,7 +366,11 @@ impl Tracker {
                 None => None,
             },
             acquirer,
-            fitter: Fitter::new(model, cam),
+            fitter: {
+                let mut fitter = Fitter::new(model, cam);
+                fitter.reserve_samples(cam, cfg.samples);
+                fitter
+            },
             cfg: cfg.clone(),
             cam: *cam,
             state: TrackState::Acquiring,
@@ -288,7 +380,7 @@ impl Tracker {
             tracked: 0,
             last_residual: 0.0,
             misses: 0,
-            shape: Vec::new(),
+            shape: Vec::with_capacity(model.n_vertices()),
             since_acquired: 0,
             acquired_residual: f32::INFINITY,
             acquired_yaw: 0.0,
@@ -297,7 +389,15 @@ impl Tracker {
             generation: 0,
             lent: false,
             expression_scale: cfg.expression_scale(model),
+            scratch: Scratch::new(model),
         })
+    }
+
+    /// Makes room for the coarse updates of the AAAAMs of `db` (their appearance samples), so
+    /// that the first one does not allocate on a frame's clock.
+    pub fn reserve_aaaam(&mut self, db: &crate::aaaam::Database) {
+        let most = db.entries.iter().map(|a| 3 * a.points.len()).max();
+        self.scratch.samples.reserve(most.unwrap_or(0));
     }
 
     /// The state after the last frame.
@@ -335,12 +435,35 @@ impl Tracker {
         hints: Hints,
         deadline: Instant,
     ) -> Result<Step, FitError> {
+        let mut step = Step::empty(TrackState::Acquiring);
+        self.step_into(model, rgb, hints, deadline, &mut step)?;
+        Ok(step)
+    }
+
+    /// [`Tracker::step`] into `step`, reusing its buffers: once warm, a tracked frame allocates
+    /// nothing unless something happens on it (a keyframe is taken, the detector's check or
+    /// the AAAAM's coarse update runs, a fresh acquisition competes, the face is lost). On an
+    /// error `step` holds the part of the frame's result made before it.
+    pub fn step_into(
+        &mut self,
+        model: &FaceModel,
+        rgb: &[u8],
+        hints: Hints,
+        deadline: Instant,
+        step: &mut Step,
+    ) -> Result<(), FitError> {
         if self.state == TrackState::Lost {
             self.state = TrackState::Acquiring;
         }
+        step.clear(self.state);
         match self.state {
-            TrackState::Tracking => self.track(model, rgb, hints, deadline),
-            _ => self.acquire(model, rgb, hints, deadline),
+            TrackState::Tracking => {
+                let mut scratch = std::mem::take(&mut self.scratch);
+                let r = self.track(&mut scratch, model, rgb, hints, deadline, step);
+                self.scratch = scratch;
+                r
+            }
+            _ => self.acquire(model, rgb, hints, deadline, step),
         }
     }
 
@@ -350,50 +473,48 @@ impl Tracker {
         rgb: &[u8],
         hints: Hints,
         deadline: Instant,
-    ) -> Result<Step, FitError> {
-        let mut timings = Vec::new();
+        step: &mut Step,
+    ) -> Result<(), FitError> {
+        step.clear(TrackState::Acquiring);
         if self.acquirer.is_none() {
             // Acquisition runs elsewhere (detector included), off this frame's budget.
-            let mut step = Step::empty(TrackState::Acquiring);
             if !hints.acquisition_pending && hints.detection != Some(None) {
                 step.acquire = Some(hints.detection.flatten());
             }
-            return Ok(step);
+            return Ok(());
         }
         let detection = match hints.detection {
             Some(d) => d,
             None => {
                 let t = Instant::now();
                 let Some(detector) = &mut self.detector else {
-                    return Ok(Step::empty(TrackState::Acquiring));
+                    return Ok(());
                 };
                 let d = detector.best(rgb, self.cam.width, self.cam.height)?;
-                timings.push(("detect", ms(t)));
+                step.timings_ms.push(("detect", ms(t)));
                 d
             }
         };
-        let mut step = Step {
-            timings_ms: timings,
-            ..Step::empty(TrackState::Acquiring)
-        };
         let Some(face_box) = detection else {
-            return Ok(step);
+            return Ok(());
         };
         let Some(acquirer) = &mut self.acquirer else {
-            return Ok(step);
+            return Ok(());
         };
         let acquired = acquirer.acquire(model, 0, rgb, face_box)?;
         step.over_budget = Instant::now() > deadline;
-        let Some(a) = acquired else { return Ok(step) };
+        let Some(a) = acquired else { return Ok(()) };
         step.timings_ms.extend(a.timings_ms.iter().copied());
         step.residual = Some(a.residual);
         step.confidence = a.confidence;
         step.iterations = a.iterations;
-        if self.adopt(a) {
+        if self.adopt(a)
+            && let Some(p) = &self.prev
+        {
             step.state = TrackState::Tracking;
-            step.params = self.prev.clone();
+            step.set_params(p);
         }
-        Ok(step)
+        Ok(())
     }
 
     /// Takes a finished acquisition (from this tracker or the acquisition stage): tracking
@@ -418,26 +539,7 @@ impl Tracker {
         true
     }
 
-    /// The constant-velocity prediction from the last two estimates.
-    fn predict(&self) -> Option<FaceParams> {
-        self.predict_with(1.0)
-    }
-
-    /// The last estimate moved on by `k` times the last frame's pose change.
-    fn predict_with(&self, k: f32) -> Option<FaceParams> {
-        let p1 = self.prev.as_ref()?;
-        let mut q = p1.clone();
-        if let Some(p2) = &self.prev2 {
-            let turn =
-                crate::fit::solve::rotation_vector(p1.pose.rotation * p2.pose.rotation.transpose());
-            let turn = glam::Mat3::from_axis_angle(turn.normalize_or(Vec3::X), turn.length() * k);
-            q.pose.rotation = turn * p1.pose.rotation;
-            q.pose.t_cm = p1.pose.t_cm + (p1.pose.t_cm - p2.pose.t_cm) * k;
-        }
-        Some(q)
-    }
-
-    fn lose(&mut self, mut step: Step) -> Step {
+    fn lose(&mut self, step: &mut Step) {
         self.state = TrackState::Lost;
         self.prev = None;
         self.prev2 = None;
@@ -445,28 +547,32 @@ impl Tracker {
         self.tracked = 0;
         self.new_person();
         step.state = TrackState::Lost;
-        step.params = None;
-        step
+        step.clear_params();
     }
 
+    /// A tracked frame, in the buffers of `s` (see [`Tracker::step_into`]).
     fn track(
         &mut self,
+        s: &mut Scratch,
         model: &FaceModel,
         rgb: &[u8],
         hints: Hints,
         deadline: Instant,
-    ) -> Result<Step, FitError> {
+        step: &mut Step,
+    ) -> Result<(), FitError> {
         let t0 = Instant::now();
-        let Some(pred) = self.predict() else {
+        let Some(p1) = &self.prev else {
             self.state = TrackState::Acquiring;
-            return self.acquire(model, rgb, hints, deadline);
+            return self.acquire(model, rgb, hints, deadline, step);
         };
-        let mut step = Step::empty(TrackState::Tracking);
+        predict(p1, self.prev2.as_ref(), 1.0, &mut s.pred);
+        step.state = TrackState::Tracking;
         let grid = self
             .fitter
-            .grid_for_quick(model, &self.cam, &pred, self.cfg.samples, 0.15)?;
+            .grid_for_quick(model, &self.cam, &s.pred, self.cfg.samples, 0.15)?;
         let Some(grid) = grid else {
-            return Ok(self.lose(step)); // the face left the image
+            self.lose(step); // the face left the image
+            return Ok(());
         };
         // Identity and texture steps (about 12 ms each) do not fit a live frame's budget: with
         // acquisition on its own thread they come from its settling alone.
@@ -507,9 +613,10 @@ impl Tracker {
         // (Judged on every other grid point: a quarter of the pixels is plenty to rank two.)
         // For a face at rest, the mean pose of its rest stands in for the last estimate
         // (see [`REST_DEG`]).
-        let mut prev = self.prev.clone().unwrap_or_else(|| pred.clone());
+        // The last estimate (or the rest's mean) is judged in `s.anchor`.
+        s.anchor.clone_from(p1);
         if let Some(rest) = self.rest.as_ref().filter(|r| r.n >= REST_MIN_FRAMES) {
-            (prev.pose.rotation, prev.pose.t_cm) = rest.mean();
+            (s.anchor.pose.rotation, s.anchor.pose.t_cm) = rest.mean();
         }
         let coarse = Grid {
             stride: 2 * grid.stride,
@@ -518,47 +625,67 @@ impl Tracker {
         let prev_wins = self.prev2.is_none() || {
             let e_pred = self
                 .fitter
-                .energy(model, &self.cam, rgb, &pred, &set, &coarse, &opts)?;
+                .energy(model, &self.cam, rgb, &s.pred, &set, &coarse, &opts)?;
             let e_prev = self
                 .fitter
-                .energy(model, &self.cam, rgb, &prev, &set, &coarse, &opts)?;
+                .energy(model, &self.cam, rgb, &s.anchor, &set, &coarse, &opts)?;
             e_prev <= e_pred
         };
-        let (start, anchor) = if prev_wins {
-            (prev.clone(), prev)
+        if prev_wins {
+            s.work.clone_from(&s.anchor);
         } else {
-            let half = self.predict_with(0.5).unwrap_or_else(|| pred.clone());
-            (pred.clone(), half)
-        };
+            s.work.clone_from(&s.pred);
+            predict(p1, self.prev2.as_ref(), 0.5, &mut s.anchor);
+        }
+        // The anchor is lent to the options for the fits and taken back after them.
+        let anchor = std::mem::replace(&mut s.anchor, FaceParams::neutral(0, 0, 0, 0.0));
         opts.temporal = Some((anchor, self.cfg.temporal_weight));
         let fit_start = Instant::now();
-        let mut r = self
-            .fitter
-            .fit(model, &self.cam, rgb, &start, &set, &grid, &opts)?;
+        let mut r =
+            self.fitter
+                .fit_in_place(model, &self.cam, rgb, &mut s.work, &set, &grid, &opts)?;
         // Time for the AAAAM's refit: as long as the first fit's first step took.
         let step_cost = r.first_step_done.map(|t| t - fit_start);
         let time_left = step_cost.is_some_and(|c| Instant::now() + c < deadline);
         // A coarse update by the AAAAM when the motion is large or the residual jumps: refit
         // from its pose and keep whichever ends lower.
         if let (Some(a), Some(p1)) = (hints.aaaam, &self.prev) {
-            let motion = rotation_angle_deg(pred.pose.rotation, p1.pose.rotation);
+            let motion = rotation_angle_deg(s.pred.pose.rotation, p1.pose.rotation);
             let jump = r.start_residual > self.cfg.residual_jump * self.last_residual.max(1e-4);
             if (motion > self.cfg.aaaam_motion_deg || jump) && time_left {
-                model.shape_of(&pred, &mut self.shape);
-                let (pose, _) = a.fit(model, &self.shape, &pred.pose, &self.cam, rgb, 5);
-                let mut cand = pred.clone();
-                cand.pose = pose;
-                let r2 = self
-                    .fitter
-                    .fit(model, &self.cam, rgb, &cand, &set, &grid, &opts)?;
+                model.shape_of(&s.pred, &mut self.shape);
+                let (pose, _) = a.fit(
+                    model,
+                    &self.shape,
+                    &s.pred.pose,
+                    &self.cam,
+                    rgb,
+                    5,
+                    &mut s.samples,
+                );
+                s.cand.clone_from(&s.pred);
+                s.cand.pose = pose;
+                let r2 = self.fitter.fit_in_place(
+                    model,
+                    &self.cam,
+                    rgb,
+                    &mut s.cand,
+                    &set,
+                    &grid,
+                    &opts,
+                )?;
                 if r2.energy < r.energy {
                     r = FitResult {
                         first_step_done: r.first_step_done,
                         ..r2
                     };
+                    std::mem::swap(&mut s.work, &mut s.cand);
                     step.used_aaaam = true;
                 }
             }
+        }
+        if let Some((anchor, _)) = opts.temporal.take() {
+            s.anchor = anchor;
         }
         step.timings_ms.push(("refine", ms(t0)));
         step.over_budget = r.first_step_done.is_none_or(|t| t > deadline);
@@ -566,19 +693,20 @@ impl Tracker {
         step.residual = Some(r.residual);
         step.confidence = confidence(r.residual);
         // A face lit to near black "explains" a dark frame perfectly: that is no face seen.
-        let lit = r.params.light.ambient + r.params.light.diffuse;
+        let lit = s.work.light.ambient + s.work.light.diffuse;
         if step.confidence < self.cfg.lost_confidence
             || r.covered < self.cfg.samples / 8
             || lit < self.cfg.min_light
         {
-            return Ok(self.lose(step));
+            self.lose(step);
+            return Ok(());
         }
         if let Some(d) = hints.check.or(hints.detection) {
             // The detector's check: a face box around the model's nose, or a miss.
             let nose = {
-                model.shape_of(&r.params, &mut self.shape);
+                model.shape_of(&s.work, &mut self.shape);
                 let x = model.surface_point(&model.landmarks[30], &self.shape);
-                self.cam.project(r.params.pose.apply(x))
+                self.cam.project(s.work.pose.apply(x))
             };
             let near = d.is_some_and(|b| {
                 let grow = 0.25 * b.width;
@@ -594,7 +722,7 @@ impl Tracker {
             // The detector is frontal: turned further than DETECTOR_YAW_DEG, a face it misses
             // is no evidence that there is none (pose seed 9105 was lost at 37 degrees, and
             // the re-acquisition there locked onto the background).
-            let seen_by_detector = r.params.pose.euler().yaw.abs() <= DETECTOR_YAW_DEG;
+            let seen_by_detector = s.work.pose.euler().yaw.abs() <= DETECTOR_YAW_DEG;
             self.misses = if near {
                 0
             } else if seen_by_detector {
@@ -603,13 +731,14 @@ impl Tracker {
                 self.misses
             };
             if self.misses >= 2 {
-                return Ok(self.lose(step));
+                self.lose(step);
+                return Ok(());
             }
         }
         // Now and then a fresh acquisition competes with the tracked state: a state acquired at a
         // hard pose (or gone astray) is replaced when the fresh one explains the frame better.
         self.since_acquired += 1;
-        let yaw = r.params.pose.euler().yaw.abs();
+        let yaw = s.work.pose.euler().yaw.abs();
         let turned_easy = self.acquired_yaw > HARD_YAW_DEG && yaw < EASY_YAW_DEG;
         let crept = r.residual > RESIDUAL_CREEP * self.acquired_residual
             && self.since_acquired >= self.cfg.reacquire_every;
@@ -635,14 +764,14 @@ impl Tracker {
                 .energy(model, &self.cam, rgb, &a.params, &set, &grid, &judge)?;
             let e_kept = self
                 .fitter
-                .energy(model, &self.cam, rgb, &r.params, &set, &grid, &judge)?;
+                .energy(model, &self.cam, rgb, &s.work, &set, &grid, &judge)?;
             tracing::debug!(e_fresh, e_kept, "re-acquisition");
             step.timings_ms.push(("reacquire", ms(t_reacquire)));
             self.since_acquired = 0;
             self.acquired_yaw = a.params.pose.euler().yaw.abs();
             self.acquired_residual = r.residual.min(a.residual);
             if e_fresh < e_kept {
-                r.params = a.params;
+                s.work = a.params;
                 r.residual = a.residual;
                 step.residual = Some(a.residual);
                 step.confidence = a.confidence;
@@ -652,7 +781,7 @@ impl Tracker {
             }
         }
         if !step.reacquired {
-            self.add_keyframe(model, rgb, &grid, &mut r.params, &mut step)?;
+            self.add_keyframe(model, rgb, &grid, &mut s.work, step)?;
         }
         self.last_residual = r.residual;
         // The rest runs through the person frames too: holding the pose there keeps a still
@@ -660,14 +789,20 @@ impl Tracker {
         // degrees of jitter).
         if step.reacquired {
             self.rest = None;
-        } else if !self.rest.as_mut().is_some_and(|rest| rest.add(&r.params)) {
-            self.rest = Some(Rest::new(&r.params));
+        } else if !self.rest.as_mut().is_some_and(|rest| rest.add(&s.work)) {
+            self.rest = Some(Rest::new(&s.work));
         }
+        // The estimate before last gives its buffer to the newest.
+        let mut newest = self
+            .prev2
+            .take()
+            .unwrap_or_else(|| FaceParams::neutral(0, 0, 0, 0.0));
+        newest.clone_from(&s.work);
         self.prev2 = self.prev.take();
-        self.prev = Some(r.params.clone());
+        self.prev = Some(newest);
         self.tracked += 1;
-        step.params = Some(r.params);
-        Ok(step)
+        step.set_params(&s.work);
+        Ok(())
     }
 
     /// Forgets the keyframes: a new person estimate begins.
@@ -788,6 +923,19 @@ impl Tracker {
         }
         step.timings_ms.push(("person", ms(t)));
         Ok(())
+    }
+}
+
+/// The estimate `p1` moved on by `k` times the pose change from `p2` to it (the constant-velocity
+/// prediction at `k = 1`; `p1` itself without `p2`), into `out`.
+fn predict(p1: &FaceParams, p2: Option<&FaceParams>, k: f32, out: &mut FaceParams) {
+    out.clone_from(p1);
+    if let Some(p2) = p2 {
+        let turn =
+            crate::fit::solve::rotation_vector(p1.pose.rotation * p2.pose.rotation.transpose());
+        let turn = glam::Mat3::from_axis_angle(turn.normalize_or(Vec3::X), turn.length() * k);
+        out.pose.rotation = turn * p1.pose.rotation;
+        out.pose.t_cm = p1.pose.t_cm + (p1.pose.t_cm - p2.pose.t_cm) * k;
     }
 }
 
