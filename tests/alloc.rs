@@ -1,14 +1,11 @@
 //! The hot path allocates nothing per frame: a warm live tracker step (the refinement stage's
-//! work on a tracked frame) and a solver iteration reuse the buffers they own. Counted by a
-//! global allocator that counts the allocations of the calling thread only (the test harness
-//! runs tests on several threads).
+//! work on a tracked frame, its solver iterations included) reuses the buffers it owns. Counted
+//! by a global allocator that counts the allocations of the calling thread only (the test
+//! harness runs tests on several threads).
+mod common;
 use facetrack::aaaam::Database;
-use facetrack::capture::Frame;
-use facetrack::fit::detect::Detector;
 use facetrack::model;
-use facetrack::pipeline::acquire::Acquirer;
-use facetrack::pipeline::{Hints, Step, TrackConfig, TrackState, Tracker};
-use facetrack::render::Camera;
+use facetrack::pipeline::{Hints, Step, TrackConfig, TrackState};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::time::{Duration, Instant};
@@ -52,35 +49,20 @@ fn allocations() -> u64 {
     ALLOCATIONS.with(Cell::get)
 }
 
-fn recording(name: &str) -> String {
-    format!("{}/recordings/{name}", env!("CARGO_MANIFEST_DIR"))
-}
-
 #[test]
 fn a_warm_live_tracker_step_allocates_nothing() {
     let m = model::embedded().unwrap();
     let db = Database::embedded(&m).unwrap();
-    let mut source = facetrack::capture::open(&recording("synth_pose_s7001.mjpeg.avi")).unwrap();
-    let (w, h) = (source.info().width, source.info().height);
-    let cam = Camera::new(w, h, None);
     // The live tracker's settings at the 12 ms budget; each step gets a second, so
     // that what it does does not depend on the machine's load.
     let cfg = TrackConfig::from_budget(12.0);
-    let mut frame = Frame::empty();
-    assert!(source.read(&mut frame).unwrap());
-    let face = Detector::new(Default::default())
-        .unwrap()
-        .best(&frame.rgb, w, h)
-        .unwrap()
-        .expect("a face on frame 0");
-    let acquired = Acquirer::new(&m, &cam, &cfg, db.clone())
-        .unwrap()
-        .acquire(&m, 0, &frame.rgb, face)
-        .unwrap()
-        .expect("acquired");
-    let mut tracker = Tracker::new(&m, &cam, &cfg, None).unwrap();
+    let common::LiveStart {
+        mut source,
+        mut frame,
+        mut tracker,
+        ..
+    } = common::live_start_on_the_pose_clip(&m, &db, &cfg);
     tracker.reserve_aaaam(&db);
-    assert!(tracker.adopt(acquired));
     // As the refinement stage steps it: into one reused step, with the lookup stage's AAAAM
     // (the one nearest the last estimate) for the coarse update.
     let mut step = Step::empty(TrackState::Acquiring);

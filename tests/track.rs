@@ -373,33 +373,18 @@ fn a_live_tracker_lends_its_keyframes_and_takes_the_joint_person_back() {
     // rotations) in `Step::person`, and the joint identity and texture it gets back replace its
     // own. Driven here by hand over the shipped pose clip, as the refinement and acquisition
     // stages drive it.
-    use facetrack::capture::Frame;
-    use facetrack::fit::detect::Detector;
     use facetrack::fit::solve::Fitter;
-    use facetrack::pipeline::acquire::Acquirer;
-    use facetrack::pipeline::{Hints, TrackState, Tracker};
-    use facetrack::render::Camera;
+    use facetrack::pipeline::{Hints, TrackState};
     use std::time::{Duration, Instant};
     let m = model::embedded().unwrap();
     let db = Database::embedded(&m).unwrap();
-    let mut source = facetrack::capture::open(&recording("synth_pose_s7001.mjpeg.avi")).unwrap();
-    let (w, h) = (source.info().width, source.info().height);
-    let cam = Camera::new(w, h, None);
     let cfg = TrackConfig::from_budget(1000.0);
-    let mut frame = Frame::empty();
-    assert!(source.read(&mut frame).unwrap());
-    let face = Detector::new(Default::default())
-        .unwrap()
-        .best(&frame.rgb, w, h)
-        .unwrap()
-        .expect("a face on frame 0");
-    let acquired = Acquirer::new(&m, &cam, &cfg, db)
-        .unwrap()
-        .acquire(&m, 0, &frame.rgb, face)
-        .unwrap()
-        .expect("acquired");
-    let mut tracker = Tracker::new(&m, &cam, &cfg, None).unwrap();
-    assert!(tracker.adopt(acquired));
+    let common::LiveStart {
+        mut source,
+        mut frame,
+        cam,
+        mut tracker,
+    } = common::live_start_on_the_pose_clip(&m, &db, &cfg);
     let mut fitter = Fitter::new(&m, &cam);
     let mut jobs = 0;
     while source.read(&mut frame).unwrap() && frame.seq < 60 {

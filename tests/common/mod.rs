@@ -49,3 +49,49 @@ macro_rules! assert_approx_eq {
         assert!((a - b).abs() <= tol, "{} = {a} vs {} = {b}: difference {} > {tol} {msg}", stringify!($a), stringify!($b), (a - b).abs());
     }};
 }
+
+/// A live tracker (no inline acquirer) that has adopted the acquisition of frame 0 of the
+/// shipped pose clip (detector box, then the single-image fit), as the pipeline's stages hand
+/// it over; the source stands at frame 1.
+pub struct LiveStart {
+    pub source: Box<dyn facetrack::capture::Source>,
+    pub frame: facetrack::capture::Frame,
+    pub cam: facetrack::render::Camera,
+    pub tracker: facetrack::pipeline::Tracker,
+}
+
+pub fn live_start_on_the_pose_clip(
+    m: &facetrack::model::FaceModel,
+    db: &facetrack::aaaam::Database,
+    cfg: &facetrack::pipeline::TrackConfig,
+) -> LiveStart {
+    use facetrack::fit::detect::Detector;
+    use facetrack::pipeline::acquire::Acquirer;
+    let clip = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/recordings/synth_pose_s7001.mjpeg.avi"
+    );
+    let mut source = facetrack::capture::open(clip).unwrap();
+    let (w, h) = (source.info().width, source.info().height);
+    let cam = facetrack::render::Camera::new(w, h, None);
+    let mut frame = facetrack::capture::Frame::empty();
+    assert!(source.read(&mut frame).unwrap());
+    let face = Detector::new(Default::default())
+        .unwrap()
+        .best(&frame.rgb, w, h)
+        .unwrap()
+        .expect("a face on frame 0");
+    let acquired = Acquirer::new(m, &cam, cfg, db.clone())
+        .unwrap()
+        .acquire(m, 0, &frame.rgb, face)
+        .unwrap()
+        .expect("acquired");
+    let mut tracker = facetrack::pipeline::Tracker::new(m, &cam, cfg, None).unwrap();
+    assert!(tracker.adopt(acquired));
+    LiveStart {
+        source,
+        frame,
+        cam,
+        tracker,
+    }
+}
