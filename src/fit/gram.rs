@@ -82,15 +82,7 @@ impl Gram {
             return;
         }
         let (weighted, rows) = (&self.weighted[..k * s], &self.rows[..k * s]);
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            // SAFETY: the CPU has the features the function is compiled for (checked above).
-            unsafe { add_lower_fma(s, weighted, rows, &mut self.lower) };
-            self.filled = 0;
-            return;
-        }
-        add_lower::<false>(s, weighted, rows, &mut self.lower);
+        add_lower_best(s, weighted, rows, &mut self.lower);
         self.filled = 0;
     }
 
@@ -109,6 +101,23 @@ impl Gram {
         }
         &self.h
     }
+}
+
+/// Whether the CPU runs [`add_lower_fma`] (AVX2 and FMA, checked at run time).
+#[cfg(target_arch = "x86_64")]
+fn has_fma() -> bool {
+    std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+}
+
+/// [`add_lower`], fused where the CPU can.
+fn add_lower_best(s: usize, weighted: &[f32], rows: &[f32], lower: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if has_fma() {
+        // SAFETY: the CPU has the features the function is compiled for (checked above).
+        unsafe { add_lower_fma(s, weighted, rows, lower) };
+        return;
+    }
+    add_lower::<false>(s, weighted, rows, lower);
 }
 
 /// [`add_lower`] compiled for AVX2 and FMA.
@@ -227,8 +236,7 @@ mod tests {
         add_lower::<false>(s, &weighted, &j, &mut plain);
         kernels.push(("portable", plain));
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
+        if has_fma() {
             let mut fused = vec![0.0f32; s * s];
             // SAFETY: the CPU has AVX2 and FMA (checked above).
             unsafe { add_lower_fma(s, &weighted, &j, &mut fused) };

@@ -151,17 +151,14 @@ impl Step {
     /// Makes this step [`Step::empty`] again, keeping its buffers (the estimate's, the
     /// timings') for the next frame.
     fn clear(&mut self, state: TrackState) {
-        self.state = state;
-        self.clear_params();
-        self.residual = None;
-        self.confidence = 0.0;
-        self.iterations = 0;
-        self.over_budget = false;
-        self.used_aaaam = false;
-        self.reacquired = false;
-        self.acquire = None;
-        self.person = None;
-        self.timings_ms.clear();
+        let mut timings_ms = std::mem::take(&mut self.timings_ms);
+        timings_ms.clear();
+        let spare = self.params.take().or_else(|| self.spare.take());
+        *self = Step {
+            timings_ms,
+            spare,
+            ..Step::empty(state)
+        };
     }
 
     /// Sets the estimate to a copy of `p`, in the buffer of the last one held.
@@ -200,14 +197,15 @@ struct Scratch {
 impl Scratch {
     /// States of `model`'s sizes (copying one into another then allocates nothing).
     fn new(model: &FaceModel) -> Scratch {
-        let state = || {
-            FaceParams::neutral(
-                model.identity.len(),
-                model.expression.len(),
-                model.texture.modes.len(),
-                0.0,
-            )
-        };
+        Scratch::of_sizes(
+            model.identity.len(),
+            model.expression.len(),
+            model.texture.modes.len(),
+        )
+    }
+
+    fn of_sizes(identity: usize, expression: usize, texture: usize) -> Scratch {
+        let state = || FaceParams::neutral(identity, expression, texture, 0.0);
         Scratch {
             pred: state(),
             anchor: state(),
@@ -221,14 +219,7 @@ impl Scratch {
 impl Default for Scratch {
     /// Empty states (no allocation: a placeholder while the scratch is lent out).
     fn default() -> Scratch {
-        let empty = || FaceParams::neutral(0, 0, 0, 0.0);
-        Scratch {
-            pred: empty(),
-            anchor: empty(),
-            work: empty(),
-            cand: empty(),
-            samples: Vec::new(),
-        }
+        Scratch::of_sizes(0, 0, 0)
     }
 }
 
@@ -475,7 +466,8 @@ impl Tracker {
         deadline: Instant,
         step: &mut Step,
     ) -> Result<(), FitError> {
-        step.clear(TrackState::Acquiring);
+        // `step` is cleared (by `step_into`); tracking may have handed the frame on.
+        step.state = TrackState::Acquiring;
         if self.acquirer.is_none() {
             // Acquisition runs elsewhere (detector included), off this frame's budget.
             if !hints.acquisition_pending && hints.detection != Some(None) {
@@ -566,7 +558,6 @@ impl Tracker {
             return self.acquire(model, rgb, hints, deadline, step);
         };
         predict(p1, self.prev2.as_ref(), 1.0, &mut s.pred);
-        step.state = TrackState::Tracking;
         let grid = self
             .fitter
             .grid_for_quick(model, &self.cam, &s.pred, self.cfg.samples, 0.15)?;
