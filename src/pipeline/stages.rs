@@ -152,11 +152,24 @@ pub fn run<S>(
     source: Box<dyn Source>,
     cfg: &TrackConfig,
     feed: Feed,
-    sink: S,
+    mut sink: S,
 ) -> Result<RunSummary, PipelineError>
 where
     S: FnMut(&FrameRecord) -> std::io::Result<()> + Send,
 {
+    // One body behind a `dyn` sink (one call per record): generic, every caller's crate
+    // compiled its own copy of the whole pipeline, a minute of a CI machine's clean build.
+    run_dyn(model, db, source, cfg, feed, &mut sink)
+}
+
+fn run_dyn(
+    model: &FaceModel,
+    db: &Database,
+    source: Box<dyn Source>,
+    cfg: &TrackConfig,
+    feed: Feed,
+    sink: &mut (dyn FnMut(&FrameRecord) -> std::io::Result<()> + Send),
+) -> Result<RunSummary, PipelineError> {
     cfg.validate()?;
     // The model's fit layout is part of loading it, not of the first frame's latency.
     model.fit_layout();
