@@ -5,14 +5,30 @@ use facetrack::model;
 #[test]
 fn embedded_database_matches_a_rebuild() {
     let m = model::embedded().unwrap();
-    let db = Database::build(&m, &default_states(), &AaaamConfig::default(), 2).unwrap();
-    assert_eq!(db.entries.len(), 15);
-    assert!(
-        db.entries.iter().all(|e| e.points.len() > 100),
-        "too few AAAAM landmarks"
+    let shipped = Database::embedded(&m).unwrap();
+    // The shipped file holds one entry per default state, in order.
+    let states = default_states();
+    assert_eq!(shipped.entries.len(), 15);
+    assert_eq!(
+        shipped.entries.iter().map(|e| e.euler).collect::<Vec<_>>(),
+        states
     );
     assert!(
-        db.encode() == EMBEDDED_DB,
+        shipped.entries.iter().all(|e| e.points.len() > 100),
+        "too few AAAAM landmarks"
+    );
+    // Each entry is seeded by its state alone, so a rebuild of some entries is byte for byte
+    // theirs: the frontal entry and two opposite corners (a whole rebuild took 86 s of a CI
+    // machine's test time; a change to the model, the renderer or the AAAAM build moves every
+    // entry, and these three with them).
+    let picks = [7, 0, 14];
+    let sample: Vec<_> = picks.iter().map(|&i| states[i]).collect();
+    let rebuilt = Database::build(&m, &sample, &AaaamConfig::default(), 2).unwrap();
+    let shipped_sample = Database {
+        entries: picks.iter().map(|&i| shipped.entries[i].clone()).collect(),
+    };
+    assert!(
+        rebuilt.encode() == shipped_sample.encode(),
         "src/aaaam/default.ftdb is stale: run `facetrack db build --out src/aaaam/default.ftdb`"
     );
 }

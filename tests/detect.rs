@@ -200,17 +200,20 @@ fn detects_faces_and_no_cartoon_faces_in_the_recordings() {
     }
 
     // The margin of the default threshold: the scores the cartoon frames reach when (almost)
-    // nothing is thresholded away.
-    let mut probe = Detector::new(DetectorConfig {
-        score_threshold: 0.01,
-        ..DetectorConfig::default()
-    })
-    .unwrap();
-    for (label, clip, range) in [
-        ("no_face, threshold 0.01", &clips[0], 0..95),
-        ("face_noface cartoon, threshold 0.01", &clips[2], 73..169),
-    ] {
-        report(label, &clip_scores(&mut probe, clip, range));
+    // nothing is thresholded away. A measurement, not a check, and a third of this test's time
+    // on a slow machine: printed with FT_DETECT_MARGIN=1.
+    if std::env::var_os("FT_DETECT_MARGIN").is_some() {
+        let mut probe = Detector::new(DetectorConfig {
+            score_threshold: 0.01,
+            ..DetectorConfig::default()
+        })
+        .unwrap();
+        for (label, clip, range) in [
+            ("no_face, threshold 0.01", &clips[0], 0..95),
+            ("face_noface cartoon, threshold 0.01", &clips[2], 73..169),
+        ] {
+            report(label, &clip_scores(&mut probe, clip, range));
+        }
     }
 
     assert!(
@@ -278,7 +281,8 @@ fn timing_of_detect() {
     avi.read_frame(10, &mut jpeg).unwrap();
     let (sw, sh) = decode_jpeg_rgb8(&jpeg, &mut single_rgb).unwrap();
 
-    let reps = 15;
+    // Medians of 5 (15 took 18 s of a slow CI machine's test time for the same medians).
+    let reps = 5;
     let mut slowest = 0.0f32;
     for (min_face_px, max_width) in [(60, 640), (80, 640), (100, 640), (40, 640)] {
         let cfg = DetectorConfig {
