@@ -64,6 +64,11 @@ struct TrackArgs {
     /// always are).
     #[arg(long)]
     realtime: bool,
+    /// With --realtime, replay a file paced like a camera at this multiple of its frame rate (0.25: a 30 fps
+    /// clip at 7.5 fps); with --budget-ms scaled by the inverse, a slow machine gets the load a
+    /// camera puts on a fast one.
+    #[arg(long, default_value_t = 1.0)]
+    rate: f32,
     /// Focal length in pixels (default: the image width).
     #[arg(long)]
     focal_px: Option<f32>,
@@ -81,6 +86,11 @@ struct BenchArgs {
     /// for each acquisition, so no frame is passed over).
     #[arg(long)]
     fast: bool,
+    /// Unless --fast, replay a file paced like a camera at this multiple of its frame rate (0.25: a 30 fps
+    /// clip at 7.5 fps); with --budget-ms scaled by the inverse, a slow machine gets the load a
+    /// camera puts on a fast one.
+    #[arg(long, default_value_t = 1.0)]
+    rate: f32,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -276,6 +286,9 @@ enum EvalCommand {
         /// behind) instead of replaying every frame.
         #[arg(long)]
         realtime: bool,
+        /// With --realtime, feed the clip at this multiple of 30 fps (see `bench --rate`).
+        #[arg(long, default_value_t = 1.0)]
+        rate: f32,
         /// Feed every frame as fast as the pipeline takes them, through the live tracker (as
         /// `bench --fast`: acquisition and person fits on their own thread).
         #[arg(long, conflicts_with = "realtime")]
@@ -590,6 +603,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             person_aaaams,
             reacquire_every,
             realtime,
+            rate,
             fast,
         } => {
             let cfg = eval_clip(preset, frames, seed, noise)?;
@@ -620,6 +634,8 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             tc.person_aaaams = person_aaaams.unwrap_or(tc.person_aaaams);
             tc.reacquire_every = reacquire_every.unwrap_or(tc.reacquire_every);
             tc.texture = texture.unwrap_or(tc.texture);
+            tc.playback_rate = rate;
+            tc.validate()?;
             let records = std::sync::Mutex::new(Vec::new());
             let summary = facetrack::pipeline::run(
                 &m,
@@ -689,7 +705,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
 /// Opens the input and runs the pipeline, handing each record to `sink`.
 fn run_pipeline<S>(
     input: Option<&str>,
-    budget_ms: f32,
+    (budget_ms, playback_rate): (f32, f32),
     focal_px: Option<f32>,
     feed: facetrack::pipeline::Feed,
     sink: S,
@@ -699,6 +715,7 @@ where
 {
     let cfg = facetrack::pipeline::TrackConfig {
         focal_px,
+        playback_rate,
         ..facetrack::pipeline::TrackConfig::from_budget(budget_ms)
     };
     cfg.validate()?;
@@ -735,10 +752,16 @@ fn run(cli: Cli) -> Result<(), Exit> {
                 )),
                 None => Box::new(std::io::BufWriter::new(std::io::stdout())),
             };
-            let result = run_pipeline(a.input.as_deref(), a.budget_ms, a.focal_px, feed, |r| {
-                serde_json::to_writer(&mut out, r)?;
-                out.write_all(b"\n")
-            });
+            let result = run_pipeline(
+                a.input.as_deref(),
+                (a.budget_ms, a.rate),
+                a.focal_px,
+                feed,
+                |r| {
+                    serde_json::to_writer(&mut out, r)?;
+                    out.write_all(b"\n")
+                },
+            );
             // Whatever happened, the records produced so far are written out.
             out.flush().map_err(|e| format!("writing records: {e}"))?;
             let s = result?;
@@ -759,7 +782,7 @@ fn run(cli: Cli) -> Result<(), Exit> {
             };
             let s = run_pipeline(
                 a.input.as_deref(),
-                a.budget_ms,
+                (a.budget_ms, a.rate),
                 a.focal_px,
                 feed,
                 |_| Ok(()),

@@ -40,11 +40,17 @@ fn state(r: &FrameRecord) -> &str {
         .unwrap_or("none")
 }
 
-/// The tests of this file run one at a time: two of them feed a clip at 30 fps and measure what
-/// the pipeline keeps up with, which the others' threads on the same two cores would change.
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+/// The tests of this file that feed a clip like a camera (or as fast as it goes) and measure
+/// what the pipeline keeps up with run alone: the others' threads on the same two cores would
+/// change that. The offline ones, whose budgets nothing waits on, run beside each other.
+static LOCK: std::sync::RwLock<()> = std::sync::RwLock::new(());
+
+fn alone() -> std::sync::RwLockWriteGuard<'static, ()> {
+    LOCK.write().unwrap_or_else(|e| e.into_inner())
+}
+
+fn beside_others() -> std::sync::RwLockReadGuard<'static, ()> {
+    LOCK.read().unwrap_or_else(|e| e.into_inner())
 }
 
 /// Tracks `input` offline through the library pipeline, returning the records in order.
@@ -94,7 +100,7 @@ fn report(name: &str, s: &TrackScore) {
 
 #[test]
 fn track_the_shipped_pose_clip_from_the_command_line() {
-    let _serial = serial();
+    let _serial = beside_others();
     let out_path = tmp("pose.jsonl");
     let out = facetrack(&[
         "track",
@@ -146,7 +152,7 @@ fn track_the_shipped_pose_clip_from_the_command_line() {
 
 #[test]
 fn the_still_clip_is_tracked_steadily() {
-    let _serial = serial();
+    let _serial = beside_others();
     // `synth --preset still --noise 0.02`: the RMS angle between each frame's rotation and their
     // mean stays under 0.2 deg (the jitter target), and the neutral mouth is not opened
     // (jawOpen within 0.15 of the truth, 0).
@@ -162,13 +168,15 @@ fn the_still_clip_is_tracked_steadily() {
 
 #[test]
 fn realtime_fast_motion_is_followed_after_a_late_acquisition() {
-    let _serial = serial();
+    let _serial = alone();
     // The hard clip (up to 8 deg per frame) fed at 30 fps: the background acquisition finishes
     // many frames after the one it fitted, and its catch-up must bring the state to the present
     // (adopted as it was, it locked onto a wrong pose: 58-61 deg median error).
+    // At 30 fps and 30 ms on README's machines; slowed down on a slower one (see
+    // `common::slowness`).
     let records = track_with(
         &recording("synth_hard_s7004.mjpeg.avi"),
-        &TrackConfig::from_budget(30.0),
+        &common::realtime_config(30.0),
         Feed::Realtime,
     );
     let truth = read_records(Path::new(&recording("synth_hard_s7004.gt.jsonl")));
@@ -189,7 +197,7 @@ fn realtime_fast_motion_is_followed_after_a_late_acquisition() {
 
 #[test]
 fn real_recordings_acquire_lose_and_never_invent_a_face() {
-    let _serial = serial();
+    let _serial = beside_others();
     let Some(shared) = common::shared() else {
         return;
     };
@@ -239,7 +247,7 @@ fn real_recordings_acquire_lose_and_never_invent_a_face() {
 
 #[test]
 fn a_bad_frame_mid_stream_fails_after_writing_the_records_before_it() {
-    let _serial = serial();
+    let _serial = beside_others();
     // Copy the shipped clip and spoil frame 5's JPEG data (keeping its start marker).
     let src = std::fs::read(recording("synth_easy_s7002.mjpeg.avi")).unwrap();
     let mut bad = src.clone();
@@ -273,7 +281,7 @@ fn a_bad_frame_mid_stream_fails_after_writing_the_records_before_it() {
 
 #[test]
 fn missing_inputs_are_named() {
-    let _serial = serial();
+    let _serial = beside_others();
     let out = facetrack(&["track", "/nonexistent/clip.avi"]);
     assert!(!out.status.success());
     let e = String::from_utf8_lossy(&out.stderr);
@@ -286,11 +294,15 @@ fn missing_inputs_are_named() {
     assert!(!out.status.success());
     let e = String::from_utf8_lossy(&out.stderr);
     assert!(e.contains("budget"), "{e}");
+    let out = facetrack(&["bench", "--rate=0"]);
+    assert!(!out.status.success());
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains("playback_rate = 0: expected a positive"), "{e}");
 }
 
 #[test]
 fn fast_feed_tracks_every_frame_through_the_live_tracker() {
-    let _serial = serial();
+    let _serial = alone();
     // `bench --fast`'s feed: every frame, as fast as the pipeline takes them, with acquisition
     // and the joint person fits on their own thread. The refinement waits for the acquisition
     // it asks for and tracks that same frame from it, so no frame is passed over as acquiring:
@@ -336,8 +348,16 @@ fn fast_feed_tracks_every_frame_through_the_live_tracker() {
 
 #[test]
 fn bench_reports_latency_percentiles_as_json() {
-    let _serial = serial();
-    let out = facetrack(&["bench", &recording("synth_pose_s7001.mjpeg.avi"), "--json"]);
+    let _serial = alone();
+    // Paced at 30 fps and 30 ms on README's machines, slowed down on a slower one.
+    let k = common::slowness();
+    let out = facetrack(&[
+        "bench",
+        &recording("synth_pose_s7001.mjpeg.avi"),
+        "--json",
+        &format!("--budget-ms={}", 30.0 * k),
+        &format!("--rate={}", 1.0 / k),
+    ]);
     assert!(
         out.status.success(),
         "{}",
@@ -368,7 +388,7 @@ fn bench_reports_latency_percentiles_as_json() {
 
 #[test]
 fn a_live_tracker_lends_its_keyframes_and_takes_the_joint_person_back() {
-    let _serial = serial();
+    let _serial = beside_others();
     // Live, the tracker does not fit the person itself: it lends its keyframes (frames at new
     // rotations) in `Step::person`, and the joint identity and texture it gets back replace its
     // own. Driven here by hand over the shipped pose clip, as the refinement and acquisition
@@ -414,7 +434,7 @@ fn a_live_tracker_lends_its_keyframes_and_takes_the_joint_person_back() {
 
 #[test]
 fn a_detector_miss_loses_a_frontal_face_but_not_a_turned_one() {
-    let _serial = serial();
+    let _serial = beside_others();
     // The frontal detector does not see a face turned past DETECTOR_YAW_DEG: its misses there
     // must not lose the track (pose seed 9105 was lost at 37 degrees and re-acquired onto the
     // background). Facing the camera again, two misses in a row still lose it. A pose clip
@@ -487,7 +507,7 @@ fn a_detector_miss_loses_a_frontal_face_but_not_a_turned_one() {
 
 #[test]
 fn once_the_person_is_known_their_aaaams_are_rebuilt_in_the_background() {
-    let _serial = serial();
+    let _serial = alone();
     // Realtime on the shipped pose clip, the person known after two keyframes (about frame 20):
     // the acquisition thread then builds the AAAAM nearest the person's last keyframe with
     // their identity and texture (about 0.5 s), and the refinement takes it while tracking.
@@ -497,7 +517,7 @@ fn once_the_person_is_known_their_aaaams_are_rebuilt_in_the_background() {
     let cfg = TrackConfig {
         keyframes: 2,
         person_aaaams: 1,
-        ..TrackConfig::from_budget(30.0)
+        ..common::realtime_config(30.0)
     };
     let s = run(&m, &db, source, &cfg, Feed::Realtime, |_| Ok(())).unwrap();
     println!(

@@ -159,6 +159,11 @@ pub struct TrackConfig {
     pub residual_jump: f32,
     /// Focal length in pixels (default: the image width).
     pub focal_px: Option<f32>,
+    /// Files fed in realtime ([`Feed::Realtime`]) are due at this multiple of their frame rate
+    /// (default 1; 0.25 replays a 30 fps clip at 7.5 fps). With the budget scaled by its
+    /// inverse, a machine that many times slower than the budget was set for sees the load a
+    /// camera puts on the intended one. Cameras ignore it.
+    pub playback_rate: f32,
 }
 
 impl Default for TrackConfig {
@@ -221,6 +226,7 @@ impl TrackConfig {
             aaaam_motion_deg: 4.0,
             residual_jump: 2.0,
             focal_px: None,
+            playback_rate: 1.0,
         }
     }
 
@@ -238,6 +244,13 @@ impl TrackConfig {
                 "budget_ms",
                 self.budget_ms,
                 "a positive number of milliseconds",
+            );
+        }
+        if !(self.playback_rate.is_finite() && self.playback_rate > 0.0) {
+            return err(
+                "playback_rate",
+                self.playback_rate,
+                "a positive multiple of the frame rate",
             );
         }
         if self.samples < 50 {

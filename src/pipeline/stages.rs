@@ -27,8 +27,9 @@ use thiserror::Error;
 pub enum Feed {
     /// Every frame, as fast as the pipeline takes them (the capture stage waits for room).
     Offline,
-    /// Files at their container frame rate, as a camera would deliver them; only the newest
-    /// frame is kept when the tracker falls behind. Live sources are always fed this way.
+    /// Files at their container frame rate (times [`TrackConfig::playback_rate`]), as a camera
+    /// would deliver them; only the newest frame is kept when the tracker falls behind. Live
+    /// sources are always fed this way.
     Realtime,
     /// Every frame, as fast as the pipeline takes them, through the live tracker: acquisition
     /// and the joint person fits run on their own thread, as live and realtime. The refinement
@@ -206,7 +207,7 @@ fn run_dyn(
             capture_stage(
                 source,
                 keep_newest,
-                feed == Feed::Realtime,
+                (feed == Feed::Realtime).then_some(cfg.playback_rate as f64),
                 to_lookup,
                 stale_rx,
                 &mut pool_out,
@@ -322,7 +323,7 @@ fn ms_since(t: Instant) -> f64 {
 fn capture_stage(
     mut source: Box<dyn Source>,
     keep_newest: bool,
-    paced: bool,
+    paced: Option<f64>,
     tx: Sender<Result<Captured, PipelineError>>,
     stale: Receiver<Result<Captured, PipelineError>>,
     pool: &mut impl Consumer<Item = Frame>,
@@ -359,9 +360,9 @@ fn capture_stage(
             return;
         }
         let capture_ms = ms_since(t);
-        if paced && !live {
+        if let Some(rate) = paced.filter(|_| !live) {
             let (t0, s0) = *clock.get_or_insert((Instant::now(), frame.stream_time_s));
-            let due = t0 + Duration::from_secs_f64((frame.stream_time_s - s0).max(0.0));
+            let due = t0 + Duration::from_secs_f64((frame.stream_time_s - s0).max(0.0) / rate);
             let now = Instant::now();
             if due > now {
                 std::thread::sleep(due - now);

@@ -95,3 +95,113 @@ pub fn live_start_on_the_pose_clip(
         tracker,
     }
 }
+
+/// The median time of one tracking-set solver iteration (`cargo bench --features bench --bench
+/// fit`'s `fit/tracking_set_iteration_640x480`: the same fixed-seed frame and start) on the
+/// machines README's speeds were measured on, ms.
+pub const REFERENCE_ITERATION_MS: f32 = 0.71;
+
+/// How many times slower than README's machines this one runs the tracker's inner loop (1 at
+/// least, 8 at most): the median of 15 timings of 8 tracking-set iterations against
+/// [`REFERENCE_ITERATION_MS`]. Measured once per test binary, and printed. The tests that feed a
+/// clip like a camera divide its frame rate by this and multiply the budget by it, so that on a
+/// slow machine they see the load a camera puts on the intended one (on a CI machine four to
+/// five times slower, a background acquisition and its catch-up took the whole 3 s clip).
+pub fn slowness() -> f32 {
+    static K: std::sync::OnceLock<f32> = std::sync::OnceLock::new();
+    *K.get_or_init(|| {
+        let ms = tracking_iteration_ms();
+        let k = (ms / REFERENCE_ITERATION_MS).clamp(1.0, 8.0);
+        println!(
+            "this machine: {ms:.2} ms per tracking-set iteration against {REFERENCE_ITERATION_MS} \
+             on README's: realtime tests run {k:.2}x slowed down"
+        );
+        k
+    })
+}
+
+fn tracking_iteration_ms() -> f32 {
+    use facetrack::fit::params::ParamSet;
+    use facetrack::fit::solve::{FitOptions, Fitter};
+    use facetrack::model::{Euler, FaceParams, Pose};
+    use facetrack::synth::{Preset, SynthConfig, generate};
+    let m = facetrack::model::embedded().unwrap();
+    let cfg = SynthConfig {
+        preset: Preset::Pose,
+        frames: 1,
+        seed: 4711,
+        width: 640,
+        height: 480,
+        focal_px: 640.0,
+        noise: 0.01,
+        jpeg_quality: 90,
+    };
+    let mut frame = None;
+    generate(&m, &cfg, |rgb, rec| {
+        frame = Some((rgb.to_vec(), rec.clone()));
+        Ok(())
+    })
+    .unwrap();
+    let (rgb, rec) = frame.unwrap();
+    let cam = facetrack::render::Camera::new(640, 480, None);
+    let pose = rec.pose.unwrap();
+    let (rotation, t_cm) = (pose.rotation(), glam::Vec3::from(pose.t_cm));
+    let mut start = FaceParams::neutral(
+        m.identity.len(),
+        m.expression.len(),
+        m.texture.modes.len(),
+        50.0,
+    );
+    start.identity = rec.identity.clone().unwrap();
+    start.texture = rec.texture.clone().unwrap();
+    let e = Pose { rotation, t_cm }.euler();
+    start.pose = Pose::from_euler(
+        Euler {
+            yaw: e.yaw + 2.0,
+            pitch: e.pitch - 1.0,
+            roll: e.roll,
+        },
+        t_cm + glam::Vec3::new(0.3, 0.0, 0.5),
+    );
+    let preset = facetrack::pipeline::TrackConfig::from_budget(12.0);
+    let opts = FitOptions {
+        max_iterations: 1,
+        samples: preset.samples,
+        expression_normals: false,
+        expression_prior: preset.expression_prior,
+        ..FitOptions::default()
+    };
+    let mut fitter = Fitter::new(&m, &cam);
+    let grid = fitter
+        .grid_for(&m, &cam, &start, opts.samples, 0.15)
+        .unwrap()
+        .unwrap();
+    let set = ParamSet::tracking();
+    let mut once = || {
+        fitter
+            .fit(&m, &cam, &rgb, &start, &set, &grid, &opts)
+            .unwrap();
+    };
+    once(); // warm-up
+    let mut ms: Vec<f32> = (0..15)
+        .map(|_| {
+            let t = std::time::Instant::now();
+            for _ in 0..8 {
+                once();
+            }
+            t.elapsed().as_secs_f32() * 1e3 / 8.0
+        })
+        .collect();
+    stats(&mut ms).0
+}
+
+/// A [`facetrack::pipeline::TrackConfig`] for a clip fed like a camera at `budget_ms` on
+/// README's machines, slowed down by [`slowness`] on this one: the budget times it, the playback
+/// rate over it.
+pub fn realtime_config(budget_ms: f32) -> facetrack::pipeline::TrackConfig {
+    let k = slowness();
+    facetrack::pipeline::TrackConfig {
+        playback_rate: 1.0 / k,
+        ..facetrack::pipeline::TrackConfig::from_budget(budget_ms * k)
+    }
+}
