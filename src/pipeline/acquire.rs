@@ -22,6 +22,8 @@ pub struct Acquired {
     /// The state one frame before `params`, when known (after a catch-up): it gives the
     /// adopting tracker the motion, so that it does not start a moving face from rest.
     pub previous: Option<FaceParams>,
+    /// Frames from `previous` to `params` (more than 1 when the catch-up passed frames over).
+    pub previous_frames: u32,
     pub residual: f32,
     pub confidence: f32,
     pub iterations: usize,
@@ -116,6 +118,7 @@ impl Acquirer {
             seq,
             params,
             previous: None,
+            previous_frames: 1,
             residual,
             confidence,
             iterations,

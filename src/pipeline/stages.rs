@@ -231,7 +231,7 @@ fn run_dyn(
         let (acq, acquire) = if background {
             let (req_tx, req_rx) = bounded::<AcquireRequest>(1);
             let (done_tx, done_rx) = bounded::<Result<Option<Acquired>, PipelineError>>(1);
-            let (recent_tx, recent_rx) = bounded::<(u64, Vec<u8>)>(CATCH_UP_FRAMES);
+            let (recent_tx, recent_rx) = bounded::<RecentFrame>(CATCH_UP_FRAMES);
             let (person_tx, person_rx) = bounded::<PersonJob>(1);
             let (person_done_tx, person_done_rx) = bounded::<Result<PersonJob, PipelineError>>(1);
             let (aaaam_tx, aaaam_rx) = bounded::<Result<PersonAaaam, PipelineError>>(4);
@@ -650,7 +650,7 @@ fn acquire_stage(
     (size, closing): ((u32, u32), &AtomicBool),
     (rx, recent, person_rx): (
         Receiver<AcquireRequest>,
-        Receiver<(u64, Vec<u8>)>,
+        Receiver<RecentFrame>,
         Receiver<PersonJob>,
     ),
     (tx, person_tx, aaaam_tx): (
@@ -821,13 +821,23 @@ fn for_size<T, E>(
     Ok(&mut slot.insert((size, v)).1)
 }
 
+/// A frame passed while an acquisition ran, for its catch-up: number, capture time, pixels.
+type RecentFrame = (u64, Instant, Vec<u8>);
+
+/// The most frames the catch-up passes over between two of its steps.
+const CATCH_UP_STRIDE: u64 = 3;
+
 /// The catch-up of [`acquire_stage`]: `tr` adopts `acq` and steps through the frames after it
-/// in `recent` until none is waiting. Frames from before the acquisition are skipped.
+/// in `recent` until none is waiting. Frames from before the acquisition are skipped. It steps
+/// on every frame while a step takes under half the frames' interval; a slower step (a slow
+/// machine, a step at its deadline) would chase the camera for seconds, so frames are then
+/// passed over, enough for the catch-up to go at twice the camera's pace (at most
+/// [`CATCH_UP_STRIDE`] frames a step), the tracker's prediction told how many.
 fn follow(
     model: &FaceModel,
     tr: &mut Tracker,
     acq: Acquired,
-    recent: &Receiver<(u64, Vec<u8>)>,
+    recent: &Receiver<RecentFrame>,
     budget: Duration,
 ) -> Result<Option<Acquired>, PipelineError> {
     let t = Instant::now();
@@ -836,11 +846,36 @@ fn follow(
         return Ok(Some(out));
     }
     let mut frames = 0;
-    while let Ok((seq, rgb)) = recent.try_recv() {
+    // The last step's duration and the frames' interval, once known.
+    let mut step_s: Option<f64> = None;
+    let mut last_seen: Option<(u64, Instant)> = None;
+    let mut interval_s: Option<f64> = None;
+    while let Ok((seq, captured, rgb)) = recent.try_recv() {
+        if let Some((s0, c0)) = last_seen
+            && seq > s0
+        {
+            interval_s = Some(captured.duration_since(c0).as_secs_f64() / (seq - s0) as f64);
+        }
+        last_seen = Some((seq, captured));
         if seq <= out.seq {
             continue;
         }
-        let step = tr.step(model, &rgb, Hints::default(), Instant::now() + budget)?;
+        let stride = match (step_s, interval_s) {
+            (Some(step), Some(dt)) if dt > 0.0 && step > 0.5 * dt => {
+                ((2.0 * step / dt).ceil() as u64).clamp(1, CATCH_UP_STRIDE)
+            }
+            _ => 1,
+        };
+        if seq < out.seq + stride && !recent.is_empty() {
+            continue; // passed over (never the newest waiting)
+        }
+        let t_step = Instant::now();
+        let hints = Hints {
+            frames: frames_since(Some(out.seq), seq),
+            ..Hints::default()
+        };
+        let step = tr.step(model, &rgb, hints, Instant::now() + budget)?;
+        step_s = Some(t_step.elapsed().as_secs_f64());
         if step.state != TrackState::Tracking {
             tracing::debug!(seq, frames, "catch-up lost the face");
             return Ok(None);
@@ -855,6 +890,7 @@ fn follow(
     {
         out.params = p.clone();
         out.previous = tr.previous().cloned();
+        out.previous_frames = tr.previous_frames();
     }
     out.timings_ms.push(("catch_up", ms_since(t)));
     tracing::debug!(
@@ -866,11 +902,18 @@ fn follow(
     Ok(Some(out))
 }
 
+/// [`Hints::frames`] for frame `seq` after frame `last` (1 without one).
+fn frames_since(last: Option<u64>, seq: u64) -> u32 {
+    last.map_or(1, |l| {
+        seq.saturating_sub(l).clamp(1, u32::MAX as u64) as u32
+    })
+}
+
 /// The refinement stage's ends of the channels to and from the acquisition stage.
 struct AcquireLink {
     request: Sender<AcquireRequest>,
     /// Copies of the frames passed while an acquisition runs (for its catch-up).
-    recent: Sender<(u64, Vec<u8>)>,
+    recent: Sender<RecentFrame>,
     done: Receiver<Result<Option<Acquired>, PipelineError>>,
     /// The person's keyframes out for a joint fit, and back.
     person: Sender<PersonJob>,
@@ -956,6 +999,8 @@ fn refine_stage(
         make_tracker(&cam).ok().map(|t| (cam, t))
     };
     let mut acquiring = false;
+    // The frame the tracker last stepped or adopted (realtime, frames are passed over).
+    let mut last_seq: Option<u64> = None;
     // The AAAAMs rebuilt for the current person estimate, by database entry.
     let mut person_aaaams: Vec<Option<Aaaam>> = db.entries.iter().map(|_| None).collect();
     let mut person_generation = None;
@@ -1002,9 +1047,13 @@ fn refine_stage(
             && let Ok(result) = link.done.try_recv()
         {
             acquiring = false;
-            if let Err(e) = take_acquired(tr, result) {
-                let _ = tx.send(Err(e));
-                return;
+            match take_acquired(tr, result) {
+                Ok(Some(seq)) => last_seq = Some(seq),
+                Ok(None) => {}
+                Err(e) => {
+                    let _ = tx.send(Err(e));
+                    return;
+                }
             }
         }
         if person_generation != Some(tr.generation()) {
@@ -1033,6 +1082,7 @@ fn refine_stage(
             detection: job.detection,
             check: job.check,
             acquisition_pending: acquiring,
+            frames: frames_since(last_seq, f.seq),
             aaaam: job.aaaam.map(|i| {
                 person_aaaams
                     .get(i)
@@ -1049,11 +1099,12 @@ fn refine_stage(
             let _ = tx.send(Err(e.into()));
             return;
         }
+        last_seq = Some(f.seq);
         let step = &mut done.step;
         let mut refine_ms = ms_since(t);
         if acquiring && let Some(link) = &acq {
             // For the acquisition's catch-up (skipped if it is full).
-            let _ = link.recent.try_send((f.seq, f.rgb.clone()));
+            let _ = link.recent.try_send((f.seq, f.captured, f.rgb.clone()));
         }
         if let (Some(job), Some(link)) = (step.person.take(), &acq) {
             // At most one is out (the tracker lends its keyframes until they come back); if the
@@ -1079,7 +1130,7 @@ fn refine_stage(
                 let t_wait = Instant::now();
                 // A closed channel (the stage gone) is no acquisition.
                 let adopted = match link.done.recv().map(|r| take_acquired(tr, r)) {
-                    Ok(Ok(adopted)) => adopted,
+                    Ok(Ok(adopted)) => adopted.is_some(),
                     Err(_) => false,
                     Ok(Err(e)) => {
                         let _ = tx.send(Err(e));
@@ -1126,10 +1177,13 @@ fn refine_stage(
 fn take_acquired(
     tr: &mut Tracker,
     result: Result<Option<Acquired>, PipelineError>,
-) -> Result<bool, PipelineError> {
+) -> Result<Option<u64>, PipelineError> {
     Ok(match result? {
-        Some(a) if tr.state() != TrackState::Tracking => tr.adopt(a),
-        _ => false,
+        Some(a) if tr.state() != TrackState::Tracking => {
+            let seq = a.seq;
+            tr.adopt(a).then_some(seq)
+        }
+        _ => None,
     })
 }
 

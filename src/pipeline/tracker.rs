@@ -63,6 +63,10 @@ pub struct Hints<'a> {
     pub aaaam: Option<&'a Aaaam>,
     /// An acquisition is already in flight elsewhere: an acquiring frame needs no detector.
     pub acquisition_pending: bool,
+    /// Frames since the last one this tracker was given (0 and 1: the next frame). A live
+    /// pipeline that passes frames over when it falls behind says so here, and the
+    /// constant-velocity prediction spans that many frames' motion.
+    pub frames: u32,
 }
 
 /// The tracker's result for one frame.
@@ -223,6 +227,9 @@ impl Default for Scratch {
     }
 }
 
+/// The most frames a constant-velocity prediction spans (see [`Hints::frames`]).
+const MAX_PREDICT_FRAMES: u32 = 4;
+
 /// The tracker of one camera.
 pub struct Tracker {
     cfg: TrackConfig,
@@ -236,6 +243,8 @@ pub struct Tracker {
     /// The last two estimates (newest first) for the constant-velocity prediction.
     prev: Option<FaceParams>,
     prev2: Option<FaceParams>,
+    /// Frames from `prev2` to `prev` (the prediction's velocity is their change over this).
+    prev_gap: u32,
     /// The pose the face has rested at over the last frames, if it has (see [`Rest`]).
     rest: Option<Rest>,
     tracked: usize,
@@ -367,6 +376,7 @@ impl Tracker {
             state: TrackState::Acquiring,
             prev: None,
             prev2: None,
+            prev_gap: 1,
             rest: None,
             tracked: 0,
             last_residual: 0.0,
@@ -416,6 +426,11 @@ impl Tracker {
     /// The estimate before the latest (with it, the last frame's motion).
     pub fn previous(&self) -> Option<&FaceParams> {
         self.prev2.as_ref()
+    }
+
+    /// Frames from [`Tracker::previous`] to the latest estimate.
+    pub fn previous_frames(&self) -> u32 {
+        self.prev_gap
     }
 
     /// Processes one RGB8 frame (the camera's size) with its deadline.
@@ -525,6 +540,7 @@ impl Tracker {
         self.acquired_box = Some(a.face_box);
         self.since_acquired = 0;
         self.prev2 = a.previous;
+        self.prev_gap = a.previous_frames.max(1);
         self.rest = None;
         self.new_person();
         self.prev = Some(a.params);
@@ -557,7 +573,11 @@ impl Tracker {
             self.state = TrackState::Acquiring;
             return self.acquire(model, rgb, hints, deadline, step);
         };
-        predict(p1, self.prev2.as_ref(), 1.0, &mut s.pred);
+        // The motion of `prev_gap` frames, carried over the frames since the last one (at most
+        // MAX_PREDICT_FRAMES: a velocity is not known for longer than that).
+        let gap = hints.frames.max(1);
+        let k = gap.min(MAX_PREDICT_FRAMES) as f32 / self.prev_gap.min(MAX_PREDICT_FRAMES) as f32;
+        predict(p1, self.prev2.as_ref(), k, &mut s.pred);
         let grid = self
             .fitter
             .grid_for_quick(model, &self.cam, &s.pred, self.cfg.samples, 0.15)?;
@@ -626,7 +646,7 @@ impl Tracker {
             s.work.clone_from(&s.anchor);
         } else {
             s.work.clone_from(&s.pred);
-            predict(p1, self.prev2.as_ref(), 0.5, &mut s.anchor);
+            predict(p1, self.prev2.as_ref(), 0.5 * k, &mut s.anchor);
         }
         // The anchor is lent to the options for the fits and taken back after them.
         let anchor = std::mem::replace(&mut s.anchor, FaceParams::neutral(0, 0, 0, 0.0));
@@ -791,6 +811,7 @@ impl Tracker {
         newest.clone_from(&s.work);
         self.prev2 = self.prev.take();
         self.prev = Some(newest);
+        self.prev_gap = gap;
         self.tracked += 1;
         step.set_params(&s.work);
         Ok(())
