@@ -3,71 +3,22 @@
 //! and energy of the candidate step. And one iteration of the single-image fit's last phase
 //! (everything free: 50 identity and 20 texture modes, normal derivatives of the shape modes, the
 //! fitter's 1500 samples). Inputs from a fixed seed.
+#[path = "../tests/common/mod.rs"]
+mod common;
 use criterion::{Criterion, criterion_group, criterion_main};
 use facetrack::fit::params::ParamSet;
 use facetrack::fit::solve::{FitOptions, Fitter};
-use facetrack::model::{self, Euler, FaceParams, Pose};
+use facetrack::model::{self, FaceParams};
 use facetrack::render::Camera;
-use facetrack::synth::{Preset, SynthConfig, generate};
-use glam::Vec3;
 
 fn bench(c: &mut Criterion) {
     let m = model::embedded().expect("model");
-    let cfg = SynthConfig {
-        preset: Preset::Pose,
-        frames: 1,
-        seed: 4711,
-        width: 640,
-        height: 480,
-        focal_px: 640.0,
-        noise: 0.01,
-        jpeg_quality: 90,
-    };
-    let mut frame = None;
-    generate(&m, &cfg, |rgb, rec| {
-        frame = Some((rgb.to_vec(), rec.clone()));
-        Ok(())
-    })
-    .expect("synth");
-    let (rgb, rec) = frame.expect("one frame");
+    let (rgb, start) = common::bench_frame(&m);
     let cam = Camera::new(640, 480, None);
-    let pose = rec.pose.expect("pose");
-    let truth = Pose {
-        rotation: pose.rotation(),
-        t_cm: Vec3::from(pose.t_cm),
-    };
-    let mut start = FaceParams::neutral(
-        m.identity.len(),
-        m.expression.len(),
-        m.texture.modes.len(),
-        50.0,
-    );
-    start.identity = rec.identity.clone().expect("identity");
-    start.texture = rec.texture.clone().expect("texture");
-    let e = truth.euler();
-    start.pose = Pose::from_euler(
-        Euler {
-            yaw: e.yaw + 2.0,
-            pitch: e.pitch - 1.0,
-            roll: e.roll,
-        },
-        truth.t_cm + Vec3::new(0.3, 0.0, 0.5),
-    );
     let mut fitter = Fitter::new(&m, &cam);
-    // The tracker's own settings under a 12 ms budget (its sample count, no expression normals);
-    // SAMPLES=N overrides the count.
-    let preset = facetrack::pipeline::TrackConfig::from_budget(12.0);
-    let samples: usize = std::env::var("SAMPLES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(preset.samples);
-    let opts = FitOptions {
-        max_iterations: 1,
-        samples,
-        expression_normals: false,
-        expression_prior: preset.expression_prior,
-        ..FitOptions::default()
-    };
+    // The tracker's own settings under a 12 ms budget; SAMPLES=N overrides the sample count.
+    let samples = std::env::var("SAMPLES").ok().and_then(|v| v.parse().ok());
+    let opts = common::tracking_iteration_options(samples);
     let frame = Frame {
         m: &m,
         cam: &cam,

@@ -120,12 +120,11 @@ pub fn slowness() -> f32 {
     })
 }
 
-fn tracking_iteration_ms() -> f32 {
-    use facetrack::fit::params::ParamSet;
-    use facetrack::fit::solve::{FitOptions, Fitter};
+/// The frame that `cargo bench --features bench --bench fit` fits (a 640x480 pose frame of
+/// seed 4711) and its start: the true identity and texture, the pose 2 degrees and 5 mm off.
+pub fn bench_frame(m: &facetrack::model::FaceModel) -> (Vec<u8>, facetrack::model::FaceParams) {
     use facetrack::model::{Euler, FaceParams, Pose};
     use facetrack::synth::{Preset, SynthConfig, generate};
-    let m = facetrack::model::embedded().unwrap();
     let cfg = SynthConfig {
         preset: Preset::Pose,
         frames: 1,
@@ -137,14 +136,13 @@ fn tracking_iteration_ms() -> f32 {
         jpeg_quality: 90,
     };
     let mut frame = None;
-    generate(&m, &cfg, |rgb, rec| {
+    generate(m, &cfg, |rgb, rec| {
         frame = Some((rgb.to_vec(), rec.clone()));
         Ok(())
     })
-    .unwrap();
-    let (rgb, rec) = frame.unwrap();
-    let cam = facetrack::render::Camera::new(640, 480, None);
-    let pose = rec.pose.unwrap();
+    .expect("synth");
+    let (rgb, rec) = frame.expect("one frame");
+    let pose = rec.pose.expect("pose");
     let (rotation, t_cm) = (pose.rotation(), glam::Vec3::from(pose.t_cm));
     let mut start = FaceParams::neutral(
         m.identity.len(),
@@ -152,8 +150,8 @@ fn tracking_iteration_ms() -> f32 {
         m.texture.modes.len(),
         50.0,
     );
-    start.identity = rec.identity.clone().unwrap();
-    start.texture = rec.texture.clone().unwrap();
+    start.identity = rec.identity.clone().expect("identity");
+    start.texture = rec.texture.clone().expect("texture");
     let e = Pose { rotation, t_cm }.euler();
     start.pose = Pose::from_euler(
         Euler {
@@ -163,14 +161,29 @@ fn tracking_iteration_ms() -> f32 {
         },
         t_cm + glam::Vec3::new(0.3, 0.0, 0.5),
     );
+    (rgb, start)
+}
+
+/// One solver iteration with the tracker's settings under a 12 ms budget (its sample count, or
+/// `samples`; no expression normals), as the bench times it.
+pub fn tracking_iteration_options(samples: Option<usize>) -> facetrack::fit::solve::FitOptions {
     let preset = facetrack::pipeline::TrackConfig::from_budget(12.0);
-    let opts = FitOptions {
+    facetrack::fit::solve::FitOptions {
         max_iterations: 1,
-        samples: preset.samples,
+        samples: samples.unwrap_or(preset.samples),
         expression_normals: false,
         expression_prior: preset.expression_prior,
-        ..FitOptions::default()
-    };
+        ..Default::default()
+    }
+}
+
+fn tracking_iteration_ms() -> f32 {
+    use facetrack::fit::params::ParamSet;
+    use facetrack::fit::solve::Fitter;
+    let m = facetrack::model::embedded().unwrap();
+    let (rgb, start) = bench_frame(&m);
+    let cam = facetrack::render::Camera::new(640, 480, None);
+    let opts = tracking_iteration_options(None);
     let mut fitter = Fitter::new(&m, &cam);
     let grid = fitter
         .grid_for(&m, &cam, &start, opts.samples, 0.15)
