@@ -535,3 +535,24 @@ fn once_the_person_is_known_their_aaaams_are_rebuilt_in_the_background() {
     let s = run(&m, &db, source, &none, Feed::Realtime, |_| Ok(())).unwrap();
     assert_eq!(s.person_aaaams, 0);
 }
+
+#[test]
+fn a_replay_is_paced_at_its_playback_rate() {
+    let _serial = beside_others();
+    // At half its frame rate the 3 s clip's last frame (2.97 s into it) is not due before 5.93 s.
+    // A lower bound only: the pacing sleeps, whatever else the machine does.
+    let m = model::embedded().unwrap();
+    let db = Database::embedded(&m).unwrap();
+    let source = facetrack::capture::open(&recording("synth_pose_s7001.mjpeg.avi")).unwrap();
+    let cfg = TrackConfig {
+        playback_rate: 0.5,
+        ..TrackConfig::default()
+    };
+    let s = run(&m, &db, source, &cfg, Feed::Realtime, |_| Ok(())).unwrap();
+    println!(
+        "{} records, {} dropped, {:.2} s",
+        s.records, s.dropped, s.wall_s
+    );
+    assert_eq!(s.records + s.dropped, 90);
+    assert!(s.wall_s >= 5.9, "{:.2} s: expected at least 5.93", s.wall_s);
+}
