@@ -109,7 +109,9 @@ fn finds_the_face_in_the_london_photos() {
     );
 }
 
-/// Best-box score per frame (`None`: no box) of frames `range` of a shared recording.
+/// Best-box score per frame (`None`: no box) of every other frame of `range` of a shared
+/// recording (every frame took 30-45 s of a slow CI machine's test time; neighbouring frames
+/// of a 30 fps clip differ little).
 fn clip_scores(
     det: &mut Detector,
     path: &Path,
@@ -124,6 +126,7 @@ fn clip_scores(
     );
     let (mut jpeg, mut rgb) = (Vec::new(), Vec::new());
     range
+        .step_by(2)
         .map(|i| {
             avi.read_frame(i, &mut jpeg).unwrap();
             let (w, h) = decode_jpeg_rgb8(&jpeg, &mut rgb).unwrap();
@@ -217,20 +220,24 @@ fn detects_faces_and_no_cartoon_faces_in_the_recordings() {
     }
 
     assert!(
-        frac(n_no_face, 95) <= 0.05,
-        "no_face: false faces in {n_no_face}/95 frames"
+        frac(n_no_face, no_face.len()) <= 0.05,
+        "no_face: false faces in {n_no_face}/{} frames",
+        no_face.len()
     );
     assert!(
-        frac(n_single, 72) >= 0.90,
-        "single_face: a face in only {n_single}/72 frames"
+        frac(n_single, single.len()) >= 0.90,
+        "single_face: a face in only {n_single}/{} frames",
+        single.len()
     );
     assert!(
-        frac(n_fnf_face, 72) >= 0.80,
-        "face_noface: a face in only {n_fnf_face}/72 frames"
+        frac(n_fnf_face, fnf_face.len()) >= 0.80,
+        "face_noface: a face in only {n_fnf_face}/{} frames",
+        fnf_face.len()
     );
     assert!(
-        frac(n_fnf_cartoon, 96) <= 0.05,
-        "face_noface cartoon: false faces in {n_fnf_cartoon}/96 frames"
+        frac(n_fnf_cartoon, fnf_cartoon.len()) <= 0.05,
+        "face_noface cartoon: false faces in {n_fnf_cartoon}/{} frames",
+        fnf_cartoon.len()
     );
 }
 
