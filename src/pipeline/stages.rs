@@ -871,7 +871,7 @@ fn follow(
         }
         let t_step = Instant::now();
         let hints = Hints {
-            frames: frames_since(Some(out.seq), seq),
+            seq: Some(seq),
             ..Hints::default()
         };
         let step = tr.step(model, &rgb, hints, Instant::now() + budget)?;
@@ -900,13 +900,6 @@ fn follow(
         "acquisition caught up"
     );
     Ok(Some(out))
-}
-
-/// [`Hints::frames`] for frame `seq` after frame `last` (1 without one).
-fn frames_since(last: Option<u64>, seq: u64) -> u32 {
-    last.map_or(1, |l| {
-        seq.saturating_sub(l).clamp(1, u32::MAX as u64) as u32
-    })
 }
 
 /// The refinement stage's ends of the channels to and from the acquisition stage.
@@ -999,8 +992,6 @@ fn refine_stage(
         make_tracker(&cam).ok().map(|t| (cam, t))
     };
     let mut acquiring = false;
-    // The frame the tracker last stepped or adopted (realtime, frames are passed over).
-    let mut last_seq: Option<u64> = None;
     // The AAAAMs rebuilt for the current person estimate, by database entry.
     let mut person_aaaams: Vec<Option<Aaaam>> = db.entries.iter().map(|_| None).collect();
     let mut person_generation = None;
@@ -1047,13 +1038,9 @@ fn refine_stage(
             && let Ok(result) = link.done.try_recv()
         {
             acquiring = false;
-            match take_acquired(tr, result) {
-                Ok(Some(seq)) => last_seq = Some(seq),
-                Ok(None) => {}
-                Err(e) => {
-                    let _ = tx.send(Err(e));
-                    return;
-                }
+            if let Err(e) = take_acquired(tr, result) {
+                let _ = tx.send(Err(e));
+                return;
             }
         }
         if person_generation != Some(tr.generation()) {
@@ -1082,7 +1069,7 @@ fn refine_stage(
             detection: job.detection,
             check: job.check,
             acquisition_pending: acquiring,
-            frames: frames_since(last_seq, f.seq),
+            seq: Some(f.seq),
             aaaam: job.aaaam.map(|i| {
                 person_aaaams
                     .get(i)
@@ -1099,7 +1086,6 @@ fn refine_stage(
             let _ = tx.send(Err(e.into()));
             return;
         }
-        last_seq = Some(f.seq);
         let step = &mut done.step;
         let mut refine_ms = ms_since(t);
         if acquiring && let Some(link) = &acq {
@@ -1130,7 +1116,7 @@ fn refine_stage(
                 let t_wait = Instant::now();
                 // A closed channel (the stage gone) is no acquisition.
                 let adopted = match link.done.recv().map(|r| take_acquired(tr, r)) {
-                    Ok(Ok(adopted)) => adopted.is_some(),
+                    Ok(Ok(adopted)) => adopted,
                     Err(_) => false,
                     Ok(Err(e)) => {
                         let _ = tx.send(Err(e));
@@ -1141,7 +1127,11 @@ fn refine_stage(
                 if adopted {
                     let t_track = Instant::now();
                     let deadline = t_track + refine_budget;
-                    if let Err(e) = tr.step_into(model, &f.rgb, Hints::default(), deadline, step) {
+                    let hints = Hints {
+                        seq: Some(f.seq),
+                        ..Hints::default()
+                    };
+                    if let Err(e) = tr.step_into(model, &f.rgb, hints, deadline, step) {
                         let _ = tx.send(Err(e.into()));
                         return;
                     }
@@ -1177,13 +1167,10 @@ fn refine_stage(
 fn take_acquired(
     tr: &mut Tracker,
     result: Result<Option<Acquired>, PipelineError>,
-) -> Result<Option<u64>, PipelineError> {
+) -> Result<bool, PipelineError> {
     Ok(match result? {
-        Some(a) if tr.state() != TrackState::Tracking => {
-            let seq = a.seq;
-            tr.adopt(a).then_some(seq)
-        }
-        _ => None,
+        Some(a) if tr.state() != TrackState::Tracking => tr.adopt(a),
+        _ => false,
     })
 }
 

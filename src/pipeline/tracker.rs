@@ -63,10 +63,10 @@ pub struct Hints<'a> {
     pub aaaam: Option<&'a Aaaam>,
     /// An acquisition is already in flight elsewhere: an acquiring frame needs no detector.
     pub acquisition_pending: bool,
-    /// Frames since the last one this tracker was given (0 and 1: the next frame). A live
-    /// pipeline that passes frames over when it falls behind says so here, and the
-    /// constant-velocity prediction spans that many frames' motion.
-    pub frames: u32,
+    /// The frame's number in its stream, when known. A live pipeline passes frames over when
+    /// it falls behind; with the number the constant-velocity prediction spans the frames
+    /// since the last estimate's (without it, one).
+    pub seq: Option<u64>,
 }
 
 /// The tracker's result for one frame.
@@ -245,6 +245,8 @@ pub struct Tracker {
     prev2: Option<FaceParams>,
     /// Frames from `prev2` to `prev` (the prediction's velocity is their change over this).
     prev_gap: u32,
+    /// The frame of `prev`, when known (see [`Hints::seq`]).
+    prev_seq: Option<u64>,
     /// The pose the face has rested at over the last frames, if it has (see [`Rest`]).
     rest: Option<Rest>,
     tracked: usize,
@@ -377,6 +379,7 @@ impl Tracker {
             prev: None,
             prev2: None,
             prev_gap: 1,
+            prev_seq: None,
             rest: None,
             tracked: 0,
             last_residual: 0.0,
@@ -508,7 +511,7 @@ impl Tracker {
         let Some(acquirer) = &mut self.acquirer else {
             return Ok(());
         };
-        let acquired = acquirer.acquire(model, 0, rgb, face_box)?;
+        let acquired = acquirer.acquire(model, hints.seq.unwrap_or(0), rgb, face_box)?;
         step.over_budget = Instant::now() > deadline;
         let Some(a) = acquired else { return Ok(()) };
         step.timings_ms.extend(a.timings_ms.iter().copied());
@@ -541,6 +544,7 @@ impl Tracker {
         self.since_acquired = 0;
         self.prev2 = a.previous;
         self.prev_gap = a.previous_frames.max(1);
+        self.prev_seq = Some(a.seq);
         self.rest = None;
         self.new_person();
         self.prev = Some(a.params);
@@ -575,7 +579,10 @@ impl Tracker {
         };
         // The motion of `prev_gap` frames, carried over the frames since the last one (at most
         // MAX_PREDICT_FRAMES: a velocity is not known for longer than that).
-        let gap = hints.frames.max(1);
+        let gap = match (self.prev_seq, hints.seq) {
+            (Some(last), Some(seq)) => seq.saturating_sub(last).clamp(1, u32::MAX as u64) as u32,
+            _ => 1,
+        };
         let k = gap.min(MAX_PREDICT_FRAMES) as f32 / self.prev_gap.min(MAX_PREDICT_FRAMES) as f32;
         predict(p1, self.prev2.as_ref(), k, &mut s.pred);
         let grid = self
@@ -759,7 +766,7 @@ impl Tracker {
             && let Some(acquirer) = &mut self.acquirer
             && let Some(detector) = &mut self.detector
             && let Some(b) = detector.best(rgb, self.cam.width, self.cam.height)?
-            && let Some(a) = acquirer.acquire(model, 0, rgb, b)?
+            && let Some(a) = acquirer.acquire(model, hints.seq.unwrap_or(0), rgb, b)?
             && a.confidence >= self.cfg.acquire_confidence
         {
             let judge = FitOptions {
@@ -812,6 +819,7 @@ impl Tracker {
         self.prev2 = self.prev.take();
         self.prev = Some(newest);
         self.prev_gap = gap;
+        self.prev_seq = hints.seq;
         self.tracked += 1;
         step.set_params(&s.work);
         Ok(())
