@@ -227,7 +227,7 @@ impl Default for Scratch {
     }
 }
 
-/// The most frames a constant-velocity prediction spans (see [`Hints::frames`]).
+/// The most frames a constant-velocity prediction spans (see [`Hints::seq`]).
 const MAX_PREDICT_FRAMES: u32 = 4;
 
 /// The tracker of one camera.
