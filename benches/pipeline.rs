@@ -7,7 +7,7 @@ use facetrack::aaaam::Database;
 use facetrack::capture::avi::{AviReader, decode_jpeg_rgb8};
 use facetrack::fit::detect::Detector;
 use facetrack::model::{self, FaceParams, Pose};
-use facetrack::output::record::{FitFields, FrameRecord};
+use facetrack::output::record::FrameRecord;
 use facetrack::output::track::RecordMaker;
 use facetrack::render::Camera;
 use glam::Vec3;
@@ -61,18 +61,11 @@ fn bench(c: &mut Criterion) {
     p.texture = gt.texture.clone().expect("texture");
     p.pose = truth;
     let mut maker = RecordMaker::new(&m);
-    let fields = FitFields {
-        state: Some("tracking".into()),
-        confidence: 1.0,
-        residual: Some(0.002),
-        iterations: 2,
-        over_budget: Some(false),
-        timings_ms: Default::default(),
-    };
+    let mut rec = FrameRecord::default();
     c.bench_function("output/record_with_landmarks", |b| {
         b.iter(|| {
             maker
-                .record(&m, &cam, 30, 1.0, Some(&p), fields.clone())
+                .record_into(&m, &cam, 30, 1.0, Some(&p), &mut rec)
                 .expect("record")
         })
     });

@@ -7,7 +7,7 @@ use glam::{Mat3, Vec2, Vec3};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
-#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct CameraRecord {
     pub fx: f32,
     pub fy: f32,
@@ -94,7 +94,7 @@ pub struct LightRecord {
 }
 
 /// One frame's record. Face fields are `null` when no face is reported.
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct FrameRecord {
     pub frame: u64,
     pub t: f64,
@@ -113,7 +113,7 @@ pub struct FrameRecord {
 }
 
 /// What a fit or the tracker adds to a record.
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct FitFields {
     /// `acquiring`, `tracking` or `lost` (tracker only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -158,36 +158,66 @@ impl FrameRecord {
         landmarks_px: &[Vec2],
         visible: &[bool],
     ) -> Self {
-        FrameRecord {
-            frame,
-            t,
-            camera: cam.into(),
-            pose: Some(PoseRecord::from_pose(&p.pose)),
-            identity: Some(p.identity.clone()),
-            expression: Some(
-                model
-                    .expression_names
-                    .iter()
-                    .cloned()
-                    .zip(p.expression.iter().copied())
-                    .collect(),
-            ),
-            gaze_deg: Some(GazeRecord {
-                left: p.gaze_deg[0],
-                right: p.gaze_deg[1],
-            }),
-            light: Some(LightRecord {
-                direction_cam: p.light.direction_cam.to_array(),
-                ambient: p.light.ambient,
-                diffuse: p.light.diffuse,
-                specular: p.light.specular,
-                shininess: p.light.shininess,
-            }),
-            texture: Some(p.texture.clone()),
-            landmarks68_px: Some(landmarks_px.iter().map(|v| v.to_array()).collect()),
-            landmarks68_visible: Some(visible.to_vec()),
-            fit: None,
+        let mut r = FrameRecord::without_face(frame, t, cam);
+        r.set_face(model, p, landmarks_px, visible);
+        r
+    }
+
+    /// Sets the face fields as [`FrameRecord::from_params`] makes them, into the buffers this
+    /// record already holds: a record that held a face of the same model takes the next one
+    /// without allocating (the output stage reuses one record for every frame).
+    pub fn set_face(
+        &mut self,
+        model: &FaceModel,
+        p: &FaceParams,
+        landmarks_px: &[Vec2],
+        visible: &[bool],
+    ) {
+        self.pose = Some(PoseRecord::from_pose(&p.pose));
+        refill(&mut self.identity, p.identity.iter().copied());
+        let names = &model.expression_names;
+        let ex = self.expression.get_or_insert_with(BTreeMap::new);
+        for (name, &w) in names.iter().zip(&p.expression) {
+            match ex.get_mut(name.as_str()) {
+                Some(v) => *v = w,
+                None => {
+                    ex.insert(name.clone(), w);
+                }
+            }
         }
+        if ex.len() != names.len().min(p.expression.len()) {
+            // Names of another model: keep only this one's.
+            ex.retain(|k, _| names[..p.expression.len().min(names.len())].contains(k));
+        }
+        self.gaze_deg = Some(GazeRecord {
+            left: p.gaze_deg[0],
+            right: p.gaze_deg[1],
+        });
+        self.light = Some(LightRecord {
+            direction_cam: p.light.direction_cam.to_array(),
+            ambient: p.light.ambient,
+            diffuse: p.light.diffuse,
+            specular: p.light.specular,
+            shininess: p.light.shininess,
+        });
+        refill(&mut self.texture, p.texture.iter().copied());
+        refill(
+            &mut self.landmarks68_px,
+            landmarks_px.iter().map(|v| v.to_array()),
+        );
+        refill(&mut self.landmarks68_visible, visible.iter().copied());
+    }
+
+    /// Sets every face field to `null` (a frame with no face reported).
+    pub fn clear_face(&mut self) {
+        self.pose = None;
+        self.identity = None;
+        self.expression = None;
+        self.gaze_deg = None;
+        self.light = None;
+        self.texture = None;
+        self.landmarks68_px = None;
+        self.landmarks68_visible = None;
     }
 
     /// The parameters a record holds (the inverse of [`FrameRecord::from_params`]): `None` when
@@ -221,5 +251,114 @@ impl FrameRecord {
             },
             texture: self.texture.clone()?,
         })
+    }
+}
+
+impl FitFields {
+    /// Sets `state`, reusing the string it holds.
+    pub fn set_state(&mut self, state: Option<&str>) {
+        match (state, &mut self.state) {
+            (Some(new), Some(old)) => {
+                old.clear();
+                old.push_str(new);
+            }
+            (new, old) => *old = new.map(str::to_string),
+        }
+    }
+
+    /// Sets `timings_ms` to `timings` (of a key given twice, the later value), reusing the
+    /// map's keys: no allocation when the keys are those of the last call.
+    pub fn set_timings<'a, I>(&mut self, timings: I)
+    where
+        I: IntoIterator<Item = &'a (&'a str, f64)>,
+        I::IntoIter: Clone,
+    {
+        let timings = timings.into_iter();
+        let m = &mut self.timings_ms;
+        m.retain(|k, _| timings.clone().any(|(name, _)| name == k));
+        for &(name, v) in timings {
+            match m.get_mut(name) {
+                Some(old) => *old = v,
+                None => {
+                    m.insert(name.to_string(), v);
+                }
+            }
+        }
+    }
+}
+
+/// Sets `slot` to the values of `src`, in the vector it holds when it holds one.
+fn refill<T>(slot: &mut Option<Vec<T>>, src: impl Iterator<Item = T>) {
+    let v = slot.get_or_insert_with(Vec::new);
+    v.clear();
+    v.extend(src);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{self, Euler};
+
+    #[test]
+    fn a_reused_record_is_the_record_made_afresh() {
+        let m = model::embedded().unwrap();
+        let cam = Camera::new(640, 480, None);
+        let face = |k: f32| {
+            let mut p = FaceParams::neutral(
+                m.identity.len(),
+                m.expression.len(),
+                m.texture.modes.len(),
+                50.0,
+            );
+            p.pose = Pose::from_euler(
+                Euler {
+                    yaw: 10.0 * k,
+                    pitch: -5.0,
+                    roll: k,
+                },
+                Vec3::new(k, 0.0, 50.0),
+            );
+            p.identity
+                .iter_mut()
+                .enumerate()
+                .for_each(|(i, w)| *w = k / (1.0 + i as f32));
+            p.expression[3] = 0.5 * k;
+            p.gaze_deg = [[k, -k], [k, -k]];
+            p.texture[0] = -k;
+            p
+        };
+        let lm = |k: f32| -> Vec<Vec2> { (0..68).map(|i| Vec2::new(i as f32, k)).collect() };
+        let vis = |k: usize| -> Vec<bool> { (0..68).map(|i| i % k == 0).collect() };
+        let mut reused = FrameRecord::from_params(1, 0.0, &cam, &m, &face(1.0), &lm(1.0), &vis(2));
+        for (k, n) in [(2.0, 3), (0.0, 5), (3.0, 1)] {
+            reused.frame += 1;
+            if k == 0.0 {
+                reused.clear_face();
+                assert_eq!(reused, FrameRecord::without_face(reused.frame, 0.0, &cam));
+                continue;
+            }
+            reused.set_face(&m, &face(k), &lm(k), &vis(n));
+            let fresh =
+                FrameRecord::from_params(reused.frame, 0.0, &cam, &m, &face(k), &lm(k), &vis(n));
+            assert_eq!(reused, fresh, "after face {k}");
+        }
+    }
+
+    #[test]
+    fn reused_fit_fields_take_the_new_state_and_timings_only() {
+        let mut f = FitFields::default();
+        f.set_state(Some("acquiring"));
+        f.set_timings(&[("capture", 1.0), ("acquire", 9.0)]);
+        f.set_state(Some("tracking"));
+        // A stage gone, one new, one given twice (the later value counts).
+        f.set_timings(&[("capture", 2.0), ("refine", 3.0), ("capture", 4.0)]);
+        assert_eq!(f.state.as_deref(), Some("tracking"));
+        let want: BTreeMap<String, f64> =
+            [("capture".to_string(), 4.0), ("refine".to_string(), 3.0)]
+                .into_iter()
+                .collect();
+        assert_eq!(f.timings_ms, want);
+        f.set_state(None);
+        assert_eq!(f.state, None);
     }
 }

@@ -2,7 +2,7 @@
 //! their visibility taken from a half-resolution render of it (the depth test needs no more;
 //! buffers reused from frame to frame).
 
-use super::record::{FitFields, FrameRecord};
+use super::record::FrameRecord;
 use crate::model::{FaceModel, FaceParams, Texture};
 use crate::render::{Camera, RenderError, Renderer, Target, landmarks};
 use glam::{Vec2, Vec3};
@@ -31,24 +31,27 @@ impl RecordMaker {
         }
     }
 
-    /// The record of frame `frame` at time `t`: face fields from `params` (all `null` without),
-    /// plus `fit`.
-    pub fn record(
+    /// Makes `rec` the record of frame `frame` at time `t`: its face fields from `params` (all
+    /// `null` without), in the buffers `rec` already holds. Its `fit` is left to the caller.
+    /// A warm tracked frame allocates nothing (`tests/alloc.rs`).
+    pub fn record_into(
         &mut self,
         model: &FaceModel,
         cam: &Camera,
         frame: u64,
         t: f64,
         params: Option<&FaceParams>,
-        fit: FitFields,
-    ) -> Result<FrameRecord, RenderError> {
+        rec: &mut FrameRecord,
+    ) -> Result<(), RenderError> {
+        rec.frame = frame;
+        rec.t = t;
+        rec.camera = cam.into();
         // Sized on the first record, faceless or not, so the first face pays no allocation.
         let half = cam.window(0, 0, 2, cam.width.div_ceil(2), cam.height.div_ceil(2));
         self.target.resize(half.width, half.height);
         let Some(p) = params else {
-            let mut r = FrameRecord::without_face(frame, t, cam);
-            r.fit = Some(fit);
-            return Ok(r);
+            rec.clear_face();
+            return Ok(());
         };
         if self.texture_weights != p.texture {
             model.texture.instance(&p.texture, &mut self.texture);
@@ -75,8 +78,7 @@ impl RecordMaker {
         for v in &mut self.px {
             *v *= 2.0; // half-resolution pixels to the camera's
         }
-        let mut r = FrameRecord::from_params(frame, t, cam, model, p, &self.px, &self.visible);
-        r.fit = Some(fit);
-        Ok(r)
+        rec.set_face(model, p, &self.px, &self.visible);
+        Ok(())
     }
 }

@@ -175,6 +175,9 @@ fn run_dyn(
     // The model's fit layout is part of loading it, not of the first frame's latency.
     model.fit_layout();
     let keep_newest = feed == Feed::Realtime || source.info().live;
+    // The summary's per-record series are sized for the whole input when its length is known
+    // (a live source's grow, amortised, past this many records).
+    let expected_records = source.info().frames.unwrap_or(4096);
     // Every frame has the source's size (capture checks it): the stages build their fitters
     // for it before the first frame arrives, not on its latency.
     let size = (source.info().width, source.info().height);
@@ -203,7 +206,7 @@ fn run_dyn(
     let closing = AtomicBool::new(false);
     let t_start = Instant::now();
     let result = std::thread::scope(|sc| {
-        let capture = sc.spawn(|| {
+        let capture = spawn(sc, "capture", || {
             capture_stage(
                 source,
                 keep_newest,
@@ -214,7 +217,7 @@ fn run_dyn(
                 &dropped,
             )
         });
-        let lookup = sc.spawn(|| {
+        let lookup = spawn(sc, "lookup", || {
             lookup_stage(
                 db,
                 cfg,
@@ -236,7 +239,7 @@ fn run_dyn(
             let (person_done_tx, person_done_rx) = bounded::<Result<PersonJob, PipelineError>>(1);
             let (aaaam_tx, aaaam_rx) = bounded::<Result<PersonAaaam, PipelineError>>(4);
             let closing = &closing;
-            let h = sc.spawn(move || {
+            let h = spawn(sc, "acquire", move || {
                 acquire_stage(
                     model,
                     db,
@@ -260,7 +263,7 @@ fn run_dyn(
         } else {
             (None, None)
         };
-        let refine = sc.spawn(|| {
+        let refine = spawn(sc, "refine", || {
             let _raise = RaiseOnDrop(&closing);
             refine_stage(
                 model,
@@ -275,7 +278,14 @@ fn run_dyn(
                 (&mut pool_in, &mut spare_out),
             )
         });
-        let out = output_stage(model, (&shared, &written), output_rx, &mut spare_in, sink);
+        let out = output_stage(
+            model,
+            (&shared, &written),
+            output_rx,
+            &mut spare_in,
+            expected_records,
+            sink,
+        );
         let mut panicked = None;
         for (stage, h) in [("capture", capture), ("lookup", lookup), ("refine", refine)] {
             if h.join().is_err() {
@@ -1162,6 +1172,20 @@ fn refine_stage(
     }
 }
 
+/// Starts a stage on a thread named after it (`ft-refine`, ...: the names `top -H`,
+/// `perf` and debuggers show). Panics if the system cannot start a thread, as
+/// [`std::thread::Scope::spawn`] does.
+fn spawn<'scope, 'env, T: Send + 'scope>(
+    sc: &'scope std::thread::Scope<'scope, 'env>,
+    stage: &str,
+    f: impl FnOnce() -> T + Send + 'scope,
+) -> std::thread::ScopedJoinHandle<'scope, T> {
+    std::thread::Builder::new()
+        .name(format!("ft-{stage}"))
+        .spawn_scoped(sc, f)
+        .unwrap_or_else(|e| panic!("cannot start the {stage} stage's thread: {e}"))
+}
+
 /// Hands a finished acquisition to the tracker, which adopts it unless it is already tracking.
 /// Returns whether it was adopted; an error is the acquisition's.
 fn take_acquired(
@@ -1179,13 +1203,18 @@ fn output_stage<S>(
     (shared, written): (&Mutex<Shared>, &Condvar),
     rx: Receiver<Result<Done, PipelineError>>,
     spare: &mut impl Producer<Item = Done>,
+    expected_records: usize,
     mut sink: S,
 ) -> (RunSummary, Option<PipelineError>)
 where
     S: FnMut(&FrameRecord) -> std::io::Result<()>,
 {
     let mut maker = RecordMaker::new(model);
+    // One record for every frame: its buffers are reused (a warm tracked frame allocates
+    // nothing here, `tests/alloc.rs`).
+    let mut rec = FrameRecord::default();
     let mut s = RunSummary::default();
+    s.capture_to_result_ms.reserve(expected_records);
     let mut first_error = None;
     let mut first_at: Option<Instant> = None;
     let mut last_at = None;
@@ -1201,30 +1230,22 @@ where
             continue;
         }
         let t = Instant::now();
-        let mut timings: BTreeMap<String, f64> =
-            d.timings.iter().map(|(k, v)| (k.to_string(), *v)).collect();
-        let fit = FitFields {
-            state: Some(d.step.state.as_str().to_string()),
-            confidence: d.step.confidence,
-            residual: d.step.residual,
-            iterations: d.step.iterations,
-            over_budget: Some(d.step.over_budget),
-            timings_ms: BTreeMap::new(),
-        };
-        let mut rec = match maker.record(model, &d.cam, d.seq, d.t, d.step.params.as_ref(), fit) {
-            Ok(r) => r,
-            Err(e) => {
-                first_error.get_or_insert(e.into());
-                continue;
-            }
-        };
+        if let Err(e) =
+            maker.record_into(model, &d.cam, d.seq, d.t, d.step.params.as_ref(), &mut rec)
+        {
+            first_error.get_or_insert(e.into());
+            continue;
+        }
         let output_ms = ms_since(t);
         let latency = ms_since(d.captured);
-        timings.insert("output".into(), output_ms);
-        timings.insert("capture_to_result".into(), latency);
-        if let Some(f) = &mut rec.fit {
-            f.timings_ms = timings;
-        }
+        let fit = rec.fit.get_or_insert_with(FitFields::default);
+        fit.set_state(Some(d.step.state.as_str()));
+        fit.confidence = d.step.confidence;
+        fit.residual = d.step.residual;
+        fit.iterations = d.step.iterations;
+        fit.over_budget = Some(d.step.over_budget);
+        let own = [("output", output_ms), ("capture_to_result", latency)];
+        fit.set_timings(d.timings.iter().chain(&own));
         if let Err(e) = sink(&rec) {
             first_error.get_or_insert(PipelineError::Output(e));
             continue;
@@ -1239,7 +1260,10 @@ where
         s.over_budget += d.step.over_budget as usize;
         s.capture_to_result_ms.push(latency);
         for (k, v) in d.timings.iter().chain([("output", output_ms)].iter()) {
-            s.stages_ms.entry(k).or_default().push(*v);
+            s.stages_ms
+                .entry(k)
+                .or_insert_with(|| Vec::with_capacity(expected_records))
+                .push(*v);
         }
         let _ = spare.try_push(d); // back to the refinement (dropped if the ring is full)
     }
