@@ -174,10 +174,20 @@ fn realtime_fast_motion_is_followed_after_a_late_acquisition() {
     // (adopted as it was, it locked onto a wrong pose: 58-61 deg median error).
     // At 30 fps and 30 ms on README's machines; slowed down on a slower one (see
     // `common::slowness`).
+    let cfg = common::realtime_config(30.0);
     let records = track_with(
         &recording("synth_hard_s7004.mjpeg.avi"),
-        &common::realtime_config(30.0),
+        &cfg,
         Feed::Realtime,
+    );
+    // The first frame is handed over once the stages behind capture are set up (the
+    // refinement's tracker alone took 10 ms, 2.2 times slower than README's machines), so
+    // its record comes out at once; it is not tracked, so there is no fit to wait for.
+    let first_ms = records[0].fit.as_ref().unwrap().timings_ms["capture_to_result"];
+    assert!(
+        first_ms < cfg.budget_ms as f64 / 3.0,
+        "the first record took {first_ms:.1} ms: expected under a third of the {} ms budget",
+        cfg.budget_ms
     );
     let truth = read_records(Path::new(&recording("synth_hard_s7004.gt.jsonl")));
     let s = score_track(&records, &truth);

@@ -31,6 +31,12 @@ impl RecordMaker {
         }
     }
 
+    /// Sizes the buffers for `width x height` frames (else the first record does: the output
+    /// stage calls it before the first frame, so that the first record does not pay for it).
+    pub fn prepare(&mut self, width: u32, height: u32) {
+        self.target.resize(width.div_ceil(2), height.div_ceil(2));
+    }
+
     /// Makes `rec` the record of frame `frame` at time `t`: its face fields from `params` (all
     /// `null` without), in the buffers `rec` already holds. Its `fit` is left to the caller.
     /// A warm tracked frame allocates nothing (`tests/alloc.rs`).
@@ -46,9 +52,8 @@ impl RecordMaker {
         rec.frame = frame;
         rec.t = t;
         rec.camera = cam.into();
-        // Sized on the first record, faceless or not, so the first face pays no allocation.
+        self.prepare(cam.width, cam.height);
         let half = cam.window(0, 0, 2, cam.width.div_ceil(2), cam.height.div_ceil(2));
-        self.target.resize(half.width, half.height);
         let Some(p) = params else {
             rec.clear_face();
             return Ok(());

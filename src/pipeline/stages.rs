@@ -121,6 +121,10 @@ impl Done {
     }
 }
 
+/// Held by a stage while it sets up; dropping it tells capture the stage is ready (capture
+/// waits for every one).
+struct Ready(#[allow(dead_code)] Sender<()>);
+
 /// The refinement stage's state as the lookup stage sees it.
 #[derive(Clone, Copy)]
 struct Shared {
@@ -204,6 +208,10 @@ fn run_dyn(
     // and the acquisition stage abandons it rather than hold the pipeline's end (up to 80 ms
     // after the last record of the shipped pose clip in `--fast`).
     let closing = AtomicBool::new(false);
+    // Capture hands over its first frame once the stages behind it are built: their set-up
+    // (the refinement's tracker, about 10 ms; the acquisition's fitters, about 40) is not the
+    // first frame's latency, nor the first acquisition's.
+    let (ready, ready_rx) = bounded::<()>(0);
     let t_start = Instant::now();
     let result = std::thread::scope(|sc| {
         let capture = spawn(sc, "capture", || {
@@ -214,7 +222,7 @@ fn run_dyn(
                 to_lookup,
                 stale_rx,
                 &mut pool_out,
-                &dropped,
+                (&dropped, ready_rx),
             )
         });
         let lookup = spawn(sc, "lookup", || {
@@ -239,12 +247,13 @@ fn run_dyn(
             let (person_done_tx, person_done_rx) = bounded::<Result<PersonJob, PipelineError>>(1);
             let (aaaam_tx, aaaam_rx) = bounded::<Result<PersonAaaam, PipelineError>>(4);
             let closing = &closing;
+            let ready = Ready(ready.clone());
             let h = spawn(sc, "acquire", move || {
                 acquire_stage(
                     model,
                     db,
                     cfg,
-                    (size, closing),
+                    (size, closing, ready),
                     (req_rx, recent_rx, person_rx),
                     (done_tx, person_done_tx, aaaam_tx),
                 )
@@ -263,13 +272,14 @@ fn run_dyn(
         } else {
             (None, None)
         };
+        let refine_ready = Ready(ready.clone());
         let refine = spawn(sc, "refine", || {
             let _raise = RaiseOnDrop(&closing);
             refine_stage(
                 model,
                 db,
                 cfg,
-                size,
+                (size, refine_ready),
                 (keep_newest, wait_acquisition),
                 &shared,
                 acq,
@@ -283,7 +293,7 @@ fn run_dyn(
             (&shared, &written),
             output_rx,
             &mut spare_in,
-            expected_records,
+            (size, expected_records, Ready(ready)),
             sink,
         );
         let mut panicked = None;
@@ -337,8 +347,10 @@ fn capture_stage(
     tx: Sender<Result<Captured, PipelineError>>,
     stale: Receiver<Result<Captured, PipelineError>>,
     pool: &mut impl Consumer<Item = Frame>,
-    dropped: &AtomicUsize,
+    (dropped, ready): (&AtomicUsize, Receiver<()>),
 ) {
+    // Until every stage behind has dropped its `Ready` (set up, or failed).
+    let _ = ready.recv();
     let live = source.info().live;
     let mut spare: Option<Frame> = None;
     let mut clock: Option<(Instant, f64)> = None;
@@ -657,7 +669,7 @@ fn acquire_stage(
     model: &FaceModel,
     db: &Database,
     cfg: &TrackConfig,
-    (size, closing): ((u32, u32), &AtomicBool),
+    (size, closing, ready): ((u32, u32), &AtomicBool, Ready),
     (rx, recent, person_rx): (
         Receiver<AcquireRequest>,
         Receiver<RecentFrame>,
@@ -686,6 +698,7 @@ fn acquire_stage(
         Tracker::new(model, &cam, &catch_up_cfg, None)
             .ok()
             .map(|t| (size, t));
+    drop(ready);
     // The person AAAAMs still to build.
     let mut rebuild: Option<Rebuild> = None;
     let aaaam_cfg = AaaamConfig {
@@ -978,7 +991,7 @@ fn refine_stage(
     model: &FaceModel,
     db: &Database,
     cfg: &TrackConfig,
-    size: (u32, u32),
+    (size, ready): ((u32, u32), Ready),
     (keep_newest, wait_acquisition): (bool, bool),
     shared: &Mutex<Shared>,
     acq: Option<AcquireLink>,
@@ -1001,6 +1014,7 @@ fn refine_stage(
         let cam = Camera::new(size.0, size.1, cfg.focal_px);
         make_tracker(&cam).ok().map(|t| (cam, t))
     };
+    drop(ready);
     let mut acquiring = false;
     // The AAAAMs rebuilt for the current person estimate, by database entry.
     let mut person_aaaams: Vec<Option<Aaaam>> = db.entries.iter().map(|_| None).collect();
@@ -1203,13 +1217,15 @@ fn output_stage<S>(
     (shared, written): (&Mutex<Shared>, &Condvar),
     rx: Receiver<Result<Done, PipelineError>>,
     spare: &mut impl Producer<Item = Done>,
-    expected_records: usize,
+    (size, expected_records, ready): ((u32, u32), usize, Ready),
     mut sink: S,
 ) -> (RunSummary, Option<PipelineError>)
 where
     S: FnMut(&FrameRecord) -> std::io::Result<()>,
 {
     let mut maker = RecordMaker::new(model);
+    maker.prepare(size.0, size.1);
+    drop(ready);
     // One record for every frame: its buffers are reused (a warm tracked frame allocates
     // nothing here, `tests/alloc.rs`).
     let mut rec = FrameRecord::default();
