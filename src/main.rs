@@ -670,7 +670,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
                 facetrack::eval::mean(&s.jaw_abs_err),
                 s.jitter_deg,
                 median(s.gaze_err_deg.clone()),
-                percentile(lat, 50.0)
+                lat.percentile(50.0)
             );
         }
         EvalCommand::London { faces, solver } => {
@@ -723,17 +723,6 @@ where
     let m = model::embedded()?;
     let db = aaaam::Database::embedded(&m)?;
     Ok(facetrack::pipeline::run(&m, &db, source, &cfg, feed, sink)?)
-}
-
-/// Percentile (nearest rank) of unsorted values; 0 for none.
-fn percentile(v: &[f64], q: f64) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    let k = ((q / 100.0 * s.len() as f64).ceil() as usize).clamp(1, s.len());
-    s[k - 1]
 }
 
 fn run(cli: Cli) -> Result<(), Exit> {
@@ -794,7 +783,7 @@ fn run(cli: Cli) -> Result<(), Exit> {
                 .map(|(k, v)| {
                     (
                         k.to_string(),
-                        serde_json::json!({"p50": percentile(v, 50.0), "p99": percentile(v, 99.0)}),
+                        serde_json::json!({"p50": v.percentile(50.0), "p99": v.percentile(99.0)}),
                     )
                 })
                 .collect();
@@ -807,10 +796,10 @@ fn run(cli: Cli) -> Result<(), Exit> {
                 "fps": fps,
                 "fps_after_first": fps_after_first,
                 "capture_to_result_ms": {
-                    "p50": percentile(lat, 50.0),
-                    "p90": percentile(lat, 90.0),
-                    "p99": percentile(lat, 99.0),
-                    "max": percentile(lat, 100.0),
+                    "p50": lat.percentile(50.0),
+                    "p90": lat.percentile(90.0),
+                    "p99": lat.percentile(99.0),
+                    "max": lat.percentile(100.0),
                 },
                 "stages_ms": stages,
                 "over_budget": s.over_budget,
@@ -828,10 +817,10 @@ fn run(cli: Cli) -> Result<(), Exit> {
                     s.over_budget,
                     fps,
                     fps_after_first,
-                    percentile(lat, 50.0),
-                    percentile(lat, 90.0),
-                    percentile(lat, 99.0),
-                    percentile(lat, 100.0)
+                    lat.percentile(50.0),
+                    lat.percentile(90.0),
+                    lat.percentile(99.0),
+                    lat.percentile(100.0)
                 );
             }
         }

@@ -28,9 +28,11 @@
 //! gone on).
 
 pub mod acquire;
+pub mod series;
 pub mod stages;
 pub mod tracker;
 
+pub use series::Series;
 pub use stages::{Feed, RunSummary, run};
 
 /// Perturbed renders of each AAAAM rebuilt for the person ([`TrackConfig::person_aaaams`];

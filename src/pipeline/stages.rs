@@ -3,6 +3,7 @@
 
 use super::TrackConfig;
 use super::acquire::{Acquired, Acquirer};
+use super::series::Series;
 use super::tracker::{Hints, PersonJob, Step, TrackState, Tracker};
 use crate::aaaam::{Aaaam, AaaamConfig, Database, Person};
 use crate::capture::{CaptureError, Frame, Source};
@@ -78,10 +79,10 @@ pub struct RunSummary {
     /// Seconds from the first record to the last (the steady state after the first frame's
     /// acquisition).
     pub after_first_s: f64,
-    /// Per record: capture timestamp to finished record, ms.
-    pub capture_to_result_ms: Vec<f64>,
-    /// Per stage, per record: time spent, ms.
-    pub stages_ms: BTreeMap<&'static str, Vec<f64>>,
+    /// Per record: capture timestamp to finished record, ms (bounded: see [`Series`]).
+    pub capture_to_result_ms: Series,
+    /// Per stage, per record that has the stage: time spent, ms.
+    pub stages_ms: BTreeMap<&'static str, Series>,
 }
 
 struct Captured {
@@ -180,7 +181,7 @@ fn run_dyn(
     model.fit_layout();
     let keep_newest = feed == Feed::Realtime || source.info().live;
     // The summary's per-record series are sized for the whole input when its length is known
-    // (a live source's grow, amortised, past this many records).
+    // (a live source's grow, amortised, past this many records, up to `Series::CAPACITY`).
     let expected_records = source.info().frames.unwrap_or(4096);
     // Every frame has the source's size (capture checks it): the stages build their fitters
     // for it before the first frame arrives, not on its latency.
@@ -1229,8 +1230,10 @@ where
     // One record for every frame: its buffers are reused (a warm tracked frame allocates
     // nothing here, `tests/alloc.rs`).
     let mut rec = FrameRecord::default();
-    let mut s = RunSummary::default();
-    s.capture_to_result_ms.reserve(expected_records);
+    let mut s = RunSummary {
+        capture_to_result_ms: Series::with_capacity(expected_records),
+        ..RunSummary::default()
+    };
     let mut first_error = None;
     let mut first_at: Option<Instant> = None;
     let mut last_at = None;
@@ -1278,7 +1281,7 @@ where
         for (k, v) in d.timings.iter().chain([("output", output_ms)].iter()) {
             s.stages_ms
                 .entry(k)
-                .or_insert_with(|| Vec::with_capacity(expected_records))
+                .or_insert_with(|| Series::with_capacity(expected_records))
                 .push(*v);
         }
         let _ = spare.try_push(d); // back to the refinement (dropped if the ring is full)
