@@ -789,6 +789,56 @@ fn reused_target_matches_fresh_renders() {
 }
 
 #[test]
+fn depth_only_renders_match_full_ones_and_leave_the_target_reusable() {
+    let cam = Camera::new(96, 72, None);
+    let mut sphere = Mesh::ellipsoid(Vec3::new(4.0, 5.0, 3.0), 14, 20);
+    let mut tex = Texture::new(16, 16, Vec2::ZERO, Vec2::ONE);
+    let mut rng = Lcg(5);
+    for t in &mut tex.texels {
+        *t = Vec3::new(rng.next(), rng.next(), rng.next());
+    }
+    for (k, m) in sphere.material.iter_mut().enumerate() {
+        if k % 4 == 0 {
+            *m = Material::Mouth;
+        }
+    }
+    let light = Light::default();
+    let bg = Vec3::new(0.2, 0.3, 0.4);
+    let mut reused = Target::new(96, 72);
+    let mut r = Renderer::new();
+    // Depth-only and full renders in turn on one target, moving the sphere (off screen once).
+    for k in 0..8 {
+        let pose = Pose {
+            rotation: Mat3::from_rotation_y(0.4 * k as f32),
+            t_cm: Vec3::new(
+                if k == 5 { 100.0 } else { k as f32 - 4.0 },
+                1.0,
+                22.0 + 3.0 * k as f32,
+            ),
+        };
+        let mut fresh = Target::new(96, 72);
+        Renderer::new()
+            .render(&sphere.as_ref(), &tex, &cam, &pose, &light, bg, &mut fresh)
+            .unwrap();
+        if k % 3 == 1 {
+            r.render(&sphere.as_ref(), &tex, &cam, &pose, &light, bg, &mut reused)
+                .unwrap();
+            assert_eq!(reused.color, fresh.color, "frame {k}");
+        } else {
+            r.render_depth(&sphere.as_ref(), &cam, &pose, &mut reused)
+                .unwrap();
+            // The colour is stale after a depth-only render: whatever it holds, the next full
+            // render does not depend on it.
+            reused.color.fill(Vec3::splat(7.0));
+        }
+        assert_eq!(reused.depth, fresh.depth, "frame {k}");
+        assert_eq!(reused.tri_id, fresh.tri_id, "frame {k}");
+        assert_eq!(reused.bary, fresh.bary, "frame {k}");
+        assert_eq!(reused.bbox(), fresh.bbox(), "frame {k}");
+    }
+}
+
+#[test]
 fn render_does_not_reallocate() {
     let cam = Camera::new(64, 48, None);
     let sphere = Mesh::ellipsoid(Vec3::splat(4.0), 12, 18);

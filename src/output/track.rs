@@ -1,10 +1,10 @@
 //! Records of tracked frames: the face fields from an estimate, with the landmarks projected and
-//! their visibility taken from a half-resolution render of it (the depth test needs no more;
-//! buffers reused from frame to frame).
+//! their visibility taken from a half-resolution depth-only render of it (the depth test needs
+//! no more; buffers reused from frame to frame).
 
 use super::record::FrameRecord;
-use crate::model::{FaceModel, FaceParams, Texture};
-use crate::render::{Camera, RenderError, Renderer, Target, landmarks};
+use crate::model::{FaceModel, FaceParams};
+use crate::render::{Camera, MeshRef, RenderError, Renderer, Target, landmarks};
 use glam::{Vec2, Vec3};
 
 /// Makes [`FrameRecord`]s; owns the render buffers the landmark visibility needs.
@@ -12,8 +12,6 @@ pub struct RecordMaker {
     renderer: Renderer,
     target: Target,
     shape: Vec<Vec3>,
-    texture: Texture,
-    texture_weights: Vec<f32>,
     px: Vec<Vec2>,
     visible: Vec<bool>,
 }
@@ -24,8 +22,6 @@ impl RecordMaker {
             renderer: Renderer::new(),
             target: Target::new(0, 0),
             shape: Vec::new(),
-            texture: model.texture.mean.clone(),
-            texture_weights: vec![0.0; model.texture.modes.len()],
             px: vec![Vec2::ZERO; model.landmarks.len()],
             visible: vec![false; model.landmarks.len()],
         }
@@ -58,17 +54,11 @@ impl RecordMaker {
             rec.clear_face();
             return Ok(());
         };
-        if self.texture_weights != p.texture {
-            model.texture.instance(&p.texture, &mut self.texture);
-            self.texture_weights.clone_from(&p.texture);
-        }
-        self.renderer.render_face(
-            model,
-            p,
-            &mut self.shape,
-            &self.texture,
+        model.shape_of(p, &mut self.shape);
+        self.renderer.render_depth(
+            &MeshRef::of(model, &self.shape),
             &half,
-            Vec3::ZERO,
+            &p.pose,
             &mut self.target,
         )?;
         landmarks(

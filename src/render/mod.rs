@@ -166,7 +166,7 @@ impl Renderer {
         background: Vec3,
         out: &mut Target,
     ) -> Result<(), RenderError> {
-        validate(mesh, texture, cam, out)?;
+        validate(mesh, Some(texture), cam, out)?;
         let n = mesh.positions.len();
         self.vcam.resize(n, Vec3::ZERO);
         self.proj.resize(n, Vec2::ZERO);
@@ -221,6 +221,50 @@ impl Renderer {
         Ok(())
     }
 
+    /// Renders only the depth, triangle ids and barycentrics of `mesh` (the same values as
+    /// [`Renderer::render`]'s), for visibility tests: no vertex normals, texture or shading.
+    /// The target's colour is left stale until its next full render.
+    pub fn render_depth(
+        &mut self,
+        mesh: &MeshRef,
+        cam: &Camera,
+        cam_from_model: &Pose,
+        out: &mut Target,
+    ) -> Result<(), RenderError> {
+        validate(mesh, None, cam, out)?;
+        let n = mesh.positions.len();
+        self.vcam.resize(n, Vec3::ZERO);
+        self.proj.resize(n, Vec2::ZERO);
+        self.screen.resize(n, ScreenVertex::default());
+        self.flags.resize(mesh.triangles.len(), 0);
+        raster::transform(
+            mesh.positions,
+            cam,
+            cam_from_model,
+            &mut self.vcam,
+            &mut self.proj,
+            &mut self.screen,
+        );
+        let old_box = out.begin_depth();
+        let width = out.width as usize;
+        let height = out.height as usize;
+        let region = raster::rasterise(
+            mesh,
+            &self.vcam,
+            &self.screen,
+            &mut self.flags,
+            width,
+            height,
+            &mut out.depth,
+            &mut out.tri_id,
+            &mut out.bary,
+        );
+        let covered =
+            raster::finish_depth(region, width, &mut out.depth, &out.tri_id, &mut out.bary);
+        out.finish(old_box, region, covered);
+        Ok(())
+    }
+
     /// Renders face parameters `p`: their shape (into the caller's `shape` buffer), lit by
     /// `p.light` and posed by `p.pose`, with `texture` (an instance of `p.texture`).
     #[allow(clippy::too_many_arguments)]
@@ -271,7 +315,7 @@ impl Renderer {
 
 fn validate(
     mesh: &MeshRef,
-    texture: &Texture,
+    texture: Option<&Texture>,
     cam: &Camera,
     out: &Target,
 ) -> Result<(), RenderError> {
@@ -333,7 +377,7 @@ fn validate(
         }
     }
     let textured = mesh.tri_material.contains(&Material::Face);
-    if textured
+    if let Some(texture) = texture.filter(|_| textured)
         && (texture.width < 2
             || texture.height < 2
             || texture.texels.len() != texture.width * texture.height)

@@ -441,6 +441,36 @@ impl RowScratch {
     }
 }
 
+/// The deferred pass of a depth-only render over `region`: finishes depth and barycentrics as
+/// [`shade`] does (the same values), without shading. Returns the exact box of the covered
+/// pixels.
+pub(super) fn finish_depth(
+    region: PixelBox,
+    width: usize,
+    depth: &mut [f32],
+    tri_id: &[u32],
+    bary: &mut [[f32; 3]],
+) -> PixelBox {
+    let mut covered = PixelBox::EMPTY;
+    for y in region.y0..region.y1 {
+        let row = y * width;
+        let span = row + region.x0..row + region.x1;
+        let t_row = &tri_id[span.clone()];
+        finish_row(&mut depth[span.clone()], t_row, &mut bary[span]);
+        let hit = |t: &u32| *t != NO_TRIANGLE;
+        if let (Some(first), Some(last)) = (t_row.iter().position(hit), t_row.iter().rposition(hit))
+        {
+            covered.union(&PixelBox {
+                x0: region.x0 + first,
+                y0: y,
+                x1: region.x0 + last + 1,
+                y1: y + 1,
+            });
+        }
+    }
+    covered
+}
+
 /// The deferred pass over `region`: finishes depth and barycentrics of the covered pixels and
 /// shades them; uncovered pixels of the region get the background colour and zero barycentrics.
 /// Returns the exact box of the covered pixels.

@@ -150,6 +150,14 @@ impl Target {
         old
     }
 
+    /// Prepares a depth-only render: as [`begin`](Target::begin), but the colour buffer is left
+    /// as it is and marked stale (the next full render refills it).
+    pub(super) fn begin_depth(&mut self) -> Option<PixelBox> {
+        let old = self.begin(self.background.unwrap_or(Vec3::ZERO));
+        self.background = None;
+        old
+    }
+
     /// Ends a render whose shading pass rewrote colour and barycentrics of every pixel in
     /// `region`: restores them in the part of the previous box `old` outside it, and records the
     /// covered box.
