@@ -168,37 +168,12 @@ impl Renderer {
     ) -> Result<(), RenderError> {
         validate(mesh, Some(texture), cam, out)?;
         let n = mesh.positions.len();
-        self.vcam.resize(n, Vec3::ZERO);
-        self.proj.resize(n, Vec2::ZERO);
         self.normals.resize(n, Vec3::ZERO);
-        self.screen.resize(n, ScreenVertex::default());
-        self.flags.resize(mesh.triangles.len(), 0);
         self.rows.resize(cam.width as usize);
-
-        raster::transform(
-            mesh.positions,
-            cam,
-            cam_from_model,
-            &mut self.vcam,
-            &mut self.proj,
-            &mut self.screen,
-        );
-        vertex_normals(&self.vcam, mesh.triangles, &mut self.normals);
-
         let old_box = out.begin(background);
+        let region = self.rasterise(mesh, cam, cam_from_model, out);
+        vertex_normals(&self.vcam, mesh.triangles, &mut self.normals);
         let width = out.width as usize;
-        let height = out.height as usize;
-        let region = raster::rasterise(
-            mesh,
-            &self.vcam,
-            &self.screen,
-            &mut self.flags,
-            width,
-            height,
-            &mut out.depth,
-            &mut out.tri_id,
-            &mut out.bary,
-        );
         let inp = ShadeInput {
             mesh,
             sampler: Sampler::new(texture),
@@ -232,6 +207,25 @@ impl Renderer {
         out: &mut Target,
     ) -> Result<(), RenderError> {
         validate(mesh, None, cam, out)?;
+        let old_box = out.begin_depth();
+        let region = self.rasterise(mesh, cam, cam_from_model, out);
+        let width = out.width as usize;
+        let covered =
+            raster::finish_depth(region, width, &mut out.depth, &out.tri_id, &mut out.bary);
+        out.finish(old_box, region, covered);
+        Ok(())
+    }
+
+    /// What both renders share: `mesh` into camera space and onto the screen, rasterised into
+    /// `out`'s depth, triangle ids and barycentrics (after `out`'s `begin`). Returns the region
+    /// rasterised.
+    fn rasterise(
+        &mut self,
+        mesh: &MeshRef,
+        cam: &Camera,
+        cam_from_model: &Pose,
+        out: &mut Target,
+    ) -> raster::PixelBox {
         let n = mesh.positions.len();
         self.vcam.resize(n, Vec3::ZERO);
         self.proj.resize(n, Vec2::ZERO);
@@ -245,24 +239,17 @@ impl Renderer {
             &mut self.proj,
             &mut self.screen,
         );
-        let old_box = out.begin_depth();
-        let width = out.width as usize;
-        let height = out.height as usize;
-        let region = raster::rasterise(
+        raster::rasterise(
             mesh,
             &self.vcam,
             &self.screen,
             &mut self.flags,
-            width,
-            height,
+            out.width as usize,
+            out.height as usize,
             &mut out.depth,
             &mut out.tri_id,
             &mut out.bary,
-        );
-        let covered =
-            raster::finish_depth(region, width, &mut out.depth, &out.tri_id, &mut out.bary);
-        out.finish(old_box, region, covered);
-        Ok(())
+        )
     }
 
     /// Renders face parameters `p`: their shape (into the caller's `shape` buffer), lit by
