@@ -686,22 +686,28 @@ fn sphere_normals_are_radial_and_in_camera_space() {
     }
 }
 
+/// A textured ellipsoid (texels from seed `seed`) with every `mouth_every`-th triangle painted.
+fn textured_sphere(seed: u64, mouth_every: usize) -> (Mesh, Texture) {
+    let mut sphere = Mesh::ellipsoid(Vec3::new(4.0, 5.0, 3.0), 14, 20);
+    let mut tex = Texture::new(16, 16, Vec2::ZERO, Vec2::ONE);
+    let mut rng = Lcg(seed);
+    for t in &mut tex.texels {
+        *t = Vec3::new(rng.next(), rng.next(), rng.next());
+    }
+    for (k, m) in sphere.material.iter_mut().enumerate() {
+        if k % mouth_every == 0 {
+            *m = Material::Mouth;
+        }
+    }
+    (sphere, tex)
+}
+
 /// Renders each frame of a sequence into one reused target and checks every buffer equals a
 /// fresh target's render (the partial clear leaves nothing behind).
 #[test]
 fn reused_target_matches_fresh_renders() {
     let cam = Camera::new(96, 72, None);
-    let mut sphere = Mesh::ellipsoid(Vec3::new(4.0, 5.0, 3.0), 14, 20);
-    let mut tex = Texture::new(16, 16, Vec2::ZERO, Vec2::ONE);
-    let mut rng = Lcg(3);
-    for t in &mut tex.texels {
-        *t = Vec3::new(rng.next(), rng.next(), rng.next());
-    }
-    for (k, m) in sphere.material.iter_mut().enumerate() {
-        if k % 5 == 0 {
-            *m = Material::Mouth;
-        }
-    }
+    let (sphere, tex) = textured_sphere(3, 5);
     let frames = [
         (Vec3::new(0.0, 0.0, 20.0), Vec3::ZERO),
         (Vec3::new(3.0, 1.0, 60.0), Vec3::ZERO),
@@ -791,17 +797,7 @@ fn reused_target_matches_fresh_renders() {
 #[test]
 fn depth_only_renders_match_full_ones_and_leave_the_target_reusable() {
     let cam = Camera::new(96, 72, None);
-    let mut sphere = Mesh::ellipsoid(Vec3::new(4.0, 5.0, 3.0), 14, 20);
-    let mut tex = Texture::new(16, 16, Vec2::ZERO, Vec2::ONE);
-    let mut rng = Lcg(5);
-    for t in &mut tex.texels {
-        *t = Vec3::new(rng.next(), rng.next(), rng.next());
-    }
-    for (k, m) in sphere.material.iter_mut().enumerate() {
-        if k % 4 == 0 {
-            *m = Material::Mouth;
-        }
-    }
+    let (sphere, tex) = textured_sphere(5, 4);
     let light = Light::default();
     let bg = Vec3::new(0.2, 0.3, 0.4);
     let mut reused = Target::new(96, 72);
