@@ -1,5 +1,5 @@
 //! Reading the ICT-FaceKit light model as laid out in `../shared/ict-facekit` (see its README):
-//! `neutral.obj`, `modes.f32` ([modes][vertices][3] f32 LE), `modes.json`, `vertex_indices.json`.
+//! `neutral.obj`, `modes.f32` (`[modes][vertices][3]` f32 LE), `modes.json`, `vertex_indices.json`.
 
 use super::BuildError;
 use glam::{Vec2, Vec3};

@@ -27,7 +27,7 @@ impl RgbImage<'_> {
         }
     }
 
-    /// Blends `colour` (linear [0,1]) over pixel `i` with opacity `alpha`.
+    /// Blends `colour` (linear, in \[0, 1\]) over pixel `i` with opacity `alpha`.
     pub fn blend(&mut self, i: usize, colour: Vec3, alpha: f32) {
         let c = colour.clamp(Vec3::ZERO, Vec3::ONE) * 255.0;
         for (k, v) in c.to_array().iter().enumerate() {

@@ -2,7 +2,7 @@
 //! lost -> acquiring.
 //!
 //! - **Acquiring**: the detector's box (from the lookup stage, or run here if that stage did not)
-//!   starts a single-image fit ([`ImageFitter::fit_box`]). If its confidence reaches
+//!   starts a single-image fit ([`ImageFitter::fit_box`](crate::fit::image::ImageFitter::fit_box)). If its confidence reaches
 //!   [`TrackConfig::acquire_confidence`] the frame is already `tracking`; otherwise the tracker
 //!   stays acquiring.
 //! - **Tracking**: a constant-velocity prediction of the pose (expressions, gaze and light carry
