@@ -175,7 +175,8 @@ impl FrameRecord {
     ) {
         self.pose = Some(PoseRecord::from_pose(&p.pose));
         refill(&mut self.identity, p.identity.iter().copied());
-        let names = &model.expression_names;
+        // The model's names that have a weight (all of them for the model's own parameters).
+        let names = &model.expression_names[..model.expression_names.len().min(p.expression.len())];
         let ex = self.expression.get_or_insert_with(BTreeMap::new);
         for (name, &w) in names.iter().zip(&p.expression) {
             match ex.get_mut(name.as_str()) {
@@ -185,9 +186,9 @@ impl FrameRecord {
                 }
             }
         }
-        if ex.len() != names.len().min(p.expression.len()) {
+        if ex.len() != names.len() {
             // Names of another model: keep only this one's.
-            ex.retain(|k, _| names[..p.expression.len().min(names.len())].contains(k));
+            ex.retain(|k, _| names.contains(k));
         }
         self.gaze_deg = Some(GazeRecord {
             left: p.gaze_deg[0],
