@@ -193,6 +193,15 @@ fn bench_render(c: &mut Criterion) {
             black_box(target.color[240 * 640 + 320]);
         })
     });
+    // The depth-only render the output stage's landmark visibility uses (same geometry).
+    g.bench_function("640x480_face_ellipsoid_depth_only_frontal", |b| {
+        b.iter(|| {
+            renderer
+                .render_depth(black_box(&mref), &cam, black_box(&frontal), &mut target)
+                .unwrap();
+            black_box(target.depth[240 * 640 + 320]);
+        })
+    });
     g.finish();
 }
 
