@@ -119,19 +119,33 @@ impl Target {
     /// everything when dirty; the whole colour buffer when the background changed). Returns the
     /// previous box, whose colour and barycentrics [`finish`](Target::finish) restores.
     pub(super) fn begin(&mut self, background: Vec3) -> Option<PixelBox> {
-        if self.dirty {
+        let dirty = self.dirty;
+        let old = self.begin_geometry();
+        if dirty || self.background != Some(background) {
             self.color.fill(background);
+            self.background = Some(background);
+        }
+        old
+    }
+
+    /// Prepares a depth-only render: as [`begin`](Target::begin), but the colour buffer is left
+    /// as it is and marked stale (the next full render refills it).
+    pub(super) fn begin_depth(&mut self) -> Option<PixelBox> {
+        let old = self.begin_geometry();
+        self.background = None;
+        old
+    }
+
+    /// What both `begin`s clear: depth and triangle ids in the previous covered box, or depth,
+    /// ids and barycentrics everywhere when dirty. Returns the previous box.
+    fn begin_geometry(&mut self) -> Option<PixelBox> {
+        if self.dirty {
             self.depth.fill(f32::INFINITY);
             self.tri_id.fill(NO_TRIANGLE);
             self.bary.fill([0.0; 3]);
             self.dirty = false;
             self.covered_box = None;
-            self.background = Some(background);
             return None;
-        }
-        if self.background != Some(background) {
-            self.color.fill(background);
-            self.background = Some(background);
         }
         let old = self.covered_box.take().map(|(x0, y0, x1, y1)| PixelBox {
             x0: x0 as usize,
@@ -147,14 +161,6 @@ impl Target {
                 self.tri_id[r].fill(NO_TRIANGLE);
             }
         }
-        old
-    }
-
-    /// Prepares a depth-only render: as [`begin`](Target::begin), but the colour buffer is left
-    /// as it is and marked stale (the next full render refills it).
-    pub(super) fn begin_depth(&mut self) -> Option<PixelBox> {
-        let old = self.begin(self.background.unwrap_or(Vec3::ZERO));
-        self.background = None;
         old
     }
 
