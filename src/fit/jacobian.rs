@@ -26,6 +26,12 @@ pub const MODE_EPS_CM: f32 = 1e-3;
 pub struct JacobianScratch {
     /// Expression modes that move any vertex of each triangle.
     tri_expr: Vec<Vec<u16>>,
+    /// The same without the lid shapes ([`FaceModel::lid_indices`], which the gaze drives), and
+    /// the lid shapes among them as `(expression, eye, lid slot)`: sorted out once here rather
+    /// than against the eight lid indices for every mode of every pixel (a third of the
+    /// tracking Jacobian's time).
+    tri_free_expr: Vec<Vec<u16>>,
+    tri_lids: Vec<Vec<(u16, u8, u8)>>,
     /// For each vertex: 0 = not an eyeball, 1 = the left eye, 2 = the right eye.
     eye_of: Vec<u8>,
     /// Camera-space derivative of each eyeball vertex by gaze yaw and pitch (per degree).
@@ -64,7 +70,7 @@ pub struct JacobianScratch {
 
 impl JacobianScratch {
     pub fn new(model: &FaceModel) -> JacobianScratch {
-        let tri_expr = model
+        let tri_expr: Vec<Vec<u16>> = model
             .triangles
             .iter()
             .map(|t| {
@@ -77,6 +83,33 @@ impl JacobianScratch {
                     .collect()
             })
             .collect();
+        let lids = model.lid_indices();
+        let lid_slot = |j: u16| -> Option<(u8, u8)> {
+            let lids = lids?;
+            lids.iter().enumerate().find_map(|(e, idx)| {
+                idx.iter()
+                    .position(|&k| k == j as usize)
+                    .map(|k| (e as u8, k as u8))
+            })
+        };
+        let tri_free_expr = tri_expr
+            .iter()
+            .map(|js| {
+                js.iter()
+                    .copied()
+                    .filter(|&j| lid_slot(j).is_none())
+                    .collect()
+            })
+            .collect();
+        // (The lid names are distinct: a mode holds one slot at most.)
+        let tri_lids = tri_expr
+            .iter()
+            .map(|js| {
+                js.iter()
+                    .filter_map(|&j| lid_slot(j).map(|(e, k)| (j, e, k)))
+                    .collect()
+            })
+            .collect();
         let mut eye_of = vec![0u8; model.n_vertices()];
         for (e, eye) in model.eyes.iter().enumerate() {
             for v in eye.first..eye.first + eye.count {
@@ -85,6 +118,8 @@ impl JacobianScratch {
         }
         JacobianScratch {
             tri_expr,
+            tri_free_expr,
+            tri_lids,
             gaze_dp: vec![[Vec3::ZERO; 2]; model.n_vertices()],
             eye_of,
             rot: Mat3::IDENTITY,
@@ -479,10 +514,13 @@ pub fn pixel_jacobian(
         nz.extend(c0 as u16..(c0 + nl) as u16);
     }
     if !layout.expression.is_empty() {
-        for &j in &s.tri_expr[ti as usize] {
-            if layout.is_lid(j as usize) {
-                continue; // driven by the gaze (below)
-            }
+        // The lid shapes are driven by the gaze (below).
+        let free = if layout.lids.is_some() {
+            &s.tri_free_expr[ti as usize]
+        } else {
+            &s.tri_expr[ti as usize]
+        };
+        for &j in free {
             let mk = blend_expr(j as usize);
             let dn = if s.with_expression {
                 dnorm(s.n_identity_slots + j as usize)
@@ -512,32 +550,26 @@ pub fn pixel_jacobian(
             }
             any = true;
         }
-        if let Some(lids) = layout.lids {
-            for &j in &s.tri_expr[ti as usize] {
-                for (e, idx) in lids.iter().enumerate() {
-                    for (k, &lj) in idx.iter().enumerate() {
-                        if lj != j as usize {
-                            continue;
-                        }
-                        let d = s.lid_d[e][k];
-                        if d == [0.0, 0.0] {
-                            continue;
-                        }
-                        let mk = blend_expr(lj);
-                        let dn = if s.with_expression {
-                            dnorm(s.n_identity_slots + lj)
-                        } else {
-                            Vec3::ZERO
-                        };
-                        let dv = [0, 1, 2].map(|c| u[c].dot(mk) + pdn[c].dot(dn));
-                        for (a, &da) in d.iter().enumerate() {
-                            for c in 0..3 {
-                                cols[2 * e + a][c] += da * dv[c];
-                            }
-                        }
-                        any = true;
+        if layout.lids.is_some() {
+            for &(lj, e, k) in &s.tri_lids[ti as usize] {
+                let (lj, e) = (lj as usize, e as usize);
+                let d = s.lid_d[e][k as usize];
+                if d == [0.0, 0.0] {
+                    continue;
+                }
+                let mk = blend_expr(lj);
+                let dn = if s.with_expression {
+                    dnorm(s.n_identity_slots + lj)
+                } else {
+                    Vec3::ZERO
+                };
+                let dv = [0, 1, 2].map(|c| u[c].dot(mk) + pdn[c].dot(dn));
+                for (a, &da) in d.iter().enumerate() {
+                    for c in 0..3 {
+                        cols[2 * e + a][c] += da * dv[c];
                     }
                 }
+                any = true;
             }
         }
         if any {
