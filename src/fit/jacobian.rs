@@ -520,19 +520,30 @@ pub fn pixel_jacobian(
         } else {
             &s.tri_expr[ti as usize]
         };
-        for &j in free {
-            let mk = blend_expr(j as usize);
-            let dn = if s.with_expression {
-                dnorm(s.n_identity_slots + j as usize)
-            } else {
-                Vec3::ZERO
-            };
-            put(
-                rows,
-                nz,
-                layout.expression.start + j as usize,
-                [0, 1, 2].map(|c| u[c].dot(mk) + pdn[c].dot(dn)),
-            );
+        // Column j per channel c: u_c . mk_j (+ pdn_c . dn_j), as the rows of 3x3 matrices
+        // times the mode's vectors (the same sums in the same order as the dot products).
+        let e0 = layout.expression.start;
+        let u_rows = Mat3::from_cols(u[0], u[1], u[2]).transpose();
+        let (r0, rest) = rows.split_at_mut(n);
+        let (r1, r2) = rest.split_at_mut(n);
+        let mut write = |col: usize, v: Vec3| {
+            nz.push(col as u16);
+            r0[col] = v.x;
+            r1[col] = v.y;
+            r2[col] = v.z;
+        };
+        if s.with_expression {
+            let pdn_rows = Mat3::from_cols(pdn[0], pdn[1], pdn[2]).transpose();
+            for &j in free {
+                let j = j as usize;
+                let dn = dnorm(s.n_identity_slots + j);
+                write(e0 + j, u_rows * blend_expr(j) + pdn_rows * dn);
+            }
+        } else {
+            for &j in free {
+                let j = j as usize;
+                write(e0 + j, u_rows * blend_expr(j));
+            }
         }
     }
     if !layout.gaze.is_empty() {
