@@ -350,7 +350,7 @@ impl Fitter {
     }
 
     /// [`Fitter::grid_for`] from a render at a quarter of the resolution (16 times fewer pixels
-    /// to shade; the box is then known to 4 pixels, well inside the margin): the tracker's
+    /// to rasterise; the box is then known to 4 pixels, well inside the margin): the tracker's
     /// per-frame layout.
     pub fn grid_for_quick(
         &mut self,
@@ -374,7 +374,17 @@ impl Fitter {
         s: u32,
     ) -> Result<Option<Grid>, RenderError> {
         let coarse = cam.window(0, 0, s, cam.width.div_ceil(s), cam.height.div_ceil(s));
-        self.render_full(model, &coarse, p)?;
+        // Coverage is all it reads: the depth-only render (no normals, texture or shading).
+        if (self.full.width, self.full.height) != (coarse.width, coarse.height) {
+            self.full.resize(coarse.width, coarse.height);
+        }
+        self.make_shape(model, p);
+        self.renderer.render_depth(
+            &MeshRef::of(model, &self.shape),
+            &coarse,
+            &p.pose,
+            &mut self.full,
+        )?;
         let Some((x0, y0, x1, y1)) = self.full.bbox() else {
             return Ok(None);
         };
@@ -457,12 +467,7 @@ impl Fitter {
         if stale(&mut self.texture_weights, &p.texture) {
             model.texture_instance(&p.texture, &mut self.texture);
         }
-        if stale(&mut self.identity_weights, &p.identity) {
-            model.identity_shape(&p.identity, &mut self.identity_shape);
-        }
-        self.shape.clear();
-        self.shape.extend_from_slice(&self.identity_shape);
-        model.finish_shape(&p.identity, &p.expression, &p.gaze_deg, &mut self.shape);
+        self.make_shape(model, p);
         let out = if full {
             &mut self.full
         } else {
@@ -477,6 +482,17 @@ impl Fitter {
             Vec3::ZERO,
             out,
         )
+    }
+
+    /// The shape of `p` into `shape` (its identity part made again only when the identity
+    /// weights changed).
+    fn make_shape(&mut self, model: &FaceModel, p: &FaceParams) {
+        if stale(&mut self.identity_weights, &p.identity) {
+            model.identity_shape(&p.identity, &mut self.identity_shape);
+        }
+        self.shape.clear();
+        self.shape.extend_from_slice(&self.identity_shape);
+        model.finish_shape(&p.identity, &p.expression, &p.gaze_deg, &mut self.shape);
     }
 
     fn prior(&self, p: &FaceParams, layout: &Layout, opts: &FitOptions) -> f32 {
