@@ -88,6 +88,50 @@ pub(super) fn transform(
     }
 }
 
+/// `atan2(y, x)` for `y >= 0`, in `[0, pi]`: a triangle corner's angle from twice the
+/// triangle's area and the dot product of the corner's edges. The arctangent of the smaller
+/// over the larger magnitude by an odd polynomial of degree 15 (least-squares minimax on
+/// `[0, 1]`, within 1.3e-7 rad of the exact arctangent there), then
+/// reflected into its octant (within 3e-7 rad of the exact angle, about one f32 step at pi;
+/// checked by the test below), in place of libm's `atan2f`, which took a tenth of a
+/// tracking iteration (two per triangle per render).
+#[inline]
+pub fn corner_angle(y: f32, x: f32) -> f32 {
+    const C: [f32; 8] = [
+        0.999_999_34,
+        -0.333_298_6,
+        0.199_465_59,
+        -0.139_085_93,
+        0.096_421_055,
+        -0.055_911_113,
+        0.021_862_138,
+        -0.004_054_346_6,
+    ];
+    let ax = x.abs();
+    let (lo, hi) = if y < ax { (y, ax) } else { (ax, y) };
+    if hi <= 0.0 {
+        return 0.0;
+    }
+    let a = lo / hi;
+    let s = a * a;
+    let p = C[7];
+    let p = p * s + C[6];
+    let p = p * s + C[5];
+    let p = p * s + C[4];
+    let p = p * s + C[3];
+    let p = p * s + C[2];
+    let p = p * s + C[1];
+    let p = p * s + C[0];
+    let mut r = a * p;
+    if y > ax {
+        r = std::f32::consts::FRAC_PI_2 - r;
+    }
+    if x < 0.0 {
+        r = std::f32::consts::PI - r;
+    }
+    r
+}
+
 /// Angle-weighted vertex normals: `N_v = normalise(sum_i theta_i * N_i)` over the triangles `i`
 /// at `v`, `theta_i` the triangle's interior angle at `v` and `N_i` its unit normal
 /// (`(b - a) x (c - a)`, outward for counter-clockwise triangles). Degenerate triangles count
@@ -107,8 +151,8 @@ pub fn vertex_normals(positions: &[Vec3], triangles: &[[u16; 3]], out: &mut [Vec
         }
         let nf = n / len;
         // |u x v| is twice the area for any corner, so theta = atan2(2 area, u . v).
-        let ta = len.atan2(ab.dot(ac));
-        let tb = len.atan2(-ab.dot(bc));
+        let ta = corner_angle(len, ab.dot(ac));
+        let tb = corner_angle(len, -ab.dot(bc));
         let tc = (std::f32::consts::PI - ta - tb).max(0.0);
         out[i0] += nf * ta;
         out[i1] += nf * tb;
@@ -838,6 +882,36 @@ fn exp_approx(x: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn corner_angle_is_within_its_bound_of_atan2() {
+        // Every octant, the axes and the diagonal, dense near 0 and pi; y >= 0 only.
+        let mut worst = (0.0f64, 0.0f32, 0.0f32);
+        let mut check = |y: f32, x: f32| {
+            let exact = (y as f64).atan2(x as f64);
+            let err = (corner_angle(y, x) as f64 - exact).abs();
+            if err > worst.0 {
+                worst = (err, y, x);
+            }
+        };
+        for i in 0..=20_000 {
+            let t = std::f64::consts::PI * i as f64 / 20_000.0;
+            for r in [1e-6f64, 1e-2, 1.0, 37.0, 1e4] {
+                check((r * t.sin()).max(0.0) as f32, (r * t.cos()) as f32);
+            }
+        }
+        for x in [-1.0f32, 1.0, 0.0] {
+            check(0.0, x);
+            check(1e-30, x);
+        }
+        assert!(
+            worst.0 < 3e-7,
+            "corner_angle off atan2 by {:e} rad at y = {}, x = {}",
+            worst.0,
+            worst.1,
+            worst.2
+        );
+    }
 
     #[test]
     fn clip_span_is_exact() {
