@@ -103,16 +103,10 @@ impl Gram {
     }
 }
 
-/// Whether the CPU runs [`add_lower_fma`] (AVX2 and FMA, checked at run time).
-#[cfg(target_arch = "x86_64")]
-fn has_fma() -> bool {
-    std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-}
-
 /// [`add_lower`], fused where the CPU can.
 fn add_lower_best(s: usize, weighted: &[f32], rows: &[f32], lower: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
-    if has_fma() {
+    if super::has_avx2_fma() {
         // SAFETY: the CPU has the features the function is compiled for (checked above).
         unsafe { add_lower_fma(s, weighted, rows, lower) };
         return;
@@ -236,7 +230,7 @@ mod tests {
         add_lower::<false>(s, &weighted, &j, &mut plain);
         kernels.push(("portable", plain));
         #[cfg(target_arch = "x86_64")]
-        if has_fma() {
+        if crate::fit::has_avx2_fma() {
             let mut fused = vec![0.0f32; s * s];
             // SAFETY: the CPU has AVX2 and FMA (checked above).
             unsafe { add_lower_fma(s, &weighted, &j, &mut fused) };

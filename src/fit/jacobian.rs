@@ -150,6 +150,38 @@ impl JacobianScratch {
         tri_id: &[u32],
         layout: &Layout,
     ) {
+        #[cfg(target_arch = "x86_64")]
+        if super::has_avx2_fma() {
+            // SAFETY: the CPU has the features `prepare_avx2` is compiled for (checked above).
+            unsafe { self.prepare_avx2(model, p, vertices_cam, tri_id, layout) };
+            return;
+        }
+        self.prepare_impl(model, p, vertices_cam, tri_id, layout);
+    }
+
+    /// [`JacobianScratch::prepare`] compiled for AVX2 and FMA (the same values).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn prepare_avx2(
+        &mut self,
+        model: &FaceModel,
+        p: &FaceParams,
+        vertices_cam: &[Vec3],
+        tri_id: &[u32],
+        layout: &Layout,
+    ) {
+        self.prepare_impl(model, p, vertices_cam, tri_id, layout);
+    }
+
+    #[inline(always)]
+    fn prepare_impl(
+        &mut self,
+        model: &FaceModel,
+        p: &FaceParams,
+        vertices_cam: &[Vec3],
+        tri_id: &[u32],
+        layout: &Layout,
+    ) {
         self.vertex_seen.clear();
         self.vertex_seen.resize(model.n_vertices(), false);
         for &t in tri_id {
@@ -186,6 +218,7 @@ impl JacobianScratch {
 }
 
 impl JacobianScratch {
+    #[inline(always)]
     fn prepare_normals(&mut self, model: &FaceModel, vc: &[Vec3], layout: &Layout) {
         let nv = model.n_vertices();
         self.n_identity_slots = if self.identity_normals {
@@ -344,6 +377,35 @@ pub struct Frame<'a> {
 /// (`3 * layout.n`, only the columns listed in `nz` are written; the caller zeroes them after
 /// use). Returns false (writing nothing) where no triangle covers the pixel.
 pub fn pixel_jacobian(
+    f: &Frame,
+    layout: &Layout,
+    s: &JacobianScratch,
+    x: u32,
+    y: u32,
+    rows: &mut [f32],
+    nz: &mut Vec<u16>,
+) -> bool {
+    pixel_jacobian_impl(f, layout, s, x, y, rows, nz)
+}
+
+/// [`pixel_jacobian`] compiled for AVX2 and FMA (the same values: Rust never contracts a
+/// multiply and an add into a fused one). The caller checks that the CPU has them.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+pub(crate) fn pixel_jacobian_avx2(
+    f: &Frame,
+    layout: &Layout,
+    s: &JacobianScratch,
+    x: u32,
+    y: u32,
+    rows: &mut [f32],
+    nz: &mut Vec<u16>,
+) -> bool {
+    pixel_jacobian_impl(f, layout, s, x, y, rows, nz)
+}
+
+#[inline(always)]
+fn pixel_jacobian_impl(
     f: &Frame,
     layout: &Layout,
     s: &JacobianScratch,

@@ -28,6 +28,8 @@
 //! fit never returns a worse estimate than its start.
 
 use super::gram::Gram;
+#[cfg(target_arch = "x86_64")]
+use super::jacobian::pixel_jacobian_avx2;
 use super::jacobian::{Frame, JacobianScratch, pixel_jacobian};
 use super::params::{Layout, ParamSet, apply_step};
 use crate::model::{FaceModel, FaceParams, Texture};
@@ -724,6 +726,39 @@ impl Fitter {
         grid: &Grid,
         opts: &FitOptions,
     ) -> Result<usize, RenderError> {
+        #[cfg(target_arch = "x86_64")]
+        if super::has_avx2_fma() {
+            // SAFETY: the CPU has the features `linearise_avx2` is compiled for (checked above).
+            return unsafe { self.linearise_avx2(model, cur, layout, grid, opts) };
+        }
+        self.linearise_impl::<false>(model, cur, layout, grid, opts)
+    }
+
+    /// [`Fitter::linearise`] compiled for AVX2 and FMA: 8 lanes for the loops the compiler
+    /// vectorises, and the same values (Rust never contracts a multiply and an add).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn linearise_avx2(
+        &mut self,
+        model: &FaceModel,
+        cur: &FaceParams,
+        layout: &Layout,
+        grid: &Grid,
+        opts: &FitOptions,
+    ) -> Result<usize, RenderError> {
+        self.linearise_impl::<true>(model, cur, layout, grid, opts)
+    }
+
+    /// The body of [`Fitter::linearise`]; `AVX` calls the Jacobian's AVX2 build.
+    #[inline(always)]
+    fn linearise_impl<const AVX: bool>(
+        &mut self,
+        model: &FaceModel,
+        cur: &FaceParams,
+        layout: &Layout,
+        grid: &Grid,
+        opts: &FitOptions,
+    ) -> Result<usize, RenderError> {
         let mut used = 0;
         let n = layout.n;
         let inv_s2 = 1.0 / (opts.sigma * opts.sigma) as f64;
@@ -760,15 +795,20 @@ impl Fitter {
                     {
                         continue; // capped: flat, no pull
                     }
-                    if !pixel_jacobian(
-                        &frame,
-                        layout,
-                        &self.scratch,
-                        x,
-                        y,
-                        &mut self.rows,
-                        &mut self.nz,
-                    ) {
+                    let (rows, nz) = (&mut self.rows, &mut self.nz);
+                    #[cfg(target_arch = "x86_64")]
+                    let covered = if AVX {
+                        // SAFETY: `AVX` is set only by `linearise_avx2`, which runs only on
+                        // CPUs with the features.
+                        unsafe {
+                            pixel_jacobian_avx2(&frame, layout, &self.scratch, x, y, rows, nz)
+                        }
+                    } else {
+                        pixel_jacobian(&frame, layout, &self.scratch, x, y, rows, nz)
+                    };
+                    #[cfg(not(target_arch = "x86_64"))]
+                    let covered = pixel_jacobian(&frame, layout, &self.scratch, x, y, rows, nz);
+                    if !covered {
                         continue;
                     }
                     used += 1;

@@ -227,6 +227,25 @@ impl FaceModel {
     /// f32 rounding (`tests/model.rs` checks the two against each other), in about a third of
     /// the time.
     pub fn texture_instance(&self, w: &[f32], out: &mut Texture) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked above).
+            unsafe { self.texture_instance_avx2(w, out) };
+            return;
+        }
+        self.texture_instance_impl(w, out);
+    }
+
+    /// [`FaceModel::texture_instance`] compiled for AVX2 (8 lanes for the byte-mode sums; the
+    /// same values: Rust never contracts a multiply and an add).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn texture_instance_avx2(&self, w: &[f32], out: &mut Texture) {
+        self.texture_instance_impl(w, out);
+    }
+
+    #[inline(always)]
+    fn texture_instance_impl(&self, w: &[f32], out: &mut Texture) {
         const BLOCK: usize = 256;
         let tex = &self.texture;
         let fl = self.fit_layout();
