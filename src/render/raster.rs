@@ -88,6 +88,31 @@ pub(super) fn transform(
     }
 }
 
+/// Defines `fn $name(args)` running the `#[inline(always)]` `$body(args)` compiled for AVX2
+/// where the CPU has it (8 lanes instead of 4 for the auto-vectorised loops) and for the
+/// baseline otherwise. Both give the same results: Rust never contracts to FMA.
+macro_rules! avx2_dispatch {
+    ($(#[$m:meta])* $vis:vis fn $name:ident => $body:ident ($($arg:ident: $ty:ty),* $(,)?)) => {
+        $(#[$m])*
+        #[allow(clippy::too_many_arguments)]
+        #[inline(never)]
+        $vis fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                #[target_feature(enable = "avx2")]
+                #[allow(clippy::too_many_arguments)]
+                fn avx2($($arg: $ty),*) {
+                    $body($($arg),*)
+                }
+                // SAFETY: the CPU supports AVX2, checked just above.
+                unsafe { avx2($($arg),*) };
+                return;
+            }
+            $body($($arg),*)
+        }
+    };
+}
+
 /// `atan2(y, x)` for `y >= 0`, in `[0, pi]`: a triangle corner's angle from twice the
 /// triangle's area and the dot product of the corner's edges. The arctangent of the smaller
 /// over the larger magnitude by an odd polynomial of degree 15 (least-squares minimax on
@@ -95,7 +120,7 @@ pub(super) fn transform(
 /// reflected into its octant (within 3e-7 rad of the exact angle, about one f32 step at pi;
 /// checked by the test below), in place of libm's `atan2f`, which took a tenth of a
 /// tracking iteration (two per triangle per render).
-#[inline]
+#[inline(always)]
 pub fn corner_angle(y: f32, x: f32) -> f32 {
     const C: [f32; 8] = [
         0.999_999_34,
@@ -107,12 +132,13 @@ pub fn corner_angle(y: f32, x: f32) -> f32 {
         0.021_862_138,
         -0.004_054_346_6,
     ];
+    // Written with selects only, so that the loop in `vertex_normals` vectorises. `hi` is 0
+    // only when `lo` is too: the angle is then 0.
     let ax = x.abs();
-    let (lo, hi) = if y < ax { (y, ax) } else { (ax, y) };
-    if hi <= 0.0 {
-        return 0.0;
-    }
-    let a = lo / hi;
+    let smaller = y < ax;
+    let lo = if smaller { y } else { ax };
+    let hi = if smaller { ax } else { y };
+    let a = lo / if hi > 0.0 { hi } else { 1.0 };
     let s = a * a;
     let p = C[7];
     let p = p * s + C[6];
@@ -122,41 +148,74 @@ pub fn corner_angle(y: f32, x: f32) -> f32 {
     let p = p * s + C[2];
     let p = p * s + C[1];
     let p = p * s + C[0];
-    let mut r = a * p;
-    if y > ax {
-        r = std::f32::consts::FRAC_PI_2 - r;
-    }
-    if x < 0.0 {
-        r = std::f32::consts::PI - r;
-    }
-    r
+    let r = a * p;
+    let r = if y > ax {
+        std::f32::consts::FRAC_PI_2 - r
+    } else {
+        r
+    };
+    if x < 0.0 { std::f32::consts::PI - r } else { r }
 }
 
-/// Angle-weighted vertex normals: `N_v = normalise(sum_i theta_i * N_i)` over the triangles `i`
-/// at `v`, `theta_i` the triangle's interior angle at `v` and `N_i` its unit normal
-/// (`(b - a) x (c - a)`, outward for counter-clockwise triangles). Degenerate triangles count
-/// for nothing; a vertex without any triangle gets a zero normal.
-pub fn vertex_normals(positions: &[Vec3], triangles: &[[u16; 3]], out: &mut [Vec3]) {
+avx2_dispatch! {
+    /// Angle-weighted vertex normals: `N_v = normalise(sum_i theta_i * N_i)` over the triangles
+    /// `i` at `v`, `theta_i` the triangle's interior angle at `v` and `N_i` its unit normal
+    /// (`(b - a) x (c - a)`, outward for counter-clockwise triangles). Degenerate triangles count
+    /// for nothing; a vertex without any triangle gets a zero normal.
+    pub fn vertex_normals => vertex_normals_impl(
+        positions: &[Vec3],
+        triangles: &[[u16; 3]],
+        out: &mut [Vec3],
+    )
+}
+
+/// Triangles whose corner angles [`vertex_normals_impl`] computes together, in one vectorised
+/// loop (eight AVX2 lanes), between the scalar set-up and scatter of each chunk.
+const NORMAL_CHUNK: usize = 8;
+
+#[inline(always)]
+fn vertex_normals_impl(positions: &[Vec3], triangles: &[[u16; 3]], out: &mut [Vec3]) {
     out.fill(Vec3::ZERO);
-    for t in triangles {
-        let [i0, i1, i2] = t.map(usize::from);
-        let (a, b, c) = (positions[i0], positions[i1], positions[i2]);
-        let ab = b - a;
-        let ac = c - a;
-        let bc = c - b;
-        let n = ab.cross(ac);
-        let len = n.length();
-        if len <= 0.0 || !len.is_finite() {
-            continue;
+    for chunk in triangles.chunks(NORMAL_CHUNK) {
+        // Per triangle: its unit normal, twice its area and the edges' dot products at its
+        // first two corners (a degenerate one gets a zero normal, and 1, 1, 1 for the angles).
+        let mut nf = [Vec3::ZERO; NORMAL_CHUNK];
+        let mut len = [1.0f32; NORMAL_CHUNK];
+        let mut dot_a = [1.0f32; NORMAL_CHUNK];
+        let mut dot_b = [1.0f32; NORMAL_CHUNK];
+        for (k, t) in chunk.iter().enumerate() {
+            let [i0, i1, i2] = t.map(usize::from);
+            let (a, b, c) = (positions[i0], positions[i1], positions[i2]);
+            let ab = b - a;
+            let ac = c - a;
+            let bc = c - b;
+            let n = ab.cross(ac);
+            let l = n.length();
+            if l <= 0.0 || !l.is_finite() {
+                continue;
+            }
+            nf[k] = n / l;
+            len[k] = l;
+            dot_a[k] = ab.dot(ac);
+            dot_b[k] = -ab.dot(bc);
         }
-        let nf = n / len;
         // |u x v| is twice the area for any corner, so theta = atan2(2 area, u . v).
-        let ta = corner_angle(len, ab.dot(ac));
-        let tb = corner_angle(len, -ab.dot(bc));
-        let tc = (std::f32::consts::PI - ta - tb).max(0.0);
-        out[i0] += nf * ta;
-        out[i1] += nf * tb;
-        out[i2] += nf * tc;
+        let mut ta = [0.0f32; NORMAL_CHUNK];
+        let mut tb = [0.0f32; NORMAL_CHUNK];
+        for k in 0..NORMAL_CHUNK {
+            ta[k] = corner_angle(len[k], dot_a[k]);
+            tb[k] = corner_angle(len[k], dot_b[k]);
+        }
+        for (k, t) in chunk.iter().enumerate() {
+            if nf[k] == Vec3::ZERO {
+                continue;
+            }
+            let [i0, i1, i2] = t.map(usize::from);
+            let tc = (std::f32::consts::PI - ta[k] - tb[k]).max(0.0);
+            out[i0] += nf[k] * ta[k];
+            out[i1] += nf[k] * tb[k];
+            out[i2] += nf[k] * tc;
+        }
     }
     for n in out.iter_mut() {
         *n = n.normalize_or_zero();
@@ -674,31 +733,6 @@ pub(super) fn shade(
         }
     }
     covered
-}
-
-/// Defines `fn $name(args)` running the `#[inline(always)]` `$body(args)` compiled for AVX2
-/// where the CPU has it (8 lanes instead of 4 for the auto-vectorised loops) and for the
-/// baseline otherwise. Both give the same results: Rust never contracts to FMA.
-macro_rules! avx2_dispatch {
-    ($(#[$m:meta])* fn $name:ident => $body:ident ($($arg:ident: $ty:ty),* $(,)?)) => {
-        $(#[$m])*
-        #[allow(clippy::too_many_arguments)]
-        #[inline(never)]
-        fn $name($($arg: $ty),*) {
-            #[cfg(target_arch = "x86_64")]
-            if std::arch::is_x86_feature_detected!("avx2") {
-                #[target_feature(enable = "avx2")]
-                #[allow(clippy::too_many_arguments)]
-                fn avx2($($arg: $ty),*) {
-                    $body($($arg),*)
-                }
-                // SAFETY: the CPU supports AVX2, checked just above.
-                unsafe { avx2($($arg),*) };
-                return;
-            }
-            $body($($arg),*)
-        }
-    };
 }
 
 avx2_dispatch! {
