@@ -815,21 +815,18 @@ impl Fitter {
                     let r = self.target.color[i] - self.obs[i];
                     let wt = [0, 1, 2]
                         .map(|c| (huber_weight(r[c], opts.huber) as f64 * inv_s2 / n_grid) as f32);
-                    for &a in &self.nz {
-                        let a = a as usize;
-                        let ja = [self.rows[a], self.rows[n + a], self.rows[2 * n + a]];
-                        self.g[a] += (ja[0] * wt[0] * r[0]
-                            + ja[1] * wt[1] * r[1]
-                            + ja[2] * wt[2] * r[2]) as f64;
+                    // Over every column, not just the ones written (the others are zero and
+                    // add exactly nothing): plain slices, which vectorise, in place of
+                    // scattered, bounds-checked reads.
+                    let (j0, rest) = self.rows.split_at(n);
+                    let (j1, j2) = rest.split_at(n);
+                    for (((g, &a0), &a1), &a2) in self.g.iter_mut().zip(j0).zip(j1).zip(j2) {
+                        *g += (a0 * wt[0] * r[0] + a1 * wt[1] * r[1] + a2 * wt[2] * r[2]) as f64;
                     }
                     for (c, row) in self.rows.chunks_exact(n).enumerate() {
                         self.gram.push(row, wt[c]);
                     }
-                    for &a in &self.nz {
-                        for c in 0..3 {
-                            self.rows[c * n + a as usize] = 0.0;
-                        }
-                    }
+                    self.rows.fill(0.0);
                 }
             }
             #[cfg(feature = "check-jacobian")]
