@@ -88,134 +88,31 @@ pub(super) fn transform(
     }
 }
 
-/// Defines `fn $name(args)` running the `#[inline(always)]` `$body(args)` compiled for AVX2
-/// where the CPU has it (8 lanes instead of 4 for the auto-vectorised loops) and for the
-/// baseline otherwise. Both give the same results: Rust never contracts to FMA.
-macro_rules! avx2_dispatch {
-    ($(#[$m:meta])* $vis:vis fn $name:ident => $body:ident ($($arg:ident: $ty:ty),* $(,)?)) => {
-        $(#[$m])*
-        #[allow(clippy::too_many_arguments)]
-        #[inline(never)]
-        $vis fn $name($($arg: $ty),*) {
-            #[cfg(target_arch = "x86_64")]
-            if std::arch::is_x86_feature_detected!("avx2") {
-                #[target_feature(enable = "avx2")]
-                #[allow(clippy::too_many_arguments)]
-                fn avx2($($arg: $ty),*) {
-                    $body($($arg),*)
-                }
-                // SAFETY: the CPU supports AVX2, checked just above.
-                unsafe { avx2($($arg),*) };
-                return;
-            }
-            $body($($arg),*)
-        }
-    };
-}
-
-/// `atan2(y, x)` for `y >= 0`, in `[0, pi]`: a triangle corner's angle from twice the
-/// triangle's area and the dot product of the corner's edges. The arctangent of the smaller
-/// over the larger magnitude by an odd polynomial of degree 15 (least-squares minimax on
-/// `[0, 1]`, within 1.3e-7 rad of the exact arctangent there), then
-/// reflected into its octant (within 3e-7 rad of the exact angle, about one f32 step at pi;
-/// checked by the test below), in place of libm's `atan2f`, which took a tenth of a
-/// tracking iteration (two per triangle per render).
-#[inline(always)]
-pub fn corner_angle(y: f32, x: f32) -> f32 {
-    const C: [f32; 8] = [
-        0.999_999_34,
-        -0.333_298_6,
-        0.199_465_59,
-        -0.139_085_93,
-        0.096_421_055,
-        -0.055_911_113,
-        0.021_862_138,
-        -0.004_054_346_6,
-    ];
-    // Written with selects only, so that the loop in `vertex_normals` vectorises. `hi` is 0
-    // only when `lo` is too: the angle is then 0.
-    let ax = x.abs();
-    let smaller = y < ax;
-    let lo = if smaller { y } else { ax };
-    let hi = if smaller { ax } else { y };
-    let a = lo / if hi > 0.0 { hi } else { 1.0 };
-    let s = a * a;
-    let p = C[7];
-    let p = p * s + C[6];
-    let p = p * s + C[5];
-    let p = p * s + C[4];
-    let p = p * s + C[3];
-    let p = p * s + C[2];
-    let p = p * s + C[1];
-    let p = p * s + C[0];
-    let r = a * p;
-    let r = if y > ax {
-        std::f32::consts::FRAC_PI_2 - r
-    } else {
-        r
-    };
-    if x < 0.0 { std::f32::consts::PI - r } else { r }
-}
-
-avx2_dispatch! {
-    /// Angle-weighted vertex normals: `N_v = normalise(sum_i theta_i * N_i)` over the triangles
-    /// `i` at `v`, `theta_i` the triangle's interior angle at `v` and `N_i` its unit normal
-    /// (`(b - a) x (c - a)`, outward for counter-clockwise triangles). Degenerate triangles count
-    /// for nothing; a vertex without any triangle gets a zero normal.
-    pub fn vertex_normals => vertex_normals_impl(
-        positions: &[Vec3],
-        triangles: &[[u16; 3]],
-        out: &mut [Vec3],
-    )
-}
-
-/// Triangles whose corner angles [`vertex_normals_impl`] computes together, in one vectorised
-/// loop (eight AVX2 lanes), between the scalar set-up and scatter of each chunk.
-const NORMAL_CHUNK: usize = 8;
-
-#[inline(always)]
-fn vertex_normals_impl(positions: &[Vec3], triangles: &[[u16; 3]], out: &mut [Vec3]) {
+/// Angle-weighted vertex normals: `N_v = normalise(sum_i theta_i * N_i)` over the triangles `i`
+/// at `v`, `theta_i` the triangle's interior angle at `v` and `N_i` its unit normal
+/// (`(b - a) x (c - a)`, outward for counter-clockwise triangles). Degenerate triangles count
+/// for nothing; a vertex without any triangle gets a zero normal.
+pub fn vertex_normals(positions: &[Vec3], triangles: &[[u16; 3]], out: &mut [Vec3]) {
     out.fill(Vec3::ZERO);
-    for chunk in triangles.chunks(NORMAL_CHUNK) {
-        // Per triangle: its unit normal, twice its area and the edges' dot products at its
-        // first two corners (a degenerate one gets a zero normal, and 1, 1, 1 for the angles).
-        let mut nf = [Vec3::ZERO; NORMAL_CHUNK];
-        let mut len = [1.0f32; NORMAL_CHUNK];
-        let mut dot_a = [1.0f32; NORMAL_CHUNK];
-        let mut dot_b = [1.0f32; NORMAL_CHUNK];
-        for (k, t) in chunk.iter().enumerate() {
-            let [i0, i1, i2] = t.map(usize::from);
-            let (a, b, c) = (positions[i0], positions[i1], positions[i2]);
-            let ab = b - a;
-            let ac = c - a;
-            let bc = c - b;
-            let n = ab.cross(ac);
-            let l = n.length();
-            if l <= 0.0 || !l.is_finite() {
-                continue;
-            }
-            nf[k] = n / l;
-            len[k] = l;
-            dot_a[k] = ab.dot(ac);
-            dot_b[k] = -ab.dot(bc);
+    for t in triangles {
+        let [i0, i1, i2] = t.map(usize::from);
+        let (a, b, c) = (positions[i0], positions[i1], positions[i2]);
+        let ab = b - a;
+        let ac = c - a;
+        let bc = c - b;
+        let n = ab.cross(ac);
+        let len = n.length();
+        if len <= 0.0 || !len.is_finite() {
+            continue;
         }
+        let nf = n / len;
         // |u x v| is twice the area for any corner, so theta = atan2(2 area, u . v).
-        let mut ta = [0.0f32; NORMAL_CHUNK];
-        let mut tb = [0.0f32; NORMAL_CHUNK];
-        for k in 0..NORMAL_CHUNK {
-            ta[k] = corner_angle(len[k], dot_a[k]);
-            tb[k] = corner_angle(len[k], dot_b[k]);
-        }
-        for (k, t) in chunk.iter().enumerate() {
-            if nf[k] == Vec3::ZERO {
-                continue;
-            }
-            let [i0, i1, i2] = t.map(usize::from);
-            let tc = (std::f32::consts::PI - ta[k] - tb[k]).max(0.0);
-            out[i0] += nf[k] * ta[k];
-            out[i1] += nf[k] * tb[k];
-            out[i2] += nf[k] * tc;
-        }
+        let ta = len.atan2(ab.dot(ac));
+        let tb = len.atan2(-ab.dot(bc));
+        let tc = (std::f32::consts::PI - ta - tb).max(0.0);
+        out[i0] += nf * ta;
+        out[i1] += nf * tb;
+        out[i2] += nf * tc;
     }
     for n in out.iter_mut() {
         *n = n.normalize_or_zero();
@@ -735,6 +632,31 @@ pub(super) fn shade(
     covered
 }
 
+/// Defines `fn $name(args)` running the `#[inline(always)]` `$body(args)` compiled for AVX2
+/// where the CPU has it (8 lanes instead of 4 for the auto-vectorised loops) and for the
+/// baseline otherwise. Both give the same results: Rust never contracts to FMA.
+macro_rules! avx2_dispatch {
+    ($(#[$m:meta])* fn $name:ident => $body:ident ($($arg:ident: $ty:ty),* $(,)?)) => {
+        $(#[$m])*
+        #[allow(clippy::too_many_arguments)]
+        #[inline(never)]
+        fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                #[target_feature(enable = "avx2")]
+                #[allow(clippy::too_many_arguments)]
+                fn avx2($($arg: $ty),*) {
+                    $body($($arg),*)
+                }
+                // SAFETY: the CPU supports AVX2, checked just above.
+                unsafe { avx2($($arg),*) };
+                return;
+            }
+            $body($($arg),*)
+        }
+    };
+}
+
 avx2_dispatch! {
     /// [`phong_row_impl`], dispatched.
     fn phong_row => phong_row_impl(
@@ -916,36 +838,6 @@ fn exp_approx(x: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn corner_angle_is_within_its_bound_of_atan2() {
-        // Every octant, the axes and the diagonal, dense near 0 and pi; y >= 0 only.
-        let mut worst = (0.0f64, 0.0f32, 0.0f32);
-        let mut check = |y: f32, x: f32| {
-            let exact = (y as f64).atan2(x as f64);
-            let err = (corner_angle(y, x) as f64 - exact).abs();
-            if err > worst.0 {
-                worst = (err, y, x);
-            }
-        };
-        for i in 0..=20_000 {
-            let t = std::f64::consts::PI * i as f64 / 20_000.0;
-            for r in [1e-6f64, 1e-2, 1.0, 37.0, 1e4] {
-                check((r * t.sin()).max(0.0) as f32, (r * t.cos()) as f32);
-            }
-        }
-        for x in [-1.0f32, 1.0, 0.0] {
-            check(0.0, x);
-            check(1e-30, x);
-        }
-        assert!(
-            worst.0 < 3e-7,
-            "corner_angle off atan2 by {:e} rad at y = {}, x = {}",
-            worst.0,
-            worst.1,
-            worst.2
-        );
-    }
 
     #[test]
     fn clip_span_is_exact() {
