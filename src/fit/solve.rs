@@ -314,6 +314,8 @@ impl Fitter {
     pub fn reserve_samples(&mut self, cam: &Camera, samples: usize) {
         let points = (16 * samples).min(cam.width as usize * cam.height as usize);
         self.target.reserve(points);
+        // A grid row is at most the image's width.
+        self.renderer.reserve_rows(cam.width);
         self.obs.reserve(points.saturating_sub(self.obs.len()));
     }
 

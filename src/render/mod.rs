@@ -152,6 +152,14 @@ impl Renderer {
         Renderer::default()
     }
 
+    /// Makes room for the shading rows of targets up to `width` pixels wide, so that full
+    /// renders into them later allocate nothing (a caller whose only wide renders are
+    /// depth-only, as a fitter's grid layout, would otherwise grow them on the first wide
+    /// full render).
+    pub fn reserve_rows(&mut self, width: u32) {
+        self.rows.resize(width as usize);
+    }
+
     /// Renders `mesh` seen through `cam` at pose `cam_from_model` under `light` into `out`
     /// (whose size must match the camera). Uncovered pixels get `background`. See the module doc
     /// for the conventions and [`Target`] for what each buffer holds afterwards.
