@@ -131,11 +131,8 @@ fn a_warm_live_tracker_step_allocates_nothing() {
 fn the_output_stage_writes_a_warm_tracked_frame_without_allocating() {
     let m = model::embedded().unwrap();
     let db = Database::embedded(&m).unwrap();
-    let clip = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/recordings/synth_pose_s7001.mjpeg.avi"
-    );
-    let source = facetrack::capture::open(clip).unwrap();
+    let clip = common::recording("synth_pose_s7001.mjpeg.avi");
+    let source = facetrack::capture::open(&clip).unwrap();
     // Offline replay: every frame is processed, the tracker acquires inline, and the records
     // come in order to this thread (the output stage's), where each is written as JSON into a
     // reused buffer, as `facetrack track` writes it to its file.

@@ -25,14 +25,8 @@ fn tmp(name: &str) -> PathBuf {
 
 #[test]
 fn fit_a_shipped_frame_and_report_the_schema() {
-    let clip = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/recordings/synth_pose_s7001.mjpeg.avi"
-    );
-    let gt = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/recordings/synth_pose_s7001.gt.jsonl"
-    );
+    let clip = &common::recording("synth_pose_s7001.mjpeg.avi");
+    let gt = &common::recording("synth_pose_s7001.gt.jsonl");
     let overlay = tmp("overlay.png");
     let out = facetrack(&[
         "fit",

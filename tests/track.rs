@@ -2,6 +2,7 @@
 //! accuracy on the shipped synthetic clips, acquisition and loss on the real recordings in
 //! ../shared, jitter, errors (with the records before them written out), the bench schema.
 mod common;
+use common::recording;
 use facetrack::aaaam::Database;
 use facetrack::eval::{TrackScore, score_track};
 use facetrack::model;
@@ -19,10 +20,6 @@ fn facetrack(args: &[&str]) -> std::process::Output {
 
 fn tmp(name: &str) -> PathBuf {
     std::env::temp_dir().join(format!("ft-track-{}-{name}", std::process::id()))
-}
-
-fn recording(name: &str) -> String {
-    format!("{}/recordings/{name}", env!("CARGO_MANIFEST_DIR"))
 }
 
 fn read_records(path: &Path) -> Vec<FrameRecord> {

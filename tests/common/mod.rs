@@ -4,6 +4,11 @@
 use std::path::PathBuf;
 
 /// `../shared` beside the checkout, if present.
+/// A file of the project's `recordings/` (the shipped synthetic clips and their ground truth).
+pub fn recording(name: &str) -> String {
+    format!("{}/recordings/{name}", env!("CARGO_MANIFEST_DIR"))
+}
+
 pub fn shared() -> Option<PathBuf> {
     let p = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared"));
     if p.is_dir() {
