@@ -373,21 +373,6 @@ pub struct Frame<'a> {
     pub target: &'a Target,
 }
 
-/// The three rows (R, G, B) of the Jacobian at pixel `(x, y)`, written channel-major into `rows`
-/// (`3 * layout.n`, only the columns listed in `nz` are written; the caller zeroes them after
-/// use). Returns false (writing nothing) where no triangle covers the pixel.
-pub fn pixel_jacobian(
-    f: &Frame,
-    layout: &Layout,
-    s: &JacobianScratch,
-    x: u32,
-    y: u32,
-    rows: &mut [f32],
-    nz: &mut Vec<u16>,
-) -> bool {
-    pixel_jacobian_impl(f, layout, s, x, y, rows, nz)
-}
-
 /// [`pixel_jacobian`] compiled for AVX2 and FMA (the same values: Rust never contracts a
 /// multiply and an add into a fused one). The caller checks that the CPU has them.
 #[cfg(target_arch = "x86_64")]
@@ -401,11 +386,15 @@ pub(crate) fn pixel_jacobian_avx2(
     rows: &mut [f32],
     nz: &mut Vec<u16>,
 ) -> bool {
-    pixel_jacobian_impl(f, layout, s, x, y, rows, nz)
+    pixel_jacobian(f, layout, s, x, y, rows, nz)
 }
 
+/// The three rows (R, G, B) of the Jacobian at pixel `(x, y)`, written channel-major into `rows`
+/// (`3 * layout.n`, only the columns listed in `nz` are written; the caller zeroes them after
+/// use). Returns false (writing nothing) where no triangle covers the pixel.
+/// (Inlined into its callers, and so into the AVX2 build of the fitter's linearisation.)
 #[inline(always)]
-fn pixel_jacobian_impl(
+pub fn pixel_jacobian(
     f: &Frame,
     layout: &Layout,
     s: &JacobianScratch,
