@@ -141,40 +141,10 @@ impl JacobianScratch {
 
     /// Prepares the per-frame parts (gaze and normal derivatives) from the render of `p`, for the
     /// shape modes that `layout` frees. `tri_id` is the render's triangle buffer: normal
-    /// derivatives are made only for the vertices of the triangles it shows.
-    pub fn prepare(
-        &mut self,
-        model: &FaceModel,
-        p: &FaceParams,
-        vertices_cam: &[Vec3],
-        tri_id: &[u32],
-        layout: &Layout,
-    ) {
-        #[cfg(target_arch = "x86_64")]
-        if super::has_avx2_fma() {
-            // SAFETY: the CPU has the features `prepare_avx2` is compiled for (checked above).
-            unsafe { self.prepare_avx2(model, p, vertices_cam, tri_id, layout) };
-            return;
-        }
-        self.prepare_impl(model, p, vertices_cam, tri_id, layout);
-    }
-
-    /// [`JacobianScratch::prepare`] compiled for AVX2 and FMA (the same values).
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    fn prepare_avx2(
-        &mut self,
-        model: &FaceModel,
-        p: &FaceParams,
-        vertices_cam: &[Vec3],
-        tri_id: &[u32],
-        layout: &Layout,
-    ) {
-        self.prepare_impl(model, p, vertices_cam, tri_id, layout);
-    }
-
+    /// derivatives are made only for the vertices of the triangles it shows. (Inlined into its
+    /// callers, and so compiled for AVX2 inside the fitter's AVX2 linearisation.)
     #[inline(always)]
-    fn prepare_impl(
+    pub fn prepare(
         &mut self,
         model: &FaceModel,
         p: &FaceParams,
@@ -373,26 +343,10 @@ pub struct Frame<'a> {
     pub target: &'a Target,
 }
 
-/// [`pixel_jacobian`] compiled for AVX2 and FMA (the same values: Rust never contracts a
-/// multiply and an add into a fused one). The caller checks that the CPU has them.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-pub(crate) fn pixel_jacobian_avx2(
-    f: &Frame,
-    layout: &Layout,
-    s: &JacobianScratch,
-    x: u32,
-    y: u32,
-    rows: &mut [f32],
-    nz: &mut Vec<u16>,
-) -> bool {
-    pixel_jacobian(f, layout, s, x, y, rows, nz)
-}
-
 /// The three rows (R, G, B) of the Jacobian at pixel `(x, y)`, written channel-major into `rows`
 /// (`3 * layout.n`, only the columns listed in `nz` are written; the caller zeroes them after
 /// use). Returns false (writing nothing) where no triangle covers the pixel.
-/// (Inlined into its callers, and so into the AVX2 build of the fitter's linearisation.)
+/// (Inlined into its callers, and so compiled for AVX2 inside the fitter's AVX2 linearisation.)
 #[inline(always)]
 pub fn pixel_jacobian(
     f: &Frame,

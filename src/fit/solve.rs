@@ -28,8 +28,6 @@
 //! fit never returns a worse estimate than its start.
 
 use super::gram::Gram;
-#[cfg(target_arch = "x86_64")]
-use super::jacobian::pixel_jacobian_avx2;
 use super::jacobian::{Frame, JacobianScratch, pixel_jacobian};
 use super::params::{Layout, ParamSet, apply_step};
 use crate::model::{FaceModel, FaceParams, Texture};
@@ -379,9 +377,7 @@ impl Fitter {
     ) -> Result<Option<Grid>, RenderError> {
         let coarse = cam.window(0, 0, s, cam.width.div_ceil(s), cam.height.div_ceil(s));
         // Coverage is all it reads: the depth-only render (no normals, texture or shading).
-        if (self.full.width, self.full.height) != (coarse.width, coarse.height) {
-            self.full.resize(coarse.width, coarse.height);
-        }
+        self.full.resize(coarse.width, coarse.height);
         self.make_shape(model, p);
         self.renderer.render_depth(
             &MeshRef::of(model, &self.shape),
@@ -733,11 +729,12 @@ impl Fitter {
             // SAFETY: the CPU has the features `linearise_avx2` is compiled for (checked above).
             return unsafe { self.linearise_avx2(model, cur, layout, grid, opts) };
         }
-        self.linearise_impl::<false>(model, cur, layout, grid, opts)
+        self.linearise_impl(model, cur, layout, grid, opts)
     }
 
-    /// [`Fitter::linearise`] compiled for AVX2 and FMA: 8 lanes for the loops the compiler
-    /// vectorises, and the same values (Rust never contracts a multiply and an add).
+    /// [`Fitter::linearise`] compiled for AVX2 and FMA, the Jacobian's preparation and its
+    /// pixels inlined: 8 lanes for the loops the compiler vectorises, and the same values (Rust
+    /// never contracts a multiply and an add).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     fn linearise_avx2(
@@ -748,12 +745,12 @@ impl Fitter {
         grid: &Grid,
         opts: &FitOptions,
     ) -> Result<usize, RenderError> {
-        self.linearise_impl::<true>(model, cur, layout, grid, opts)
+        self.linearise_impl(model, cur, layout, grid, opts)
     }
 
-    /// The body of [`Fitter::linearise`]; `AVX` calls the Jacobian's AVX2 build.
+    /// The body of [`Fitter::linearise`].
     #[inline(always)]
-    fn linearise_impl<const AVX: bool>(
+    fn linearise_impl(
         &mut self,
         model: &FaceModel,
         cur: &FaceParams,
@@ -797,20 +794,15 @@ impl Fitter {
                     {
                         continue; // capped: flat, no pull
                     }
-                    let (rows, nz) = (&mut self.rows, &mut self.nz);
-                    #[cfg(target_arch = "x86_64")]
-                    let covered = if AVX {
-                        // SAFETY: `AVX` is set only by `linearise_avx2`, which runs only on
-                        // CPUs with the features.
-                        unsafe {
-                            pixel_jacobian_avx2(&frame, layout, &self.scratch, x, y, rows, nz)
-                        }
-                    } else {
-                        pixel_jacobian(&frame, layout, &self.scratch, x, y, rows, nz)
-                    };
-                    #[cfg(not(target_arch = "x86_64"))]
-                    let covered = pixel_jacobian(&frame, layout, &self.scratch, x, y, rows, nz);
-                    if !covered {
+                    if !pixel_jacobian(
+                        &frame,
+                        layout,
+                        &self.scratch,
+                        x,
+                        y,
+                        &mut self.rows,
+                        &mut self.nz,
+                    ) {
                         continue;
                     }
                     used += 1;
