@@ -327,7 +327,7 @@ fn fast_feed_tracks_every_frame_through_the_live_tracker() {
     assert_eq!(state(&records[0]), "tracking");
     let f0 = records[0].fit.as_ref().expect("fit fields");
     assert!(f0.timings_ms.contains_key("acquire"), "{:?}", f0.timings_ms);
-    // The joint person fits ran on the acquisition thread, not inline (offline replay of this
+    // The joint person fits ran on the person stage's thread, not inline (offline replay of this
     // clip times them as `person` on the frames that start them).
     let inline_person = records
         .iter()
@@ -512,12 +512,29 @@ fn a_detector_miss_loses_a_frontal_face_but_not_a_turned_one() {
     );
 }
 
+/// The nice value of this process's thread named `name` (Linux `/proc`), if there is one.
+fn thread_nice(name: &str) -> Option<i32> {
+    for task in std::fs::read_dir("/proc/self/task").ok()?.flatten() {
+        let comm = std::fs::read_to_string(task.path().join("comm")).unwrap_or_default();
+        if comm.trim_end() != name {
+            continue;
+        }
+        // Field 19 of `stat`, counted after the parenthesised command name.
+        let stat = std::fs::read_to_string(task.path().join("stat")).ok()?;
+        let after = &stat[stat.rfind(')')? + 1..];
+        return after.split_whitespace().nth(16)?.parse().ok();
+    }
+    None
+}
+
 #[test]
 fn once_the_person_is_known_their_aaaams_are_rebuilt_in_the_background() {
     let _serial = alone();
     // Realtime on the shipped pose clip, the person known after two keyframes (about frame 20):
-    // the acquisition thread then builds the AAAAM nearest the person's last keyframe with
+    // the person stage's thread then builds the AAAAM nearest the person's last keyframe with
     // their identity and texture (about 0.5 s), and the refinement takes it while tracking.
+    // That thread runs at the configured lower priority (read from /proc while the records
+    // come out).
     let m = model::embedded().unwrap();
     let db = Database::embedded(&m).unwrap();
     let source = facetrack::capture::open(&recording("synth_pose_s7001.mjpeg.avi")).unwrap();
@@ -526,12 +543,24 @@ fn once_the_person_is_known_their_aaaams_are_rebuilt_in_the_background() {
         person_aaaams: 1,
         ..common::realtime_config(30.0)
     };
-    let s = run(&m, &db, source, &cfg, Feed::Realtime, |_| Ok(())).unwrap();
+    let mut nice = None;
+    let s = run(&m, &db, source, &cfg, Feed::Realtime, |_| {
+        nice = nice.or_else(|| thread_nice("ft-person"));
+        Ok(())
+    })
+    .unwrap();
     println!(
-        "{} records, {} tracked, {} person AAAAMs taken",
+        "{} records, {} tracked, {} person AAAAMs taken, ft-person at nice {nice:?}",
         s.records, s.tracked, s.person_aaaams
     );
     assert_eq!(s.person_aaaams, 1, "expected the one person AAAAM taken");
+    if cfg!(target_os = "linux") {
+        assert_eq!(
+            nice,
+            Some(cfg.background_nice),
+            "the person stage's priority"
+        );
+    }
     assert!(s.tracked >= 60, "{} of {} tracked", s.tracked, s.records);
     // Without the rebuild nothing is taken.
     let source = facetrack::capture::open(&recording("synth_pose_s7001.mjpeg.avi")).unwrap();

@@ -3,8 +3,9 @@
 //! ```text
 //! capture (read + decode) --> lookup (AAAAM by distance; detector) --> refine (Tracker) --> output
 //!      ^                                                               |      ^
-//!      |                                           live and realtime:  v      |
-//!      |                                           acquire (detector + single-image fit)
+//!      |                                        live, realtime, fast:  v      |
+//!      |                                        acquire (detector + single-image fit)
+//!      |                                        person (keyframe fits, AAAAMs; low priority)
 //!      +------------------- frame buffers returned (ring buffer) ------+
 //! ```
 //!
@@ -28,6 +29,7 @@
 //! gone on).
 
 pub mod acquire;
+mod person;
 pub mod series;
 pub mod stages;
 pub mod tracker;
@@ -114,15 +116,21 @@ pub struct TrackConfig {
     /// 10.09 and 10.22 for two builds at 1, pose 9102 4.54 against 3.27-3.40; realtime at
     /// 12 ms 6.68 against 7.62 and 6.82: no gain to take).
     pub keyframe_prior_scale: f32,
-    /// Live, realtime and `--fast`: once the person's keyframes are complete, the acquisition
-    /// thread rebuilds this many AAAAMs, those nearest the last keyframe's rotation, with the
+    /// Live, realtime and `--fast`: once the person's keyframes are complete, the person
+    /// stage rebuilds this many AAAAMs, those nearest the last keyframe's rotation, with the
     /// person's identity and texture ([`crate::aaaam::Aaaam::build_for`],
-    /// [`PERSON_AAAAM_PERTURBATIONS`] perturbed renders each, about 0.7 s), giving way to any
-    /// other work that arrives, and the refinement's coarse updates use them in place of the
+    /// [`PERSON_AAAAM_PERTURBATIONS`] perturbed renders each, about 0.7 s), giving way to a
+    /// joint fit that arrives (and dropped at a new acquisition), and the refinement's coarse updates use them in place of the
     /// generic ones (default 2; 0: none). Measured, not needed: on a +-7 degree pose error of
     /// one synthetic person the person's AAAAM corrects no better than the generic one, and the
     /// coarse update is seldom tried (README, "AAAAM lookup").
     pub person_aaaams: usize,
+    /// The nice value (Linux scheduling priority, 0 normal to 19 lowest) of the person
+    /// stage's thread, which runs the joint keyframe fits and the person AAAAMs live, realtime
+    /// and `--fast`: background work no frame waits on, which at the normal priority took
+    /// about a third of the refinement's core on a two-core machine (default 10; 0 leaves it;
+    /// the person stage's module doc).
+    pub background_nice: i32,
     /// Identity modes estimated over the first tracked frames and the keyframes of an offline
     /// replay (default 60; at 30 the offline sweep had 12 of 15 clips under 2 degrees, at 60
     /// 14 of 15).
@@ -215,6 +223,7 @@ impl TrackConfig {
             keyframe_iterations: 5,
             keyframe_prior_scale: 0.5,
             person_aaaams: 2,
+            background_nice: 10,
             identity: 60,
             live_identity: 30,
             acquire_identity: 30,
@@ -289,6 +298,13 @@ impl TrackConfig {
         }
         if self.temporal_weight.is_nan() || self.temporal_weight < 0.0 {
             return err("temporal_weight", self.temporal_weight, "0 or more");
+        }
+        if !(0..=19).contains(&self.background_nice) {
+            return err(
+                "background_nice",
+                self.background_nice as f32,
+                "a nice value in 0..=19",
+            );
         }
         if let Some(f) = self.focal_px
             && !(f.is_finite() && f > 0.0)

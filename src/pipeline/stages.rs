@@ -3,13 +3,13 @@
 
 use super::TrackConfig;
 use super::acquire::{Acquired, Acquirer};
+use super::person::{PersonAaaam, PersonLink, person_stage};
 use super::series::Series;
 use super::tracker::{Hints, PersonJob, Step, TrackState, Tracker};
-use crate::aaaam::{Aaaam, AaaamConfig, Database, Person};
+use crate::aaaam::{Aaaam, Database};
 use crate::capture::{CaptureError, Frame, Source};
 use crate::fit::detect::{DetectError, Detector, DetectorConfig, FaceBox};
 use crate::fit::image::FitError;
-use crate::fit::solve::Fitter;
 use crate::model::FaceModel;
 use crate::output::record::{FitFields, FrameRecord};
 use crate::output::track::RecordMaker;
@@ -18,7 +18,7 @@ use crossbeam_channel::{Receiver, Sender, TrySendError, bounded};
 use ringbuf::HeapRb;
 use ringbuf::traits::{Consumer, Producer, Split};
 use std::collections::BTreeMap;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Condvar, Mutex};
 use std::time::{Duration, Instant};
 use thiserror::Error;
@@ -206,9 +206,11 @@ fn run_dyn(
     let written = Condvar::new();
     let dropped = AtomicUsize::new(0);
     // Raised when the refinement stops: a joint person fit still running is then of no use,
-    // and the acquisition stage abandons it rather than hold the pipeline's end (up to 80 ms
+    // and the person stage abandons it rather than hold the pipeline's end (up to 80 ms
     // after the last record of the shipped pose clip in `--fast`).
     let closing = AtomicBool::new(false);
+    // Acquisitions requested (see [`PersonLink::acquisitions`]).
+    let acquisitions = AtomicU64::new(0);
     // Capture hands over its first frame once the stages behind it are built: their set-up
     // (the refinement's tracker, about 10 ms; the acquisition's fitters, about 40) is not the
     // first frame's latency, nor the first acquisition's.
@@ -240,25 +242,33 @@ fn run_dyn(
         // Live and realtime, acquisition runs on its own thread so that frames keep flowing (as
         // `acquiring` records) while it works; fast, so that the person fits run beside the
         // refinement; offline the tracker acquires inline.
-        let (acq, acquire) = if background {
+        let (acq, acquire, person) = if background {
             let (req_tx, req_rx) = bounded::<AcquireRequest>(1);
             let (done_tx, done_rx) = bounded::<Result<Option<Acquired>, PipelineError>>(1);
             let (recent_tx, recent_rx) = bounded::<RecentFrame>(CATCH_UP_FRAMES);
             let (person_tx, person_rx) = bounded::<PersonJob>(1);
             let (person_done_tx, person_done_rx) = bounded::<Result<PersonJob, PipelineError>>(1);
             let (aaaam_tx, aaaam_rx) = bounded::<Result<PersonAaaam, PipelineError>>(4);
-            let closing = &closing;
+            let acquisitions = &acquisitions;
             let ready = Ready(ready.clone());
-            let h = spawn(sc, "acquire", move || {
+            let acquire = spawn(sc, "acquire", move || {
                 acquire_stage(
                     model,
                     db,
                     cfg,
-                    (size, closing, ready),
-                    (req_rx, recent_rx, person_rx),
-                    (done_tx, person_done_tx, aaaam_tx),
+                    (size, acquisitions, ready),
+                    (req_rx, recent_rx),
+                    done_tx,
                 )
             });
+            let link = PersonLink {
+                closing: &closing,
+                acquisitions,
+                jobs: person_rx,
+                done: person_done_tx,
+                aaaams: aaaam_tx,
+            };
+            let person = spawn(sc, "person", move || person_stage(model, db, cfg, link));
             (
                 Some(AcquireLink {
                     request: req_tx,
@@ -268,10 +278,11 @@ fn run_dyn(
                     person_done: person_done_rx,
                     aaaams: aaaam_rx,
                 }),
-                Some(h),
+                Some(acquire),
+                Some(person),
             )
         } else {
-            (None, None)
+            (None, None, None)
         };
         let refine_ready = Ready(ready.clone());
         let refine = spawn(sc, "refine", || {
@@ -303,10 +314,12 @@ fn run_dyn(
                 panicked.get_or_insert(stage);
             }
         }
-        if let Some(h) = acquire
-            && h.join().is_err()
-        {
-            panicked.get_or_insert("acquire");
+        for (stage, h) in [("acquire", acquire), ("person", person)] {
+            if let Some(h) = h
+                && h.join().is_err()
+            {
+                panicked.get_or_insert(stage);
+            }
         }
         match panicked {
             Some(stage) => Err(PipelineError::Panic(stage)),
@@ -337,7 +350,7 @@ impl Drop for RaiseOnDrop<'_> {
     }
 }
 
-fn ms_since(t: Instant) -> f64 {
+pub(super) fn ms_since(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
@@ -662,27 +675,16 @@ const CATCH_UP_FRAMES: usize = 32;
 /// a tracker of its own follows the state from `s` through the copies of those frames
 /// (`recent`, each under the frame budget) until it holds the newest: the refinement stage then
 /// takes a state for now, not for two thirds of a second ago. If the catch-up loses the face,
-/// the acquisition reports no face. It also runs the tracker's joint person fits, abandoned
-/// once `closing` is raised.
-#[allow(clippy::type_complexity)]
-#[allow(clippy::too_many_arguments)]
+/// the acquisition reports no face. Each request taken counts in `acquisitions` (for the
+/// person stage: another person estimate is coming).
 fn acquire_stage(
     model: &FaceModel,
     db: &Database,
     cfg: &TrackConfig,
-    (size, closing, ready): ((u32, u32), &AtomicBool, Ready),
-    (rx, recent, person_rx): (
-        Receiver<AcquireRequest>,
-        Receiver<RecentFrame>,
-        Receiver<PersonJob>,
-    ),
-    (tx, person_tx, aaaam_tx): (
-        Sender<Result<Option<Acquired>, PipelineError>>,
-        Sender<Result<PersonJob, PipelineError>>,
-        Sender<Result<PersonAaaam, PipelineError>>,
-    ),
+    (size, acquisitions, ready): ((u32, u32), &AtomicU64, Ready),
+    (rx, recent): (Receiver<AcquireRequest>, Receiver<RecentFrame>),
+    tx: Sender<Result<Option<Acquired>, PipelineError>>,
 ) {
-    let mut person_fitter: Option<((u32, u32), Fitter)> = None;
     let mut detector: DetectorSlot = None;
     let budget = Duration::from_secs_f64(cfg.budget_ms.max(1.0) as f64 / 1e3);
     // The catch-up's tracker leaves the person to the refinement stage's.
@@ -700,81 +702,10 @@ fn acquire_stage(
             .ok()
             .map(|t| (size, t));
     drop(ready);
-    // The person AAAAMs still to build.
-    let mut rebuild: Option<Rebuild> = None;
-    let aaaam_cfg = AaaamConfig {
-        perturbations: super::PERSON_AAAAM_PERTURBATIONS,
-        ..AaaamConfig::default()
-    };
-    loop {
-        // Idle: the next person AAAAM, given up as soon as other work arrives (and taken up
-        // again from its start when the stage is idle again).
-        if let Some(rb) = &mut rebuild
-            && !closing.load(Ordering::Relaxed)
-            && rx.is_empty()
-            && person_rx.is_empty()
-        {
-            let busy =
-                || closing.load(Ordering::Relaxed) || !rx.is_empty() || !person_rx.is_empty();
-            let built = rb.next(model, db, &aaaam_cfg, &busy);
-            if rb.entries.is_empty() {
-                rebuild = None;
-            }
-            match built {
-                Ok(Some(done)) => {
-                    if aaaam_tx.send(Ok(done)).is_err() {
-                        return;
-                    }
-                }
-                Ok(None) => {}
-                Err(e) => {
-                    let _ = aaaam_tx.send(Err(e.into()));
-                    return;
-                }
-            }
-            continue;
-        }
-        let req = crossbeam_channel::select! {
-            recv(rx) -> m => match m {
-                Ok(r) => r,
-                Err(_) => return,
-            },
-            recv(person_rx) -> m => {
-                let Ok(mut job) = m else { return };
-                let size = (job.cam.width, job.cam.height);
-                let Ok(fitter) = for_size(&mut person_fitter, size, || {
-                    Ok::<_, std::convert::Infallible>(Fitter::new(model, &job.cam))
-                });
-                let t = Instant::now();
-                let cancelled = || closing.load(Ordering::Relaxed);
-                let r = job.run(fitter, model, &cancelled).map_err(PipelineError::from);
-                tracing::debug!(
-                    keyframes = job.keyframes.len(),
-                    ms = ms_since(t),
-                    "background person fit"
-                );
-                        // The keyframes complete: the person is known, and their AAAAMs can be built
-                // (once: the tracker lends no more keyframes for this person estimate).
-                if r.is_ok()
-                    && cfg.person_aaaams > 0
-                    && job.keyframes.len() >= cfg.keyframes
-                    && let (Some(first), Some(last)) = (job.keyframes.first(), job.keyframes.last())
-                {
-                    rebuild = Some(Rebuild {
-                        generation: job.generation,
-                        identity: first.params.identity.clone(),
-                        texture: first.params.texture.clone(),
-                        entries: db.nearest_indices(last.params.pose.rotation, cfg.person_aaaams),
-                    });
-                }
-                if person_tx.send(r.map(|_| job)).is_err() {
-                    return;
-                }
-                continue;
-            }
-        };
-        // A new acquisition: another person estimate is coming.
-        rebuild = None;
+    for req in rx {
+        // A new acquisition: another person estimate is coming (the person stage drops the
+        // AAAAMs it still had to build for the last).
+        acquisitions.fetch_add(1, Ordering::Relaxed);
         let face_box = match req.face_box {
             Some(b) => b,
             None => match detect(
@@ -926,65 +857,17 @@ fn follow(
     Ok(Some(out))
 }
 
-/// The refinement stage's ends of the channels to and from the acquisition stage.
+/// The refinement stage's ends of the channels to and from the acquisition and person stages.
 struct AcquireLink {
     request: Sender<AcquireRequest>,
     /// Copies of the frames passed while an acquisition runs (for its catch-up).
     recent: Sender<RecentFrame>,
     done: Receiver<Result<Option<Acquired>, PipelineError>>,
-    /// The person's keyframes out for a joint fit, and back.
+    /// The person's keyframes out for a joint fit on the person stage, and back.
     person: Sender<PersonJob>,
     person_done: Receiver<Result<PersonJob, PipelineError>>,
     /// AAAAMs rebuilt for the person.
     aaaams: Receiver<Result<PersonAaaam, PipelineError>>,
-}
-
-/// An AAAAM of the database rebuilt for one person estimate ([`TrackConfig::person_aaaams`]).
-struct PersonAaaam {
-    generation: u64,
-    /// The database entry it stands in for.
-    index: usize,
-    aaaam: Aaaam,
-}
-
-/// The person AAAAMs still to build for one person estimate, nearest entry first.
-struct Rebuild {
-    generation: u64,
-    identity: Vec<f32>,
-    texture: Vec<f32>,
-    entries: Vec<usize>,
-}
-
-impl Rebuild {
-    /// Builds the first entry still to build and takes it off the list; `Ok(None)` if
-    /// `cancelled` stopped it (the entry stays) or none is left.
-    fn next(
-        &mut self,
-        model: &FaceModel,
-        db: &Database,
-        cfg: &AaaamConfig,
-        cancelled: &dyn Fn() -> bool,
-    ) -> Result<Option<PersonAaaam>, RenderError> {
-        let Some(&index) = self.entries.first() else {
-            return Ok(None);
-        };
-        let t = Instant::now();
-        let who = Person {
-            identity: &self.identity,
-            texture: &self.texture,
-        };
-        let Some(aaaam) = Aaaam::build_for(model, db.entries[index].euler, cfg, who, cancelled)?
-        else {
-            return Ok(None);
-        };
-        tracing::debug!(entry = index, ms = ms_since(t), "person AAAAM rebuilt");
-        self.entries.remove(0);
-        Ok(Some(PersonAaaam {
-            generation: self.generation,
-            index,
-            aaaam,
-        }))
-    }
 }
 
 #[allow(clippy::too_many_arguments)]

@@ -12,7 +12,7 @@
 //!   [`TrackConfig::person_frames`] tracked frames identity and texture are refined too, then
 //!   held. Frames at new rotations (see [`TrackConfig::keyframes`]) become keyframes of the
 //!   person, and identity and texture are refitted jointly over them ([`crate::fit::person`]):
-//!   inline offline, on the acquisition stage's thread live (the result replaces identity and
+//!   inline offline, on the person stage's thread live (the result replaces identity and
 //!   texture when it comes back). When the motion is large or the residual jumps, the AAAAM the lookup stage picked
 //!   gives a coarse pose update first (kept only if it lowers the energy).
 //! - **Lost**: the confidence fell under [`TrackConfig::lost_confidence`], the fitted light went
@@ -834,7 +834,7 @@ impl Tracker {
 
     /// The keyframes, taken out as the job of their joint fit (run here offline, lent out live).
     fn person_job(&mut self) -> PersonJob {
-        // Offline the fit runs inline; live it is lent to the acquisition stage, with the live
+        // Offline the fit runs inline; live it is lent to the person stage, with the live
         // identity modes and the full prior (see their fields' docs).
         let offline = self.acquirer.is_some();
         PersonJob {
@@ -924,7 +924,7 @@ impl Tracker {
         }
         let mut job = self.person_job();
         if self.acquirer.is_none() {
-            // Live: the joint fit (100-200 ms) runs on the acquisition stage's thread.
+            // Live: the joint fit (100-200 ms) runs on the person stage's thread.
             step.person = Some(job);
             self.lent = true;
             return Ok(());
