@@ -284,7 +284,9 @@ impl Fitter {
             target: Target::new(0, 0),
             grid_cam: *cam,
             obs: Vec::new(),
-            full: Target::new(cam.width, cam.height),
+            // Sized on first use (its grids' coverage renders, `render_full`): a tracker's
+            // fitter never renders at full size, and a 640x480 target is 10 MB to zero.
+            full: Target::new(0, 0),
             shape: Vec::new(),
             texture: model.texture.mean.clone(),
             scratch: JacobianScratch::new(model),
