@@ -147,6 +147,16 @@ struct Shared {
 /// millisecond), ms. At 2 ms the paced p99 was 12.35 ms (median of 8 runs), at 3 ms 11.4.
 pub const OUTPUT_RESERVE_MS: f32 = 3.0;
 
+/// Frames the lookup stage may hand on ahead of the refinement under [`Feed::Fast`] (live,
+/// realtime and offline: one). The lookup stage runs each detector check (10-20 ms) after
+/// handing its frame on, and takes no frame meanwhile: with one frame of room the refinement
+/// (about 4 ms a frame) then waited for the next, at every tenth frame. With four, the paced-out
+/// frames cover the check: `bench --fast`, eight runs interleaved, 123.1 against 104.8 fps
+/// (8 frames: 119.4), the same accuracy (`eval track --fast` over the fifteen clips, 12 of 15
+/// under 2 degrees with either, mean 1.62). The lookup's AAAAM and its check schedule then go
+/// by an estimate up to four frames older.
+const FAST_QUEUE: usize = 4;
+
 /// Spare frame buffers in flight at most (the ring that returns them to capture).
 const POOL: usize = 8;
 
@@ -192,7 +202,8 @@ fn run_dyn(
     let (to_lookup, lookup_rx) =
         bounded::<Result<Captured, PipelineError>>(if keep_newest { 1 } else { 4 });
     let stale_rx = lookup_rx.clone();
-    let (to_refine, refine_rx) = bounded::<Result<Job, PipelineError>>(1);
+    let (to_refine, refine_rx) =
+        bounded::<Result<Job, PipelineError>>(if wait_acquisition { FAST_QUEUE } else { 1 });
     let (to_output, output_rx) = bounded::<Result<Done, PipelineError>>(64);
     let (mut pool_in, mut pool_out) = HeapRb::<Frame>::new(POOL).split();
     let (mut spare_in, mut spare_out) = HeapRb::<Done>::new(POOL).split();
