@@ -127,9 +127,9 @@ pub struct TrackConfig {
     pub person_aaaams: usize,
     /// The nice value (Linux scheduling priority, 0 normal to 19 lowest) of the person
     /// stage's thread, which runs the joint keyframe fits and the person AAAAMs live, realtime
-    /// and `--fast`: background work no frame waits on, which at the normal priority took
-    /// about a third of the refinement's core on a two-core machine (default 10; 0 leaves it;
-    /// the person stage's module doc).
+    /// and `--fast`: background work no frame waits on, which at the normal priority slowed
+    /// the refinement beside it (`bench --fast` 103 against 111 fps on two cores; default 10;
+    /// 0 leaves it; see the person stage's module doc).
     pub background_nice: i32,
     /// Identity modes estimated over the first tracked frames and the keyframes of an offline
     /// replay (default 60; at 30 the offline sweep had 12 of 15 clips under 2 degrees, at 60

@@ -5,9 +5,11 @@
 //! This is background work: nothing waits for it on any frame's deadline (the refinement keeps
 //! tracking with the identity and texture it holds until a fit comes back). So its thread runs
 //! at a lower OS priority ([`TrackConfig::background_nice`]) and takes the CPU the per-frame
-//! stages leave: on a two-core machine under `bench --fast`, a joint fit at the same priority
-//! took about a third of the refinement's core. The acquisition keeps its own thread at the
-//! normal priority, since a face waiting to be acquired is waiting on it.
+//! stages leave: on a two-core machine, with the fits on the acquisition thread at the normal
+//! priority, `bench --fast` ran at 103 frames per second, at nice 10 here at 111 (medians of
+//! eight interleaved runs; with no joint fits at all, 118 against 95 in another batch). The
+//! acquisition keeps its own thread at the normal priority, since a face waiting to be
+//! acquired is waiting on it.
 
 use super::stages::{PipelineError, ms_since};
 use super::tracker::PersonJob;
