@@ -120,10 +120,11 @@ pub struct TrackConfig {
     /// stage rebuilds this many AAAAMs, those nearest the last keyframe's rotation, with the
     /// person's identity and texture ([`crate::aaaam::Aaaam::build_for`],
     /// [`PERSON_AAAAM_PERTURBATIONS`] perturbed renders each, about 0.7 s), giving way to a
-    /// joint fit that arrives (and dropped at a new acquisition), and the refinement's coarse updates use them in place of the
-    /// generic ones (default 2; 0: none). Measured, not needed: on a +-7 degree pose error of
-    /// one synthetic person the person's AAAAM corrects no better than the generic one, and the
-    /// coarse update is seldom tried (README, "AAAAM lookup").
+    /// joint fit that arrives (and dropped at a new acquisition), and the refinement's coarse
+    /// updates use them in place of the generic ones (default 2; 0: none). Measured, not
+    /// needed: on a +-7 degree pose error of one synthetic person the person's AAAAM corrects
+    /// no better than the generic one, and the coarse update is seldom tried (README, "AAAAM
+    /// lookup").
     pub person_aaaams: usize,
     /// The nice value (Linux scheduling priority, 0 normal to 19 lowest) of the person
     /// stage's thread, which runs the joint keyframe fits and the person AAAAMs live, realtime

@@ -11,7 +11,7 @@
 //! acquisition keeps its own thread at the normal priority, since a face waiting to be
 //! acquired is waiting on it.
 
-use super::stages::{PipelineError, ms_since};
+use super::stages::{PipelineError, for_size, ms_since};
 use super::tracker::PersonJob;
 use super::{PERSON_AAAAM_PERTURBATIONS, TrackConfig};
 use crate::aaaam::{Aaaam, AaaamConfig, Database, Person};
@@ -94,11 +94,9 @@ pub(super) fn person_stage(model: &FaceModel, db: &Database, cfg: &TrackConfig, 
         };
         let acquisitions = link.acquisitions.load(Ordering::Relaxed);
         let size = (job.cam.width, job.cam.height);
-        let f = match fitter.take() {
-            Some((s, f)) if s == size => f,
-            _ => Fitter::new(model, &job.cam),
-        };
-        let f = &mut fitter.insert((size, f)).1;
+        let Ok(f) = for_size(&mut fitter, size, || {
+            Ok::<_, std::convert::Infallible>(Fitter::new(model, &job.cam))
+        });
         let t = Instant::now();
         let r = job.run(f, model, &closing).map_err(PipelineError::from);
         tracing::debug!(

@@ -774,8 +774,8 @@ fn acquire_stage(
 }
 
 /// The value in `slot`, made by `make` when there is none or it was made for another image
-/// size (the acquisition stage's fitters and trackers are per camera).
-fn for_size<T, E>(
+/// size (the acquisition and person stages' fitters and trackers are per camera).
+pub(super) fn for_size<T, E>(
     slot: &mut Option<((u32, u32), T)>,
     size: (u32, u32),
     make: impl FnOnce() -> Result<T, E>,
