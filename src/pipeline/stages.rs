@@ -223,8 +223,8 @@ fn run_dyn(
     // Acquisitions requested (see [`PersonLink::acquisitions`]).
     let acquisitions = AtomicU64::new(0);
     // Capture hands over its first frame once the stages behind it are built: their set-up
-    // (the refinement's tracker, about 10 ms; the acquisition's fitters, about 40) is not the
-    // first frame's latency, nor the first acquisition's.
+    // (14-22 ms in all on the shipped clip, once fitters stopped filling full-size targets up
+    // front; 35-48 before) is not the first frame's latency, nor the first acquisition's.
     let (ready, ready_rx) = bounded::<()>(0);
     let t_start = Instant::now();
     let result = std::thread::scope(|sc| {
@@ -251,8 +251,9 @@ fn run_dyn(
             )
         });
         // Live and realtime, acquisition runs on its own thread so that frames keep flowing (as
-        // `acquiring` records) while it works; fast, so that the person fits run beside the
-        // refinement; offline the tracker acquires inline.
+        // `acquiring` records) while it works, and the person stage on another, so that the
+        // joint person fits run beside the refinement (fast too); offline the tracker acquires
+        // and fits the person inline.
         let (acq, acquire, person) = if background {
             let (req_tx, req_rx) = bounded::<AcquireRequest>(1);
             let (done_tx, done_rx) = bounded::<Result<Option<Acquired>, PipelineError>>(1);
