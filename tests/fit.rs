@@ -1,7 +1,8 @@
 //! `facetrack fit` through the real command, and the AAAAM start against the 3D refinement alone.
 mod common;
 use facetrack::aaaam::{Database, perturb};
-use facetrack::fit::image::{ImageFitConfig, ImageFitter};
+use facetrack::fit::detect::{Detector, DetectorConfig};
+use facetrack::fit::image::{CoarseHelper, CoarseTask, ImageFitConfig, ImageFitter};
 use facetrack::fit::params::ParamSet;
 use facetrack::fit::pyramid::Phase;
 use facetrack::model::{self, FaceParams, Pose, rotation_angle_deg};
@@ -11,6 +12,8 @@ use facetrack::synth::{Preset, Rng, SynthConfig, generate};
 use glam::{Vec2, Vec3};
 use std::path::PathBuf;
 use std::process::Command;
+use std::sync::Arc;
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 
 fn facetrack(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_facetrack"))
@@ -190,6 +193,72 @@ fn aaaam_start_converges_where_refinement_alone_does_not() {
         ok_aaaam > ok_refine,
         "AAAAM {ok_aaaam}/{n} vs refinement alone {ok_refine}/{n}"
     );
+}
+
+/// A second worker on another thread that runs the whole of each task it is offered before
+/// `offer` returns, so that every job crosses threads (the pipeline's coarse stage takes them
+/// beside the acquisition instead, whichever is free).
+struct WholeTaskHelper {
+    tasks: SyncSender<Arc<CoarseTask>>,
+    done: Receiver<usize>,
+    taken: usize,
+}
+
+impl CoarseHelper for WholeTaskHelper {
+    fn offer(&mut self, task: Arc<CoarseTask>) -> bool {
+        self.tasks.send(task).unwrap();
+        self.taken += self.done.recv().unwrap();
+        true
+    }
+    fn wait(&mut self) {}
+}
+
+/// The coarsest level's jobs of a fit from a box (scoring the 45 start rotations, fitting the
+/// six kept starts) run on a second `ImageFitter` on another thread: the fit is the same to the
+/// bit as one fitter's alone.
+#[test]
+fn coarse_jobs_on_another_thread_give_the_same_fit_to_the_bit() {
+    let m = model::embedded().unwrap();
+    let (rgb, _) = common::bench_frame(&m);
+    let cam = Camera::new(640, 480, None);
+    let db = Database::embedded(&m).unwrap();
+    let face_box = Detector::new(DetectorConfig::default())
+        .unwrap()
+        .best(&rgb, 640, 480)
+        .unwrap()
+        .expect("a face in the bench frame");
+    let make = || ImageFitter::new(&m, &cam, ImageFitConfig::default(), db.clone()).unwrap();
+    let alone = make().fit_box(&m, &rgb, face_box).unwrap().unwrap();
+    let (tasks, task_rx) = sync_channel::<Arc<CoarseTask>>(1);
+    let (done_tx, done) = sync_channel::<usize>(1);
+    let (shared, taken) = std::thread::scope(|sc| {
+        sc.spawn(|| {
+            let mut f = make();
+            for task in task_rx {
+                f.set_image(task.image());
+                let n = f.take_jobs(&m, &task);
+                drop(task);
+                done_tx.send(n).unwrap();
+            }
+        });
+        let mut helper = WholeTaskHelper {
+            tasks,
+            done,
+            taken: 0,
+        };
+        let fit = make()
+            .fit_box_with(&m, &rgb, face_box, Some(&mut helper))
+            .unwrap()
+            .unwrap();
+        (fit, helper.taken) // dropping the helper ends the worker
+    });
+    assert_eq!(taken, 45 + 6, "jobs the other thread ran");
+    assert_eq!(shared.fit.params, alone.fit.params);
+    assert_eq!(
+        (shared.fit.residual.to_bits(), shared.fit.iterations),
+        (alone.fit.residual.to_bits(), alone.fit.iterations)
+    );
+    assert_eq!(shared.confidence.to_bits(), alone.confidence.to_bits());
 }
 
 /// A real photo (a London neutral photo held out of the texture model), through the command: the

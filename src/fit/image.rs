@@ -11,6 +11,8 @@ use crate::aaaam::Database;
 use crate::model::{Euler, FaceModel, FaceParams, Pose};
 use crate::render::{Camera, RenderError};
 use glam::Vec3;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 use thiserror::Error;
 
@@ -195,6 +197,8 @@ pub struct ImageFitter {
     pyramid: PyramidFitter,
     gaze: GazeSearch,
     cam: Camera,
+    /// The mean shape (the AAAAM start's).
+    mean_shape: Vec<Vec3>,
 }
 
 impl ImageFitter {
@@ -211,6 +215,11 @@ impl ImageFitter {
             gaze: GazeSearch::new(),
             cam: *cam,
             config,
+            mean_shape: {
+                let mut v = Vec::new();
+                model.shape(&[], &[], &[[0.0; 2]; 2], &mut v);
+                v
+            },
         })
     }
 
@@ -335,13 +344,23 @@ impl ImageFitter {
         rgb: &[u8],
         face_box: FaceBox,
     ) -> Result<Option<ImageFit>, FitError> {
+        self.fit_box_with(model, rgb, face_box, None)
+    }
+
+    /// [`ImageFitter::fit_box`], sharing the jobs of the coarsest level (scoring the start
+    /// rotations, fitting the kept starts) with `helper`, another worker with an `ImageFitter`
+    /// of the same settings on another thread. The result is the same to the bit with or
+    /// without it: each job is the same arithmetic whichever worker runs it, and the results
+    /// are taken in the jobs' order.
+    pub fn fit_box_with(
+        &mut self,
+        model: &FaceModel,
+        rgb: &[u8],
+        face_box: FaceBox,
+        mut helper: Option<&mut dyn CoarseHelper>,
+    ) -> Result<Option<ImageFit>, FitError> {
         let t1 = Instant::now();
         self.pyramid.set_image(rgb);
-        let phases = self.phases();
-        let (first, rest) = phases.split_at(1);
-        let mut best: Option<FitResult> = None;
-        let mut mean_shape = Vec::new();
-        model.shape(&[], &[], &[[0.0; 2]; 2], &mut mean_shape);
         // Score the rotation grid at the coarsest level over the box's region.
         let top = self.pyramid.n_levels() - 1;
         let scale = 0.5f32.powi(top as i32);
@@ -355,49 +374,49 @@ impl ImageFitter {
             0.3,
             self.config.solver.samples,
         );
-        let mut scored = Vec::new();
+        let mut rotations = Vec::new();
         for &yaw in &START_YAWS {
             for &pitch in &START_PITCHES {
                 for &roll in &START_ROLLS {
-                    let start =
-                        start_from_box(model, &self.cam, &face_box, Euler { yaw, pitch, roll });
-                    let e = self.pyramid.energy(
-                        top,
-                        model,
-                        &start,
-                        &first[0].set,
-                        &grid,
-                        &self.config.solver,
-                    )?;
-                    scored.push((e, start));
+                    rotations.push(Euler { yaw, pitch, roll });
                 }
             }
         }
+        let image: Arc<[u8]> = Arc::from(rgb);
+        let task = CoarseTask::new(
+            self.cam,
+            image.clone(),
+            face_box,
+            grid,
+            CoarseJobs::Score(rotations),
+        );
+        let mut scored = Vec::new();
+        for outcome in self.run_shared(model, task, &mut helper)? {
+            if let CoarseOutcome::Scored(e, start) = outcome {
+                scored.push((e, start));
+            }
+        }
         scored.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let kept: Vec<FaceParams> = scored
+            .into_iter()
+            .take(self.config.keep_starts)
+            .map(|(_, start)| start)
+            .collect();
         // Each coarse fit lays its own grid over its own render, so the results are compared
         // by their energy on the common grid over the box.
+        let task = CoarseTask::new(self.cam, image, face_box, grid, CoarseJobs::Fit(kept));
+        let mut best: Option<FitResult> = None;
         let mut best_score = f32::INFINITY;
-        for (_, mut start) in scored.into_iter().take(self.config.keep_starts) {
-            self.aaaam_start(model, &mean_shape, rgb, &mut start);
-            let Some(r) = self
-                .pyramid
-                .fit(model, &start, first, &self.config.solver, 0.25)?
-            else {
-                continue;
-            };
-            let score = self.pyramid.energy(
-                top,
-                model,
-                &r.params,
-                &first[0].set,
-                &grid,
-                &self.config.solver,
-            )?;
-            if score < best_score {
+        for outcome in self.run_shared(model, task, &mut helper)? {
+            if let CoarseOutcome::Fitted(Some((r, score))) = outcome
+                && score < best_score
+            {
                 best_score = score;
                 best = Some(r);
             }
         }
+        let phases = self.phases();
+        let (_, rest) = phases.split_at(1);
         let t_coarse = t1.elapsed().as_secs_f64() * 1e3;
         let Some(coarse) = best else { return Ok(None) };
         let t2 = Instant::now();
@@ -437,5 +456,206 @@ impl ImageFitter {
             fit,
             timings_ms: vec![("coarse", t_coarse), ("refine", t_refine)],
         }))
+    }
+}
+
+/// The jobs of a [`CoarseTask`].
+#[derive(Debug)]
+pub enum CoarseJobs {
+    /// Score each start rotation: its start from the box and that start's energy at the
+    /// coarsest level over the box's grid.
+    Score(Vec<Euler>),
+    /// Fit each start: its AAAAM start and the first phase, then its energy on the box's grid.
+    Fit(Vec<FaceParams>),
+}
+
+/// What one job of a [`CoarseTask`] gave.
+#[derive(Debug)]
+pub enum CoarseOutcome {
+    Scored(f32, FaceParams),
+    /// The fit and its score (`None`: the model could not be placed on screen).
+    Fitted(Option<(FitResult, f32)>),
+}
+
+/// Jobs of the coarsest level of one fit from a box, independent of one another, taken one at
+/// a time by whichever worker ([`ImageFitter::take_jobs`]) is free.
+#[derive(Debug)]
+pub struct CoarseTask {
+    /// The camera of the frame (the size and focal length the workers' fitters are for).
+    cam: Camera,
+    /// The frame (full size).
+    image: Arc<[u8]>,
+    face_box: FaceBox,
+    /// The grid over the box at the coarsest level.
+    grid: super::solve::Grid,
+    jobs: CoarseJobs,
+    /// The next job not yet taken.
+    next: AtomicUsize,
+    /// Each job's outcome, by job.
+    outcomes: Mutex<Vec<Option<Result<CoarseOutcome, RenderError>>>>,
+}
+
+impl CoarseTask {
+    fn new(
+        cam: Camera,
+        image: Arc<[u8]>,
+        face_box: FaceBox,
+        grid: super::solve::Grid,
+        jobs: CoarseJobs,
+    ) -> Arc<CoarseTask> {
+        let n = match &jobs {
+            CoarseJobs::Score(v) => v.len(),
+            CoarseJobs::Fit(v) => v.len(),
+        };
+        Arc::new(CoarseTask {
+            cam,
+            image,
+            face_box,
+            grid,
+            jobs,
+            next: AtomicUsize::new(0),
+            outcomes: Mutex::new((0..n).map(|_| None).collect()),
+        })
+    }
+
+    /// The frame the jobs are on (a worker's pyramid must hold it: [`ImageFitter::set_image`]).
+    pub fn image(&self) -> &Arc<[u8]> {
+        &self.image
+    }
+
+    /// The camera of the frame: a worker's `ImageFitter` must be made for it.
+    pub fn camera(&self) -> &Camera {
+        &self.cam
+    }
+
+    fn len(&self) -> usize {
+        match &self.jobs {
+            CoarseJobs::Score(v) => v.len(),
+            CoarseJobs::Fit(v) => v.len(),
+        }
+    }
+
+    fn outcomes(
+        &self,
+    ) -> std::sync::MutexGuard<'_, Vec<Option<Result<CoarseOutcome, RenderError>>>> {
+        // A worker that panicked holding the lock left whole entries: take them as they are.
+        self.outcomes.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+/// A second worker for the coarsest level's jobs of [`ImageFitter::fit_box_with`]: on another
+/// thread, an `ImageFitter` of the same settings that runs [`ImageFitter::take_jobs`] on each
+/// task it is offered.
+pub trait CoarseHelper {
+    /// Hands `task` to the other worker; false if it cannot take it now (this one then runs
+    /// every job).
+    fn offer(&mut self, task: Arc<CoarseTask>) -> bool;
+    /// Returns once the other worker has let go of the task it was last offered.
+    fn wait(&mut self);
+}
+
+impl ImageFitter {
+    /// Builds the pyramid of `rgb` (the camera's size) for [`ImageFitter::take_jobs`].
+    pub fn set_image(&mut self, rgb: &[u8]) {
+        self.pyramid.set_image(rgb);
+    }
+
+    /// Takes `task`'s jobs one at a time until none is left, storing each outcome (the
+    /// pyramid must hold the task's image).
+    pub fn take_jobs(&mut self, model: &FaceModel, task: &CoarseTask) -> usize {
+        let mut taken = 0;
+        loop {
+            let i = task.next.fetch_add(1, Ordering::Relaxed);
+            if i >= task.len() {
+                return taken;
+            }
+            taken += 1;
+            let outcome = self.run_job(model, task, i);
+            task.outcomes()[i] = Some(outcome);
+        }
+    }
+
+    /// Job `i` of `task`.
+    fn run_job(
+        &mut self,
+        model: &FaceModel,
+        task: &CoarseTask,
+        i: usize,
+    ) -> Result<CoarseOutcome, RenderError> {
+        let top = self.pyramid.n_levels() - 1;
+        let first = self.phases().swap_remove(0);
+        match &task.jobs {
+            CoarseJobs::Score(rotations) => {
+                let start = start_from_box(model, &self.cam, &task.face_box, rotations[i]);
+                let e = self.pyramid.energy(
+                    top,
+                    model,
+                    &start,
+                    &first.set,
+                    &task.grid,
+                    &self.config.solver,
+                )?;
+                Ok(CoarseOutcome::Scored(e, start))
+            }
+            CoarseJobs::Fit(starts) => {
+                let mut start = starts[i].clone();
+                let mean_shape = std::mem::take(&mut self.mean_shape);
+                self.aaaam_start(model, &mean_shape, &task.image, &mut start);
+                self.mean_shape = mean_shape;
+                let first = [first];
+                let Some(r) = self
+                    .pyramid
+                    .fit(model, &start, &first, &self.config.solver, 0.25)?
+                else {
+                    return Ok(CoarseOutcome::Fitted(None));
+                };
+                let score = self.pyramid.energy(
+                    top,
+                    model,
+                    &r.params,
+                    &first[0].set,
+                    &task.grid,
+                    &self.config.solver,
+                )?;
+                Ok(CoarseOutcome::Fitted(Some((r, score))))
+            }
+        }
+    }
+
+    /// Runs `task` with `helper` taking jobs beside this worker; the outcomes in the jobs'
+    /// order (a job the helper took and never finished is run here).
+    fn run_shared(
+        &mut self,
+        model: &FaceModel,
+        task: Arc<CoarseTask>,
+        helper: &mut Option<&mut dyn CoarseHelper>,
+    ) -> Result<Vec<CoarseOutcome>, RenderError> {
+        let t = Instant::now();
+        let helped = match helper {
+            Some(h) => h.offer(task.clone()),
+            None => false,
+        };
+        let mine = self.take_jobs(model, &task);
+        let t_mine = t.elapsed().as_secs_f64() * 1e3;
+        if helped && let Some(h) = helper {
+            h.wait();
+        }
+        tracing::debug!(
+            jobs = task.len(),
+            mine,
+            ms_mine = t_mine,
+            ms = t.elapsed().as_secs_f64() * 1e3,
+            "coarse task"
+        );
+        let mut out = Vec::with_capacity(task.len());
+        for i in 0..task.len() {
+            let taken = task.outcomes()[i].take();
+            let outcome = match taken {
+                Some(o) => o,
+                None => self.run_job(model, &task, i),
+            };
+            out.push(outcome?);
+        }
+        Ok(out)
     }
 }

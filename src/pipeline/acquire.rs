@@ -6,7 +6,7 @@
 use super::TrackConfig;
 use crate::aaaam::Database;
 use crate::fit::detect::FaceBox;
-use crate::fit::image::{FitError, ImageFitConfig, ImageFitter, confidence_in_box};
+use crate::fit::image::{CoarseHelper, FitError, ImageFitConfig, ImageFitter, confidence_in_box};
 use crate::fit::params::ParamSet;
 use crate::fit::solve::{FitOptions, Fitter};
 use crate::model::{FaceModel, FaceParams};
@@ -33,6 +33,20 @@ pub struct Acquired {
     pub timings_ms: Vec<(&'static str, f64)>,
 }
 
+/// The settings of the acquisition's single-image fit.
+pub(super) fn image_config(cfg: &TrackConfig) -> ImageFitConfig {
+    let mut image_cfg = ImageFitConfig {
+        identity: cfg.acquire_identity,
+        texture: cfg.texture,
+        // 12 ms that acquisition latency cannot spare; the tracker's own steps move the gaze
+        // from the next frame on.
+        gaze_search: false,
+        ..ImageFitConfig::default()
+    };
+    image_cfg.solver.expression_prior = cfg.acquire_expression_prior;
+    image_cfg
+}
+
 /// Reusable state of acquisitions at one image size.
 pub struct Acquirer {
     image: ImageFitter,
@@ -50,17 +64,8 @@ impl Acquirer {
         cfg: &TrackConfig,
         db: Database,
     ) -> Result<Acquirer, FitError> {
-        let mut image_cfg = ImageFitConfig {
-            identity: cfg.acquire_identity,
-            texture: cfg.texture,
-            // 12 ms that acquisition latency cannot spare; the tracker's own steps move the
-            // gaze from the next frame on.
-            gaze_search: false,
-            ..ImageFitConfig::default()
-        };
-        image_cfg.solver.expression_prior = cfg.acquire_expression_prior;
         Ok(Acquirer {
-            image: ImageFitter::new(model, cam, image_cfg, db)?,
+            image: ImageFitter::new(model, cam, image_config(cfg), db)?,
             settle: Fitter::new(model, cam),
             cfg: cfg.clone(),
             cam: *cam,
@@ -77,8 +82,21 @@ impl Acquirer {
         rgb: &[u8],
         face_box: FaceBox,
     ) -> Result<Option<Acquired>, FitError> {
+        self.acquire_with(model, seq, rgb, face_box, None)
+    }
+
+    /// [`Acquirer::acquire`] with `helper` taking some of the coarsest level's jobs on another
+    /// thread ([`ImageFitter::fit_box_with`]): the same result to the bit, sooner.
+    pub fn acquire_with(
+        &mut self,
+        model: &FaceModel,
+        seq: u64,
+        rgb: &[u8],
+        face_box: FaceBox,
+        helper: Option<&mut dyn CoarseHelper>,
+    ) -> Result<Option<Acquired>, FitError> {
         let t = Instant::now();
-        let Some(fit) = self.image.fit_box(model, rgb, face_box)? else {
+        let Some(fit) = self.image.fit_box_with(model, rgb, face_box, helper)? else {
             return Ok(None);
         };
         let t_acquire = ms(t);

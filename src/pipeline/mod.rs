@@ -5,6 +5,7 @@
 //!      ^                                                               |      ^
 //!      |                                        live, realtime, fast:  v      |
 //!      |                                        acquire (detector + single-image fit)
+//!      |                                          + coarse (a second worker for its coarse jobs)
 //!      |                                        person (keyframe fits, AAAAMs; low priority)
 //!      +------------------- frame buffers returned (ring buffer) ------+
 //! ```
@@ -29,6 +30,7 @@
 //! gone on).
 
 pub mod acquire;
+mod coarse;
 mod person;
 pub mod series;
 pub mod stages;

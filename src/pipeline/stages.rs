@@ -3,13 +3,14 @@
 
 use super::TrackConfig;
 use super::acquire::{Acquired, Acquirer};
+use super::coarse::{CoarseLink, coarse_stage};
 use super::person::{PersonAaaam, PersonLink, person_stage};
 use super::series::Series;
 use super::tracker::{Hints, PersonJob, Step, TrackState, Tracker};
 use crate::aaaam::{Aaaam, Database};
 use crate::capture::{CaptureError, Frame, Source};
 use crate::fit::detect::{DetectError, Detector, DetectorConfig, FaceBox};
-use crate::fit::image::FitError;
+use crate::fit::image::{CoarseTask, FitError};
 use crate::model::FaceModel;
 use crate::output::record::{FitFields, FrameRecord};
 use crate::output::track::RecordMaker;
@@ -19,7 +20,7 @@ use ringbuf::HeapRb;
 use ringbuf::traits::{Consumer, Producer, Split};
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
-use std::sync::{Condvar, Mutex};
+use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 use thiserror::Error;
 
@@ -124,7 +125,7 @@ impl Done {
 
 /// Held by a stage while it sets up; dropping it tells capture the stage is ready (capture
 /// waits for every one).
-struct Ready(#[allow(dead_code)] Sender<()>);
+pub(super) struct Ready(#[allow(dead_code)] Sender<()>);
 
 /// The refinement stage's state as the lookup stage sees it.
 #[derive(Clone, Copy)]
@@ -261,17 +262,27 @@ fn run_dyn(
             let (person_tx, person_rx) = bounded::<PersonJob>(1);
             let (person_done_tx, person_done_rx) = bounded::<Result<PersonJob, PipelineError>>(1);
             let (aaaam_tx, aaaam_rx) = bounded::<Result<PersonAaaam, PipelineError>>(4);
+            let (task_tx, task_rx) = bounded::<Arc<CoarseTask>>(1);
+            let (task_done_tx, task_done_rx) = bounded::<()>(1);
             let acquisitions = &acquisitions;
-            let ready = Ready(ready.clone());
+            let ready_acquire = Ready(ready.clone());
+            let coarse_link = CoarseLink {
+                tasks: task_tx,
+                done: task_done_rx,
+            };
             let acquire = spawn(sc, "acquire", move || {
                 acquire_stage(
                     model,
                     db,
                     cfg,
-                    (size, acquisitions, ready),
-                    (req_rx, recent_rx),
+                    (size, acquisitions, ready_acquire),
+                    (req_rx, recent_rx, coarse_link),
                     done_tx,
                 )
+            });
+            let ready_coarse = Ready(ready.clone());
+            let coarse = spawn(sc, "coarse", move || {
+                coarse_stage(model, db, cfg, (size, ready_coarse), task_rx, task_done_tx)
             });
             let link = PersonLink {
                 closing: &closing,
@@ -291,7 +302,7 @@ fn run_dyn(
                     aaaams: aaaam_rx,
                 }),
                 Some(acquire),
-                Some(person),
+                Some((person, coarse)),
             )
         } else {
             (None, None, None)
@@ -326,7 +337,8 @@ fn run_dyn(
                 panicked.get_or_insert(stage);
             }
         }
-        for (stage, h) in [("acquire", acquire), ("person", person)] {
+        let (person, coarse) = person.unzip();
+        for (stage, h) in [("acquire", acquire), ("person", person), ("coarse", coarse)] {
             if let Some(h) = h
                 && h.join().is_err()
             {
@@ -694,7 +706,7 @@ fn acquire_stage(
     db: &Database,
     cfg: &TrackConfig,
     (size, acquisitions, ready): ((u32, u32), &AtomicU64, Ready),
-    (rx, recent): (Receiver<AcquireRequest>, Receiver<RecentFrame>),
+    (rx, recent, mut coarse): (Receiver<AcquireRequest>, Receiver<RecentFrame>, CoarseLink),
     tx: Sender<Result<Option<Acquired>, PipelineError>>,
 ) {
     let mut detector: DetectorSlot = None;
@@ -752,7 +764,7 @@ fn acquire_stage(
             }
         };
         let result = a
-            .acquire(model, req.seq, &req.rgb, face_box)
+            .acquire_with(model, req.seq, &req.rgb, face_box, Some(&mut coarse))
             .map_err(PipelineError::from);
         let result = match result {
             Ok(Some(acq)) if acq.confidence >= cfg.acquire_confidence => {
