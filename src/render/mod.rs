@@ -32,6 +32,7 @@
 //!   [`Target::bary`] for the Jacobian; coverage uses the snapped vertices, so the stored weights
 //!   put the surface point within about 1/512 px of the pixel centre's ray.
 
+pub mod angle;
 mod camera;
 mod raster;
 mod target;

@@ -88,37 +88,6 @@ pub(super) fn transform(
     }
 }
 
-/// Angle-weighted vertex normals: `N_v = normalise(sum_i theta_i * N_i)` over the triangles `i`
-/// at `v`, `theta_i` the triangle's interior angle at `v` and `N_i` its unit normal
-/// (`(b - a) x (c - a)`, outward for counter-clockwise triangles). Degenerate triangles count
-/// for nothing; a vertex without any triangle gets a zero normal.
-pub fn vertex_normals(positions: &[Vec3], triangles: &[[u16; 3]], out: &mut [Vec3]) {
-    out.fill(Vec3::ZERO);
-    for t in triangles {
-        let [i0, i1, i2] = t.map(usize::from);
-        let (a, b, c) = (positions[i0], positions[i1], positions[i2]);
-        let ab = b - a;
-        let ac = c - a;
-        let bc = c - b;
-        let n = ab.cross(ac);
-        let len = n.length();
-        if len <= 0.0 || !len.is_finite() {
-            continue;
-        }
-        let nf = n / len;
-        // |u x v| is twice the area for any corner, so theta = atan2(2 area, u . v).
-        let ta = len.atan2(ab.dot(ac));
-        let tb = len.atan2(-ab.dot(bc));
-        let tc = (std::f32::consts::PI - ta - tb).max(0.0);
-        out[i0] += nf * ta;
-        out[i1] += nf * tb;
-        out[i2] += nf * tc;
-    }
-    for n in out.iter_mut() {
-        *n = n.normalize_or_zero();
-    }
-}
-
 /// The per-triangle edge setup in fixed point.
 struct Edge {
     /// Value (biased by the fill rule) at the box's first pixel.
@@ -636,11 +605,11 @@ pub(super) fn shade(
 /// where the CPU has it (8 lanes instead of 4 for the auto-vectorised loops) and for the
 /// baseline otherwise. Both give the same results: Rust never contracts to FMA.
 macro_rules! avx2_dispatch {
-    ($(#[$m:meta])* fn $name:ident => $body:ident ($($arg:ident: $ty:ty),* $(,)?)) => {
+    ($(#[$m:meta])* $vis:vis fn $name:ident => $body:ident ($($arg:ident: $ty:ty),* $(,)?)) => {
         $(#[$m])*
         #[allow(clippy::too_many_arguments)]
         #[inline(never)]
-        fn $name($($arg: $ty),*) {
+        $vis fn $name($($arg: $ty),*) {
             #[cfg(target_arch = "x86_64")]
             if std::arch::is_x86_feature_detected!("avx2") {
                 #[target_feature(enable = "avx2")]
@@ -655,6 +624,68 @@ macro_rules! avx2_dispatch {
             $body($($arg),*)
         }
     };
+}
+
+avx2_dispatch! {
+    /// Angle-weighted vertex normals: `N_v = normalise(sum_i theta_i * N_i)` over the triangles
+    /// `i` at `v`, `theta_i` the triangle's interior angle at `v` and `N_i` its unit normal
+    /// (`(b - a) x (c - a)`, outward for counter-clockwise triangles). Degenerate triangles
+    /// count for nothing; a vertex without any triangle gets a zero normal. The angles are
+    /// taken eight triangles at a time ([`super::angle`]: the C library's `atan2f`, to the bit,
+    /// in vector lanes); the sums are in triangle order.
+    pub fn vertex_normals => vertex_normals_impl(
+        positions: &[Vec3],
+        triangles: &[[u16; 3]],
+        out: &mut [Vec3],
+    )
+}
+
+#[inline(always)]
+fn vertex_normals_impl(positions: &[Vec3], triangles: &[[u16; 3]], out: &mut [Vec3]) {
+    use super::angle::{LANES, atan2_pos};
+    out.fill(Vec3::ZERO);
+    for chunk in triangles.chunks(LANES) {
+        // Per triangle: its unit normal, twice its area and the corner cosines' numerators (a
+        // degenerate one keeps the placeholder 1s and is skipped below).
+        let mut normal = [Vec3::ZERO; LANES];
+        let mut len = [1.0f32; LANES];
+        let mut dot_a = [1.0f32; LANES];
+        let mut dot_b = [1.0f32; LANES];
+        let mut used = [false; LANES];
+        for (k, t) in chunk.iter().enumerate() {
+            let [i0, i1, i2] = t.map(usize::from);
+            let (a, b, c) = (positions[i0], positions[i1], positions[i2]);
+            let ab = b - a;
+            let ac = c - a;
+            let bc = c - b;
+            let n = ab.cross(ac);
+            let l = n.length();
+            if l <= 0.0 || !l.is_finite() {
+                continue;
+            }
+            normal[k] = n / l;
+            len[k] = l;
+            dot_a[k] = ab.dot(ac);
+            dot_b[k] = -ab.dot(bc);
+            used[k] = true;
+        }
+        // |u x v| is twice the area for any corner, so theta = atan2(2 area, u . v).
+        let ta = atan2_pos(&len, &dot_a);
+        let tb = atan2_pos(&len, &dot_b);
+        for (k, t) in chunk.iter().enumerate() {
+            if !used[k] {
+                continue;
+            }
+            let [i0, i1, i2] = t.map(usize::from);
+            let tc = (std::f32::consts::PI - ta[k] - tb[k]).max(0.0);
+            out[i0] += normal[k] * ta[k];
+            out[i1] += normal[k] * tb[k];
+            out[i2] += normal[k] * tc;
+        }
+    }
+    for n in out.iter_mut() {
+        *n = n.normalize_or_zero();
+    }
 }
 
 avx2_dispatch! {
