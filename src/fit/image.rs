@@ -469,6 +469,15 @@ pub enum CoarseJobs {
     Fit(Vec<FaceParams>),
 }
 
+impl CoarseJobs {
+    fn len(&self) -> usize {
+        match self {
+            CoarseJobs::Score(v) => v.len(),
+            CoarseJobs::Fit(v) => v.len(),
+        }
+    }
+}
+
 /// What one job of a [`CoarseTask`] gave.
 #[derive(Debug)]
 pub enum CoarseOutcome {
@@ -503,10 +512,7 @@ impl CoarseTask {
         grid: super::solve::Grid,
         jobs: CoarseJobs,
     ) -> Arc<CoarseTask> {
-        let n = match &jobs {
-            CoarseJobs::Score(v) => v.len(),
-            CoarseJobs::Fit(v) => v.len(),
-        };
+        let n = jobs.len();
         Arc::new(CoarseTask {
             cam,
             image,
@@ -529,10 +535,7 @@ impl CoarseTask {
     }
 
     fn len(&self) -> usize {
-        match &self.jobs {
-            CoarseJobs::Score(v) => v.len(),
-            CoarseJobs::Fit(v) => v.len(),
-        }
+        self.jobs.len()
     }
 
     fn outcomes(
@@ -599,9 +602,7 @@ impl ImageFitter {
             }
             CoarseJobs::Fit(starts) => {
                 let mut start = starts[i].clone();
-                let mean_shape = std::mem::take(&mut self.mean_shape);
-                self.aaaam_start(model, &mean_shape, &task.image, &mut start);
-                self.mean_shape = mean_shape;
+                self.aaaam_start(model, &self.mean_shape, &task.image, &mut start);
                 let first = [first];
                 let Some(r) = self
                     .pyramid
