@@ -14,7 +14,8 @@
 //! - Shading is deferred (only the final surface of each pixel is shaded) with the thesis's
 //!   single-component Phong model and one directional light:
 //!   `I = albedo * (ambient + diffuse * max(L.N, 0)) + specular * max(R.V, 0)^shininess`, where
-//!   `N` is the normalised barycentric interpolation of the angle-weighted vertex normals, `L` is
+//!   `N` is the normalised barycentric interpolation of the angle-weighted vertex normals (their
+//!   corner angles by [`angle`], the C library's `atan2f` to the bit in vector lanes), `L` is
 //!   `light.direction_cam` (taken as given, expected unit), `V` the unit vector from the surface
 //!   point to the camera centre and `R = 2 (N.L) N - L`. The specular term is grey (added to R, G
 //!   and B alike). The albedo is the texture sampled at the interpolated UV on [`Material::Face`]
