@@ -56,11 +56,20 @@ fn track(input: &str) -> Vec<FrameRecord> {
 }
 
 fn track_with(input: &str, cfg: &TrackConfig, feed: Feed) -> Vec<FrameRecord> {
+    track_with_summary(input, cfg, feed).0
+}
+
+/// [`track_with`], and the run's summary.
+fn track_with_summary(
+    input: &str,
+    cfg: &TrackConfig,
+    feed: Feed,
+) -> (Vec<FrameRecord>, facetrack::pipeline::stages::RunSummary) {
     let m = model::embedded().expect("model");
     let db = Database::embedded(&m).expect("db");
     let source = facetrack::capture::open(input).expect("open");
     let records = std::sync::Mutex::new(Vec::new());
-    run(
+    let summary = run(
         &m,
         &db,
         source,
@@ -74,7 +83,7 @@ fn track_with(input: &str, cfg: &TrackConfig, feed: Feed) -> Vec<FrameRecord> {
         },
     )
     .expect("run");
-    records.into_inner().unwrap()
+    (records.into_inner().unwrap(), summary)
 }
 
 /// The median (NaN for no values).
@@ -314,13 +323,20 @@ fn fast_feed_tracks_every_frame_through_the_live_tracker() {
     // and the joint person fits on their own thread. The refinement waits for the acquisition
     // it asks for and tracks that same frame from it, so no frame is passed over as acquiring:
     // every frame has a record, in order, the first already tracking.
-    let records = track_with(
+    let (records, summary) = track_with_summary(
         &recording("synth_pose_s7001.mjpeg.avi"),
         &TrackConfig::from_budget(12.0),
         Feed::Fast,
     );
     let truth = read_records(Path::new(&recording("synth_pose_s7001.gt.jsonl")));
     assert_eq!(records.len(), truth.len());
+    // The coarse stage took some of the acquisition's 51 coarsest-level jobs (45 start scores,
+    // 6 coarse fits of 10-20 ms each) beside it.
+    assert!(
+        (1..=51).contains(&summary.coarse_jobs),
+        "the coarse stage ran {} of the first acquisition's 51 coarse jobs",
+        summary.coarse_jobs
+    );
     for (k, r) in records.iter().enumerate() {
         assert_eq!(r.frame, k as u64, "records out of order");
     }

@@ -16,6 +16,7 @@ use crate::fit::image::{CoarseHelper, CoarseTask, ImageFitter};
 use crate::model::FaceModel;
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// The acquisition stage's end of the coarse stage's channels.
 pub(super) struct CoarseLink {
@@ -38,13 +39,14 @@ impl CoarseHelper for CoarseLink {
     }
 }
 
-/// Takes jobs from each task that arrives until none is left, then says so on `done`. Returns
+/// Takes jobs from each task that arrives until none is left (counting them in `jobs_run`),
+/// then says so on `done`. Returns
 /// when the task channel closes or the acquisition stage is gone.
 pub(super) fn coarse_stage(
     model: &FaceModel,
     db: &Database,
     cfg: &TrackConfig,
-    (size, ready): ((u32, u32), Ready),
+    (size, ready, jobs_run): ((u32, u32), Ready, &AtomicUsize),
     tasks: Receiver<Arc<CoarseTask>>,
     done: Sender<()>,
 ) {
@@ -66,6 +68,7 @@ pub(super) fn coarse_stage(
             }
             let t_img = t.elapsed().as_secs_f64() * 1e3;
             let n = f.take_jobs(model, &task);
+            jobs_run.fetch_add(n, Ordering::Relaxed);
             tracing::debug!(
                 n,
                 ms_image = t_img,

@@ -75,6 +75,9 @@ pub struct RunSummary {
     pub over_budget: usize,
     /// AAAAMs rebuilt for the person in the background and taken by the refinement.
     pub person_aaaams: usize,
+    /// Jobs of the acquisitions' coarsest level (start scores, coarse fits) that the coarse
+    /// stage ran beside the acquisition stage (live, realtime and fast; offline none).
+    pub coarse_jobs: usize,
     /// Wall time of the run, seconds.
     pub wall_s: f64,
     /// Seconds from the first record to the last (the steady state after the first frame's
@@ -223,6 +226,7 @@ fn run_dyn(
     let closing = AtomicBool::new(false);
     // Acquisitions requested (see [`PersonLink::acquisitions`]).
     let acquisitions = AtomicU64::new(0);
+    let coarse_jobs = AtomicUsize::new(0);
     // Capture hands over its first frame once the stages behind it are built: their set-up
     // (14-22 ms in all on the shipped clip, once fitters stopped filling full-size targets up
     // front; 35-48 before) is not the first frame's latency, nor the first acquisition's.
@@ -281,8 +285,16 @@ fn run_dyn(
                 )
             });
             let ready_coarse = Ready(ready.clone());
+            let coarse_jobs = &coarse_jobs;
             let coarse = spawn(sc, "coarse", move || {
-                coarse_stage(model, db, cfg, (size, ready_coarse), task_rx, task_done_tx)
+                coarse_stage(
+                    model,
+                    db,
+                    cfg,
+                    (size, ready_coarse, coarse_jobs),
+                    task_rx,
+                    task_done_tx,
+                )
             });
             let link = PersonLink {
                 closing: &closing,
@@ -355,6 +367,7 @@ fn run_dyn(
         return Err(e);
     }
     summary.dropped = dropped.load(Ordering::Relaxed);
+    summary.coarse_jobs = coarse_jobs.load(Ordering::Relaxed);
     summary.person_aaaams = lock(&shared).person_aaaams;
     summary.wall_s = t_start.elapsed().as_secs_f64();
     Ok(summary)
