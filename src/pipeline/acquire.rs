@@ -34,7 +34,7 @@ pub struct Acquired {
 }
 
 /// The settings of the acquisition's single-image fit.
-pub(super) fn image_config(cfg: &TrackConfig) -> ImageFitConfig {
+pub fn image_config(cfg: &TrackConfig) -> ImageFitConfig {
     let mut image_cfg = ImageFitConfig {
         identity: cfg.acquire_identity,
         texture: cfg.texture,
