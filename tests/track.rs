@@ -8,6 +8,7 @@ use facetrack::eval::{TrackScore, score_track};
 use facetrack::model;
 use facetrack::output::record::FrameRecord;
 use facetrack::pipeline::{Feed, TrackConfig, run};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -526,6 +527,117 @@ fn a_detector_miss_loses_a_frontal_face_but_not_a_turned_one() {
         Some(2),
         "facing the camera, two misses in a row lose the face"
     );
+}
+
+/// The CPUs a `/proc` task status allows (`Cpus_allowed_list`, such as `0-1` or `0,2-3`).
+fn allowed_cpus(status: &str) -> Option<Vec<usize>> {
+    let list = status
+        .lines()
+        .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))?
+        .trim();
+    let mut cpus = Vec::new();
+    for part in list.split(',') {
+        match part.split_once('-') {
+            Some((a, b)) => cpus.extend(a.parse::<usize>().ok()?..=b.parse().ok()?),
+            None => cpus.push(part.parse().ok()?),
+        }
+    }
+    Some(cpus)
+}
+
+/// The CPUs each of this process's threads named `ft-*` may run on, by name, and the calling
+/// thread's (Linux `/proc`).
+fn stage_cpus() -> (BTreeMap<String, Vec<usize>>, Vec<usize>) {
+    let mut by_name = BTreeMap::new();
+    for task in std::fs::read_dir("/proc/self/task")
+        .into_iter()
+        .flatten()
+        .flatten()
+    {
+        let comm = std::fs::read_to_string(task.path().join("comm")).unwrap_or_default();
+        let name = comm.trim_end();
+        if let (true, Some(cpus)) = (
+            name.starts_with("ft-"),
+            std::fs::read_to_string(task.path().join("status"))
+                .ok()
+                .as_deref()
+                .and_then(allowed_cpus),
+        ) {
+            by_name.insert(name.to_string(), cpus);
+        }
+    }
+    let own = std::fs::read_to_string("/proc/thread-self/status")
+        .ok()
+        .as_deref()
+        .and_then(allowed_cpus)
+        .unwrap_or_default();
+    (by_name, own)
+}
+
+#[test]
+fn fast_feed_gives_the_refinement_a_cpu_of_its_own() {
+    let _serial = alone();
+    // Under `Feed::Fast` the refinement (and the acquisition it waits for) run on one CPU, the
+    // other stages (and the output, on the caller's thread) on the rest, read from /proc while
+    // the records come out; the caller's thread gets its CPUs back when the run ends. With the
+    // placement off, or on one CPU, every stage may run anywhere.
+    let (_, before) = stage_cpus();
+    if before.len() < 2 {
+        eprintln!("one CPU allowed: nothing to place");
+        return;
+    }
+    let m = model::embedded().unwrap();
+    let db = Database::embedded(&m).unwrap();
+    for placed in [true, false] {
+        let source = facetrack::capture::open(&recording("synth_pose_s7001.mjpeg.avi")).unwrap();
+        let cfg = TrackConfig {
+            fast_placement: placed,
+            ..TrackConfig::from_budget(12.0)
+        };
+        let mut seen = None;
+        run(&m, &db, source, &cfg, Feed::Fast, |r| {
+            if r.frame == 5 {
+                seen = Some(stage_cpus());
+            }
+            Ok(())
+        })
+        .unwrap();
+        let (stages, output) = seen.expect("a sixth record");
+        for name in [
+            "ft-capture",
+            "ft-lookup",
+            "ft-acquire",
+            "ft-coarse",
+            "ft-person",
+            "ft-refine",
+        ] {
+            assert!(stages.contains_key(name), "no thread {name} in {stages:?}");
+        }
+        if placed {
+            let refine = &stages["ft-refine"];
+            assert_eq!(refine.len(), 1, "the refinement's CPUs: {refine:?}");
+            assert_eq!(&stages["ft-acquire"], refine, "{stages:?}");
+            for (name, cpus) in stages
+                .iter()
+                .filter(|(n, _)| !["ft-refine", "ft-acquire"].contains(&n.as_str()))
+            {
+                assert!(
+                    !cpus.contains(&refine[0]),
+                    "{name} may run on the refinement's CPU: {stages:?}"
+                );
+            }
+            assert!(
+                !output.contains(&refine[0]),
+                "the output stage's CPUs {output:?}"
+            );
+        } else {
+            for (name, cpus) in &stages {
+                assert_eq!(cpus, &before, "{name}, unplaced");
+            }
+            assert_eq!(output, before, "the output stage, unplaced");
+        }
+        assert_eq!(stage_cpus().1, before, "the caller's CPUs after the run");
+    }
 }
 
 /// The nice value of this process's thread named `name` (Linux `/proc`), if there is one.

@@ -32,6 +32,7 @@
 pub mod acquire;
 mod coarse;
 mod person;
+mod placement;
 pub mod series;
 pub mod stages;
 pub mod tracker;
@@ -134,6 +135,11 @@ pub struct TrackConfig {
     /// the refinement beside it (`bench --fast` 103 against 111 fps on two cores; default 10;
     /// 0 leaves it; see the person stage's module doc).
     pub background_nice: i32,
+    /// Under [`stages::Feed::Fast`] (the live tracker's throughput), the refinement's thread
+    /// gets a CPU to itself, shared only with the acquisition's, and the other stages run on
+    /// the other CPUs (Linux, two CPUs or more; default true). `bench --fast` on two cores,
+    /// after the first record: 273 against 220 frames per second (see the placement module).
+    pub fast_placement: bool,
     /// Identity modes estimated over the first tracked frames and the keyframes of an offline
     /// replay (default 60; at 30 the offline sweep had 12 of 15 clips under 2 degrees, at 60
     /// 14 of 15).
@@ -227,6 +233,7 @@ impl TrackConfig {
             keyframe_prior_scale: 0.5,
             person_aaaams: 2,
             background_nice: 10,
+            fast_placement: true,
             identity: 60,
             live_identity: 30,
             acquire_identity: 30,

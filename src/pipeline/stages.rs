@@ -5,6 +5,7 @@ use super::TrackConfig;
 use super::acquire::{Acquired, Acquirer};
 use super::coarse::{CoarseLink, coarse_stage};
 use super::person::{PersonAaaam, PersonLink, person_stage};
+use super::placement::Placement;
 use super::series::Series;
 use super::tracker::{Hints, PersonJob, Step, TrackState, Tracker};
 use crate::aaaam::{Aaaam, Database};
@@ -231,9 +232,16 @@ fn run_dyn(
     // (14-22 ms in all on the shipped clip, once fitters stopped filling full-size targets up
     // front; 35-48 before) is not the first frame's latency, nor the first acquisition's.
     let (ready, ready_rx) = bounded::<()>(0);
+    // Under `Feed::Fast`, the refinement gets a CPU to itself (see [`Placement`]).
+    let placement = if wait_acquisition && cfg.fast_placement {
+        Placement::throughput()
+    } else {
+        Placement::none()
+    };
+    let placement = &placement;
     let t_start = Instant::now();
     let result = std::thread::scope(|sc| {
-        let capture = spawn(sc, "capture", || {
+        let capture = spawn(sc, placement, "capture", || {
             capture_stage(
                 source,
                 keep_newest,
@@ -244,7 +252,7 @@ fn run_dyn(
                 (&dropped, ready_rx),
             )
         });
-        let lookup = spawn(sc, "lookup", || {
+        let lookup = spawn(sc, placement, "lookup", || {
             lookup_stage(
                 db,
                 cfg,
@@ -274,7 +282,7 @@ fn run_dyn(
                 tasks: task_tx,
                 done: task_done_rx,
             };
-            let acquire = spawn(sc, "acquire", move || {
+            let acquire = spawn(sc, placement, "acquire", move || {
                 acquire_stage(
                     model,
                     db,
@@ -286,7 +294,7 @@ fn run_dyn(
             });
             let ready_coarse = Ready(ready.clone());
             let coarse_jobs = &coarse_jobs;
-            let coarse = spawn(sc, "coarse", move || {
+            let coarse = spawn(sc, placement, "coarse", move || {
                 coarse_stage(
                     model,
                     db,
@@ -303,7 +311,9 @@ fn run_dyn(
                 done: person_done_tx,
                 aaaams: aaaam_tx,
             };
-            let person = spawn(sc, "person", move || person_stage(model, db, cfg, link));
+            let person = spawn(sc, placement, "person", move || {
+                person_stage(model, db, cfg, link)
+            });
             (
                 Some(AcquireLink {
                     request: req_tx,
@@ -320,7 +330,7 @@ fn run_dyn(
             (None, None, None)
         };
         let refine_ready = Ready(ready.clone());
-        let refine = spawn(sc, "refine", || {
+        let refine = spawn(sc, placement, "refine", || {
             let _raise = RaiseOnDrop(&closing);
             refine_stage(
                 model,
@@ -335,6 +345,7 @@ fn run_dyn(
                 (&mut pool_in, &mut spare_out),
             )
         });
+        let placed = placement.enter_caller("output");
         let out = output_stage(
             model,
             (&shared, &written),
@@ -343,6 +354,7 @@ fn run_dyn(
             (size, expected_records, Ready(ready)),
             sink,
         );
+        drop(placed);
         let mut panicked = None;
         for (stage, h) in [("capture", capture), ("lookup", lookup), ("refine", refine)] {
             if h.join().is_err() {
@@ -1112,12 +1124,16 @@ fn refine_stage(
 /// [`std::thread::Scope::spawn`] does.
 fn spawn<'scope, 'env, T: Send + 'scope>(
     sc: &'scope std::thread::Scope<'scope, 'env>,
-    stage: &str,
+    placement: &'scope Placement,
+    stage: &'static str,
     f: impl FnOnce() -> T + Send + 'scope,
 ) -> std::thread::ScopedJoinHandle<'scope, T> {
     std::thread::Builder::new()
         .name(format!("ft-{stage}"))
-        .spawn_scoped(sc, f)
+        .spawn_scoped(sc, move || {
+            placement.enter(stage);
+            f()
+        })
         .unwrap_or_else(|e| panic!("cannot start the {stage} stage's thread: {e}"))
 }
 
