@@ -19,6 +19,8 @@
 //! and acquires inline, so its records do not depend on thread timing; live and `--realtime`
 //! input keeps only the newest frame when the tracker falls behind, counts the frames it drops
 //! (they get no record), and acquires on its own thread while frames flow on as `acquiring`.
+//! Under [`Feed::Fast`] the refinement and the acquisition it waits for run on one CPU, the
+//! other stages on the rest (`placement`, [`TrackConfig::fast_placement`]).
 //! Dropping the source (its end, or an error) ends the pipeline: every stage finishes what it
 //! holds, so every result is flushed, and an error is returned after the records before it were
 //! written.
