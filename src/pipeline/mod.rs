@@ -141,6 +141,8 @@ pub struct TrackConfig {
     /// gets a CPU to itself, shared only with the acquisition's, and the other stages run on
     /// the other CPUs (Linux, two CPUs or more; default true). `bench --fast` on two cores,
     /// after the first record: 273 against 220 frames per second (see the placement module).
+    /// Every placed run takes the same (last allowed) CPU for its refinement: turn it off for
+    /// pipelines run side by side.
     pub fast_placement: bool,
     /// Identity modes estimated over the first tracked frames and the keyframes of an offline
     /// replay (default 60; at 30 the offline sweep had 12 of 15 clips under 2 degrees, at 60
