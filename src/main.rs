@@ -86,6 +86,10 @@ struct BenchArgs {
     /// for each acquisition, so no frame is passed over).
     #[arg(long)]
     fast: bool,
+    /// With --fast, let every stage run on any CPU (by default the refinement and the
+    /// acquisition get one to themselves: `TrackConfig::fast_placement`).
+    #[arg(long)]
+    unplaced: bool,
     /// Unless --fast, replay a file paced like a camera at this multiple of its frame rate (0.25: a 30 fps
     /// clip at 7.5 fps); with --budget-ms scaled by the inverse, a slow machine gets the load a
     /// camera puts on a fast one.
@@ -706,7 +710,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
 fn run_pipeline<S>(
     input: Option<&str>,
     (budget_ms, playback_rate): (f32, f32),
-    focal_px: Option<f32>,
+    (focal_px, fast_placement): (Option<f32>, bool),
     feed: facetrack::pipeline::Feed,
     sink: S,
 ) -> Result<facetrack::pipeline::RunSummary, Exit>
@@ -716,6 +720,7 @@ where
     let cfg = facetrack::pipeline::TrackConfig {
         focal_px,
         playback_rate,
+        fast_placement,
         ..facetrack::pipeline::TrackConfig::from_budget(budget_ms)
     };
     cfg.validate()?;
@@ -744,7 +749,8 @@ fn run(cli: Cli) -> Result<(), Exit> {
             let result = run_pipeline(
                 a.input.as_deref(),
                 (a.budget_ms, a.rate),
-                a.focal_px,
+                // Offline and realtime replay are never placed (`fast_placement` is for --fast).
+                (a.focal_px, true),
                 feed,
                 |r| {
                     serde_json::to_writer(&mut out, r)?;
@@ -772,7 +778,7 @@ fn run(cli: Cli) -> Result<(), Exit> {
             let s = run_pipeline(
                 a.input.as_deref(),
                 (a.budget_ms, a.rate),
-                a.focal_px,
+                (a.focal_px, !a.unplaced),
                 feed,
                 |_| Ok(()),
             )?;

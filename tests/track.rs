@@ -408,6 +408,24 @@ fn bench_reports_latency_percentiles_as_json() {
     }
     assert!(v["fps"].as_f64().unwrap() > 0.0);
     assert!(v["over_budget"].is_number());
+    // The throughput feed, with and without the placement (README compares the two).
+    for extra in [None, Some("--unplaced")] {
+        let mut args = vec!["bench", "--fast", "--json"];
+        args.extend(extra);
+        let out = facetrack(&args);
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+        assert_eq!(v["frames"].as_u64(), Some(90), "{args:?}: {v}");
+        let tracked = v["tracked"].as_u64().unwrap_or(0);
+        assert!(
+            tracked * 100 >= 90 * 98,
+            "{args:?}: {tracked} of 90 tracked"
+        );
+    }
 }
 
 #[test]
