@@ -70,12 +70,15 @@ const PI_LO: f32 = -8.7422776573e-08;
 /// `atan2(y[k], x[k])` for each lane (see the module doc).
 #[inline(always)]
 pub fn atan2_pos(y: &[f32; LANES], x: &[f32; LANES]) -> [f32; LANES] {
-    let mut out = [0.0f32; LANES];
-    for ((o, &y), &x) in out.iter_mut().zip(y).zip(x) {
-        *o = lane(y, x);
+    let mut t = [0.0f32; LANES];
+    for ((t, &y), &x) in t.iter_mut().zip(y).zip(x) {
+        *t = (y / x).abs();
     }
-    for ((o, &y), &x) in out.iter_mut().zip(y).zip(x) {
-        let t = (y / x).abs();
+    let mut out = [0.0f32; LANES];
+    for ((o, &t), &x) in out.iter_mut().zip(&t).zip(x) {
+        *o = lane(t, x);
+    }
+    for (((o, &t), &y), &x) in out.iter_mut().zip(&t).zip(y).zip(x) {
         if !((FAST_MIN..FAST_MAX).contains(&t) && y > 0.0) {
             *o = y.atan2(x);
         }
@@ -83,11 +86,10 @@ pub fn atan2_pos(y: &[f32; LANES], x: &[f32; LANES]) -> [f32; LANES] {
     out
 }
 
-/// One lane of [`atan2_pos`], for `y > 0` and `FAST_MIN <= |y / x| < FAST_MAX` (any other
-/// lane's value is replaced after).
+/// One lane of [`atan2_pos`] from `t = |y / x|` and the sign of `x`, for `y > 0` and
+/// `FAST_MIN <= t < FAST_MAX` (any other lane's value is replaced after).
 #[inline(always)]
-fn lane(y: f32, x: f32) -> f32 {
-    let t = (y / x).abs();
+fn lane(t: f32, x: f32) -> f32 {
     // The interval of `t` (fdlibm's `id`: -1, then 0-3) and its reduced argument
     // `num / den` (for the first, `t / 1 = t` exactly).
     let (id, num, den) = if t < 0.4375 {
