@@ -232,8 +232,17 @@ impl ImageFitter {
         &mut self.pyramid
     }
 
-    /// The phases of a fit from a box: pose and light at the coarsest level, then shape and
-    /// appearance joining level by level.
+    /// The first phase, each start's coarse fit: pose and light at the coarsest level.
+    pub fn coarse_phase(&self) -> Phase {
+        Phase {
+            level: self.pyramid.n_levels() - 1,
+            set: ParamSet::pose_light(),
+            iterations: 15,
+        }
+    }
+
+    /// The phases of a fit from a box: [`ImageFitter::coarse_phase`], then pose and light at
+    /// each finer level, then shape and appearance joining level by level.
     pub fn phases(&self) -> Vec<Phase> {
         let top = self.pyramid.n_levels() - 1;
         let pose_light = ParamSet::pose_light();
@@ -245,11 +254,7 @@ impl ImageFitter {
             light: true,
             texture: tex,
         };
-        let mut v = vec![Phase {
-            level: top,
-            set: pose_light.clone(),
-            iterations: 15,
-        }];
+        let mut v = vec![self.coarse_phase()];
         for level in (0..top).rev() {
             v.push(Phase {
                 level,
@@ -586,7 +591,7 @@ impl ImageFitter {
         i: usize,
     ) -> Result<CoarseOutcome, RenderError> {
         let top = self.pyramid.n_levels() - 1;
-        let first = self.phases().swap_remove(0);
+        let first = self.coarse_phase();
         match &task.jobs {
             CoarseJobs::Score(rotations) => {
                 let start = start_from_box(model, &self.cam, &task.face_box, rotations[i]);
