@@ -267,7 +267,7 @@ fn run_dyn(
         // `acquiring` records) while it works, and the person stage on another, so that the
         // joint person fits run beside the refinement (fast too); offline the tracker acquires
         // and fits the person inline.
-        let (acq, acquire, person) = if background {
+        let (acq, background_stages) = if background {
             let (req_tx, req_rx) = bounded::<AcquireRequest>(1);
             let (done_tx, done_rx) = bounded::<Result<Option<Acquired>, PipelineError>>(1);
             let (recent_tx, recent_rx) = bounded::<RecentFrame>(CATCH_UP_FRAMES);
@@ -323,11 +323,10 @@ fn run_dyn(
                     person_done: person_done_rx,
                     aaaams: aaaam_rx,
                 }),
-                Some(acquire),
-                Some((person, coarse)),
+                vec![("acquire", acquire), ("person", person), ("coarse", coarse)],
             )
         } else {
-            (None, None, None)
+            (None, Vec::new())
         };
         let refine_ready = Ready(ready.clone());
         let refine = spawn(sc, placement, "refine", || {
@@ -356,16 +355,9 @@ fn run_dyn(
         );
         drop(placed);
         let mut panicked = None;
-        for (stage, h) in [("capture", capture), ("lookup", lookup), ("refine", refine)] {
+        let stages = [("capture", capture), ("lookup", lookup), ("refine", refine)];
+        for (stage, h) in stages.into_iter().chain(background_stages) {
             if h.join().is_err() {
-                panicked.get_or_insert(stage);
-            }
-        }
-        let (person, coarse) = person.unzip();
-        for (stage, h) in [("acquire", acquire), ("person", person), ("coarse", coarse)] {
-            if let Some(h) = h
-                && h.join().is_err()
-            {
                 panicked.get_or_insert(stage);
             }
         }
