@@ -99,7 +99,7 @@ impl Default for DetectorConfig {
 
 impl DetectorConfig {
     /// Checks the ranges documented on the fields (rustface panics outside them).
-    fn validate(&self) -> Result<(), DetectError> {
+    pub fn validate(&self) -> Result<(), DetectError> {
         let bad = |what: String| Err(DetectError::InvalidConfig(what));
         if self.min_face_px < WINDOW_PX {
             return bad(format!(

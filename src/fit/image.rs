@@ -193,7 +193,9 @@ pub struct ImageFitter {
     pub config: ImageFitConfig,
     /// The AAAAM database used for the start (may be empty).
     pub db: Database,
-    detector: Detector,
+    /// Made by the first [`ImageFitter::fit`] (the tracker's acquisitions get their boxes from
+    /// its own detector, and loading one is a millisecond and a half of every stage's set-up).
+    detector: Option<Detector>,
     pyramid: PyramidFitter,
     gaze: GazeSearch,
     cam: Camera,
@@ -208,9 +210,11 @@ impl ImageFitter {
         config: ImageFitConfig,
         db: Database,
     ) -> Result<ImageFitter, FitError> {
+        // The detector's settings are checked now; the detector is made on first use.
+        config.detector.validate()?;
         Ok(ImageFitter {
             db,
-            detector: Detector::new(config.detector.clone())?,
+            detector: None,
             pyramid: PyramidFitter::new(model, cam, config.levels),
             gaze: GazeSearch::new(),
             cam: *cam,
@@ -327,7 +331,13 @@ impl ImageFitter {
             });
         }
         let t0 = Instant::now();
-        let Some(face_box) = self.detector.best(rgb, w, h)? else {
+        let detector = match &mut self.detector {
+            Some(d) => d,
+            None => self
+                .detector
+                .insert(Detector::new(self.config.detector.clone())?),
+        };
+        let Some(face_box) = detector.best(rgb, w, h)? else {
             return Ok(None);
         };
         let t_detect = t0.elapsed().as_secs_f64() * 1e3;
