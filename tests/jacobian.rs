@@ -94,13 +94,10 @@ fn analytic_jacobian_matches_finite_differences() {
         target: &t,
     };
     let mut rows = vec![0.0f32; 3 * layout.n];
-    let mut nz = Vec::new();
     let mut analytic = vec![vec![None; pixels.len()]; layout.n];
     for (k, &(x, y)) in pixels.iter().enumerate() {
         rows.fill(0.0);
-        assert!(pixel_jacobian(
-            &frame, &layout, &scratch, x, y, &mut rows, &mut nz
-        ));
+        assert!(pixel_jacobian(&frame, &layout, &scratch, x, y, &mut rows));
         for col in 0..layout.n {
             analytic[col][k] = Some(Vec3::new(
                 rows[col],

@@ -19,21 +19,14 @@ use crate::model::{FaceModel, FaceParams, Material, Texture};
 use crate::render::{Camera, NO_TRIANGLE, RenderError, Renderer, Target};
 use glam::{Mat3, Vec3};
 
-/// A threshold (cm) under which a blendshape is taken not to move a vertex.
-pub const MODE_EPS_CM: f32 = 1e-3;
+/// Expression modes the Jacobian computes side by side in vector lanes (a model with more
+/// takes them one at a time).
+const LANE_MODES: usize = 64;
+
+pub use crate::model::MODE_EPS_CM;
 
 /// Per-model and per-frame precomputation of the Jacobian.
 pub struct JacobianScratch {
-    /// Expression modes that move any vertex of each triangle.
-    tri_expr: Vec<Vec<u16>>,
-    /// The same without the lid shapes ([`FaceModel::lid_indices`], which the gaze drives), and
-    /// the lid shapes among them as `(expression, eye, lid slot)`: sorted out once here rather
-    /// than against the eight lid indices for every mode of every pixel (a third of the
-    /// tracking Jacobian's time).
-    tri_free_expr: Vec<Vec<u16>>,
-    tri_lids: Vec<Vec<(u16, u8, u8)>>,
-    /// For each vertex: 0 = not an eyeball, 1 = the left eye, 2 = the right eye.
-    eye_of: Vec<u8>,
     /// Camera-space derivative of each eyeball vertex by gaze yaw and pitch (per degree).
     gaze_dp: Vec<[Vec3; 2]>,
     /// `cam_from_model` rotation of the frame.
@@ -70,58 +63,8 @@ pub struct JacobianScratch {
 
 impl JacobianScratch {
     pub fn new(model: &FaceModel) -> JacobianScratch {
-        let tri_expr: Vec<Vec<u16>> = model
-            .triangles
-            .iter()
-            .map(|t| {
-                (0..model.expression.len() as u16)
-                    .filter(|&j| {
-                        t.iter().any(|&v| {
-                            model.expression[j as usize][v as usize].length() > MODE_EPS_CM
-                        })
-                    })
-                    .collect()
-            })
-            .collect();
-        let lids = model.lid_indices();
-        let lid_slot = |j: u16| -> Option<(u8, u8)> {
-            let lids = lids?;
-            lids.iter().enumerate().find_map(|(e, idx)| {
-                idx.iter()
-                    .position(|&k| k == j as usize)
-                    .map(|k| (e as u8, k as u8))
-            })
-        };
-        let tri_free_expr = tri_expr
-            .iter()
-            .map(|js| {
-                js.iter()
-                    .copied()
-                    .filter(|&j| lid_slot(j).is_none())
-                    .collect()
-            })
-            .collect();
-        // (The lid names are distinct: a mode holds one slot at most.)
-        let tri_lids = tri_expr
-            .iter()
-            .map(|js| {
-                js.iter()
-                    .filter_map(|&j| lid_slot(j).map(|(e, k)| (j, e, k)))
-                    .collect()
-            })
-            .collect();
-        let mut eye_of = vec![0u8; model.n_vertices()];
-        for (e, eye) in model.eyes.iter().enumerate() {
-            for v in eye.first..eye.first + eye.count {
-                eye_of[v as usize] = e as u8 + 1;
-            }
-        }
         JacobianScratch {
-            tri_expr,
-            tri_free_expr,
-            tri_lids,
             gaze_dp: vec![[Vec3::ZERO; 2]; model.n_vertices()],
-            eye_of,
             rot: Mat3::IDENTITY,
             pivot_cam: Vec3::ZERO,
             lid_d: [[[0.0; 2]; 4]; 2],
@@ -291,7 +234,7 @@ impl JacobianScratch {
             }
             if self.with_expression {
                 let ex = &fl.expression;
-                for &j in &self.tri_expr[ti] {
+                for &j in &fl.tri_expr[ti] {
                     let j = j as usize;
                     let [da, db, dc] = corners.map(|v| ex[v * ne + j]);
                     let dcr = (db - da).cross(e2) + e1.cross(dc - da);
@@ -344,8 +287,8 @@ pub struct Frame<'a> {
 }
 
 /// The three rows (R, G, B) of the Jacobian at pixel `(x, y)`, written channel-major into `rows`
-/// (`3 * layout.n`, only the columns listed in `nz` are written; the caller zeroes them after
-/// use). Returns false (writing nothing) where no triangle covers the pixel.
+/// (`3 * layout.n`; only the columns the pixel moves are written, so the caller zeroes the rows
+/// after use). Returns false (writing nothing) where no triangle covers the pixel.
 /// (Inlined into its callers, and so compiled for AVX2 inside the fitter's AVX2 linearisation.)
 #[inline(always)]
 pub fn pixel_jacobian(
@@ -355,9 +298,7 @@ pub fn pixel_jacobian(
     x: u32,
     y: u32,
     rows: &mut [f32],
-    nz: &mut Vec<u16>,
 ) -> bool {
-    nz.clear();
     let n = layout.n;
     let pix = y as usize * f.target.width as usize + x as usize;
     let ti = f.target.tri_id[pix];
@@ -444,8 +385,7 @@ pub fn pixel_jacobian(
         didq[c] = g1 * di_db1 + g2 * di_db2;
     }
 
-    let put = |rows: &mut [f32], nz: &mut Vec<u16>, col: usize, v: [f32; 3]| {
-        nz.push(col as u16);
+    let put = |rows: &mut [f32], col: usize, v: [f32; 3]| {
         rows[col] = v[0];
         rows[n + col] = v[1];
         rows[2 * n + col] = v[2];
@@ -461,11 +401,11 @@ pub fn pixel_jacobian(
             }
         }
         for (a, col) in cols.into_iter().enumerate() {
-            put(rows, nz, layout.rotation.start + a, col);
+            put(rows, layout.rotation.start + a, col);
         }
         let [d0, d1, d2] = didq;
         for (a, start) in (layout.translation.start..layout.translation.end).enumerate() {
-            put(rows, nz, start, [d0[a], d1[a], d2[a]]);
+            put(rows, start, [d0[a], d1[a], d2[a]]);
         }
     }
     // Shape modes: dI/dw = (R^T dI/dQ) . sum_c b_c mode[v_c].
@@ -516,14 +456,13 @@ pub fn pixel_jacobian(
                 }
             }
         }
-        nz.extend(c0 as u16..(c0 + nl) as u16);
     }
     if !layout.expression.is_empty() {
         // The lid shapes are driven by the gaze (below).
         let free = if layout.lids.is_some() {
-            &s.tri_free_expr[ti as usize]
+            &fl.tri_free_expr[ti as usize]
         } else {
-            &s.tri_expr[ti as usize]
+            &fl.tri_expr[ti as usize]
         };
         // Column j per channel c: u_c . mk_j (+ pdn_c . dn_j), as the rows of 3x3 matrices
         // times the mode's vectors (the same sums in the same order as the dot products).
@@ -532,12 +471,53 @@ pub fn pixel_jacobian(
         let (r0, rest) = rows.split_at_mut(n);
         let (r1, r2) = rest.split_at_mut(n);
         let mut write = |col: usize, v: Vec3| {
-            nz.push(col as u16);
             r0[col] = v.x;
             r1[col] = v.y;
             r2[col] = v.z;
         };
-        if s.with_expression {
+        if ne <= LANE_MODES {
+            // Every mode at once, side by side in vector lanes (the modes of one vertex and
+            // axis are contiguous), then the free ones written: the same products and sums in
+            // the same order as the matrix-vector products below, so the same values.
+            let mut o = [[0.0f32; LANE_MODES]; 3];
+            let axes = |v: usize| {
+                let at = |a: usize| &fl.expression_axes[(3 * v + a) * ne..][..ne];
+                [at(0), at(1), at(2)]
+            };
+            let (m0, m1, m2) = (axes(i0), axes(i1), axes(i2));
+            let [o0, o1, o2] = &mut o;
+            let (o0, o1, o2) = (&mut o0[..ne], &mut o1[..ne], &mut o2[..ne]);
+            for j in 0..ne {
+                let vx = m0[0][j] * b[0] + m1[0][j] * b[1] + m2[0][j] * b[2];
+                let vy = m0[1][j] * b[0] + m1[1][j] * b[1] + m2[1][j] * b[2];
+                let vz = m0[2][j] * b[0] + m1[2][j] * b[1] + m2[2][j] * b[2];
+                o0[j] = u[0].x * vx + u[0].y * vy + u[0].z * vz;
+                o1[j] = u[1].x * vx + u[1].y * vy + u[1].z * vz;
+                o2[j] = u[2].x * vx + u[2].y * vy + u[2].z * vz;
+            }
+            if s.with_expression {
+                // Plus the normal turn, `pdn_c . dn_j` with `dn_j` as `dnorm` makes it.
+                let slots = |v: usize| {
+                    let at = |a: usize| &s.dnormal[(3 * v + a) * ns + s.n_identity_slots..][..ne];
+                    [at(0), at(1), at(2)]
+                };
+                let (d0, d1, d2) = (slots(i0), slots(i1), slots(i2));
+                for j in 0..ne {
+                    let dx = (d0[0][j] * b[0] + d1[0][j] * b[1] + d2[0][j] * b[2]) / len;
+                    let dy = (d0[1][j] * b[0] + d1[1][j] * b[1] + d2[1][j] * b[2]) / len;
+                    let dz = (d0[2][j] * b[0] + d1[2][j] * b[1] + d2[2][j] * b[2]) / len;
+                    o0[j] += pdn[0].x * dx + pdn[0].y * dy + pdn[0].z * dz;
+                    o1[j] += pdn[1].x * dx + pdn[1].y * dy + pdn[1].z * dz;
+                    o2[j] += pdn[2].x * dx + pdn[2].y * dy + pdn[2].z * dz;
+                }
+            }
+            for &j in free {
+                let j = j as usize;
+                r0[e0 + j] = o0[j];
+                r1[e0 + j] = o1[j];
+                r2[e0 + j] = o2[j];
+            }
+        } else if s.with_expression {
             let pdn_rows = Mat3::from_cols(pdn[0], pdn[1], pdn[2]).transpose();
             for &j in free {
                 let j = j as usize;
@@ -556,7 +536,7 @@ pub fn pixel_jacobian(
         // and the lid shapes follow (face pixels around the eyes).
         let mut cols = [[0.0f32; 3]; 4];
         let mut any = false;
-        let eye = s.eye_of[i0];
+        let eye = fl.eye_of[i0];
         if eye > 0 {
             for a in 0..2 {
                 let dq =
@@ -567,7 +547,7 @@ pub fn pixel_jacobian(
             any = true;
         }
         if layout.lids.is_some() {
-            for &(lj, e, k) in &s.tri_lids[ti as usize] {
+            for &(lj, e, k) in &fl.tri_lids[ti as usize] {
                 let (lj, e) = (lj as usize, e as usize);
                 let d = s.lid_d[e][k as usize];
                 if d == [0.0, 0.0] {
@@ -590,7 +570,7 @@ pub fn pixel_jacobian(
         }
         if any {
             for (q, col) in cols.into_iter().enumerate() {
-                put(rows, nz, layout.gaze.start + q, col);
+                put(rows, layout.gaze.start + q, col);
             }
         }
     }
@@ -604,17 +584,17 @@ pub fn pixel_jacobian(
             dir[1][c] = didl.dot(dl_del);
         }
         let lb = layout.light.start;
-        put(rows, nz, lb, dir[0]);
-        put(rows, nz, lb + 1, dir[1]);
-        put(rows, nz, lb + 2, albedo.to_array());
-        put(rows, nz, lb + 3, (albedo * ndl.max(0.0)).to_array());
-        put(rows, nz, lb + 4, [spec_pow; 3]);
+        put(rows, lb, dir[0]);
+        put(rows, lb + 1, dir[1]);
+        put(rows, lb + 2, albedo.to_array());
+        put(rows, lb + 3, (albedo * ndl.max(0.0)).to_array());
+        put(rows, lb + 4, [spec_pow; 3]);
         let dshin = if sb > 0.0 {
             light.specular * spec_pow * sb.ln()
         } else {
             0.0
         };
-        put(rows, nz, lb + 5, [dshin; 3]);
+        put(rows, lb + 5, [dshin; 3]);
     }
     if textured {
         // Bilinear weights of the four texels of the albedo's cell (the instance has the
@@ -648,7 +628,6 @@ pub fn pixel_jacobian(
                 out[k] = base[k] * w_sum + step[k] * sum;
             }
         }
-        nz.extend(c0 as u16..(c0 + ntl) as u16);
     }
     true
 }
@@ -753,12 +732,11 @@ pub fn check_against_reference(
     let numeric =
         numeric_pixel_jacobian(frame.model, frame.params, frame.cam, layout, pixels, &step)?;
     let mut rows = vec![0.0f32; 3 * layout.n];
-    let mut nz = Vec::new();
     let mut num = vec![0.0f64; layout.n];
     let mut den = vec![0.0f64; layout.n];
     for (k, &(x, y)) in pixels.iter().enumerate() {
         rows.fill(0.0);
-        if !pixel_jacobian(frame, layout, scratch, x, y, &mut rows, &mut nz) {
+        if !pixel_jacobian(frame, layout, scratch, x, y, &mut rows) {
             continue;
         }
         for col in 0..layout.n {

@@ -248,7 +248,6 @@ pub struct Fitter {
     texture: Texture,
     scratch: JacobianScratch,
     rows: Vec<f32>,
-    nz: Vec<u16>,
     h: Vec<f64>,
     /// `J^T W J`, accumulated in f32 blocks.
     gram: Gram,
@@ -291,7 +290,6 @@ impl Fitter {
             texture: model.texture.mean.clone(),
             scratch: JacobianScratch::new(model),
             rows: Vec::new(),
-            nz: Vec::new(),
             h: Vec::new(),
             gram: Gram::new(),
             g: Vec::new(),
@@ -796,15 +794,7 @@ impl Fitter {
                     {
                         continue; // capped: flat, no pull
                     }
-                    if !pixel_jacobian(
-                        &frame,
-                        layout,
-                        &self.scratch,
-                        x,
-                        y,
-                        &mut self.rows,
-                        &mut self.nz,
-                    ) {
+                    if !pixel_jacobian(&frame, layout, &self.scratch, x, y, &mut self.rows) {
                         continue;
                     }
                     used += 1;

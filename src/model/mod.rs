@@ -335,6 +335,20 @@ pub struct FitLayout {
     pub n_expression: usize,
     /// `expression[v * n_expression + j]`, cm.
     pub expression: Vec<Vec3>,
+    /// The same by axis, `expression_axes[(3 v + axis) * n_expression + j]`, cm: the modes of
+    /// one vertex and axis side by side, for the Jacobian's vector lanes.
+    pub expression_axes: Vec<f32>,
+    /// Expression modes that move any vertex of each triangle (by more than [`MODE_EPS_CM`]).
+    pub tri_expr: Vec<Vec<u16>>,
+    /// The same without the lid shapes ([`FaceModel::lid_indices`], which the gaze drives), and
+    /// the lid shapes among them as `(expression, eye, lid slot)`: sorted out once here rather
+    /// than against the eight lid indices for every mode of every pixel (a third of the
+    /// tracking Jacobian's time), and once per model rather than once per fitter (half the
+    /// set-up time of a tracking run's stages).
+    pub tri_free_expr: Vec<Vec<u16>>,
+    pub tri_lids: Vec<Vec<(u16, u8, u8)>>,
+    /// For each vertex: 0 = not an eyeball, 1 = the left eye, 2 = the right eye.
+    pub eye_of: Vec<u8>,
     pub n_texture: usize,
     /// `texture[(3 t + c) * n_texture + k]`: the byte of channel `c` of texel `t` in mode `k`,
     /// so that the mode times its sigma is `texture_base[k] + texture_step[k] * byte`.
@@ -372,6 +386,51 @@ impl FitLayout {
             }
             out
         }
+        let tri_expr: Vec<Vec<u16>> = m
+            .triangles
+            .iter()
+            .map(|t| {
+                (0..m.expression.len() as u16)
+                    .filter(|&j| {
+                        t.iter()
+                            .any(|&v| m.expression[j as usize][v as usize].length() > MODE_EPS_CM)
+                    })
+                    .collect()
+            })
+            .collect();
+        let lids = m.lid_indices();
+        let lid_slot = |j: u16| -> Option<(u8, u8)> {
+            let lids = lids?;
+            lids.iter().enumerate().find_map(|(e, idx)| {
+                idx.iter()
+                    .position(|&k| k == j as usize)
+                    .map(|k| (e as u8, k as u8))
+            })
+        };
+        let tri_free_expr = tri_expr
+            .iter()
+            .map(|js| {
+                js.iter()
+                    .copied()
+                    .filter(|&j| lid_slot(j).is_none())
+                    .collect()
+            })
+            .collect();
+        // (The lid names are distinct: a mode holds one slot at most.)
+        let tri_lids = tri_expr
+            .iter()
+            .map(|js| {
+                js.iter()
+                    .filter_map(|&j| lid_slot(j).map(|(e, k)| (j, e, k)))
+                    .collect()
+            })
+            .collect();
+        let mut eye_of = vec![0u8; m.n_vertices()];
+        for (e, eye) in m.eyes.iter().enumerate() {
+            for v in eye.first..eye.first + eye.count {
+                eye_of[v as usize] = e as u8 + 1;
+            }
+        }
         let tex = &m.texture;
         let (mut texture_offset, mut texture_scale, mut texture_bytes) = (vec![], vec![], vec![]);
         for mode in &tex.modes {
@@ -401,10 +460,18 @@ impl FitLayout {
             identity: by_axis(&m.identity, m.n_vertices()),
             n_expression: m.expression.len(),
             expression: interleave(&m.expression, m.n_vertices()),
+            expression_axes: by_axis(&m.expression, m.n_vertices()),
+            tri_expr,
+            tri_free_expr,
+            tri_lids,
+            eye_of,
             n_texture: nt,
         }
     }
 }
+
+/// A threshold (cm) under which a blendshape is taken not to move a vertex.
+pub const MODE_EPS_CM: f32 = 1e-3;
 
 /// A cache derived from the rest of the model: equal to any other (it carries no information of
 /// its own), and reset by [`FaceModel::reset_derived`] when the modes change.
