@@ -2,7 +2,8 @@
 mod common;
 use facetrack::aaaam::{Database, perturb};
 use facetrack::fit::detect::{Detector, DetectorConfig};
-use facetrack::fit::image::{CoarseHelper, CoarseTask, ImageFitConfig, ImageFitter};
+use facetrack::fit::gram::{Offload, offload_pair};
+use facetrack::fit::image::{CoarseHelper, CoarseTask, CoarseWork, ImageFitConfig, ImageFitter};
 use facetrack::fit::params::ParamSet;
 use facetrack::fit::pyramid::Phase;
 use facetrack::model::{self, FaceParams, Pose, rotation_angle_deg};
@@ -197,25 +198,35 @@ fn aaaam_start_converges_where_refinement_alone_does_not() {
 
 /// A second worker on another thread that runs the whole of each task it is offered before
 /// `offer` returns, so that every job crosses threads (the pipeline's coarse stage takes them
-/// beside the acquisition instead, whichever is free).
+/// beside the acquisition instead, whichever is free), and then adds the finer fits' blocks.
 struct WholeTaskHelper {
-    tasks: SyncSender<Arc<CoarseTask>>,
+    tasks: SyncSender<CoarseWork>,
     done: Receiver<usize>,
     taken: usize,
+    offloads: usize,
 }
+
+/// Blocks of normal equations the helper's thread added.
+static BLOCKS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
 
 impl CoarseHelper for WholeTaskHelper {
     fn offer(&mut self, task: Arc<CoarseTask>) -> bool {
-        self.tasks.send(task).unwrap();
+        self.tasks.send(CoarseWork::Task(task)).unwrap();
         self.taken += self.done.recv().unwrap();
         true
     }
     fn wait(&mut self) {}
+    fn gram(&mut self) -> Option<Offload> {
+        let (offload, server) = offload_pair();
+        self.tasks.send(CoarseWork::Blocks(server)).unwrap();
+        self.offloads += 1;
+        Some(offload)
+    }
 }
 
 /// The coarsest level's jobs of a fit from a box (scoring the 45 start rotations, fitting the
-/// six kept starts) run on a second `ImageFitter` on another thread: the fit is the same to the
-/// bit as one fitter's alone.
+/// six kept starts) run on a second `ImageFitter` on another thread, and the finer fits' normal
+/// equations are summed there: the fit is the same to the bit as one fitter's alone.
 #[test]
 fn coarse_jobs_on_another_thread_give_the_same_fit_to_the_bit() {
     let m = model::embedded().unwrap();
@@ -229,12 +240,19 @@ fn coarse_jobs_on_another_thread_give_the_same_fit_to_the_bit() {
         .expect("a face in the bench frame");
     let make = || ImageFitter::new(&m, &cam, ImageFitConfig::default(), db.clone()).unwrap();
     let alone = make().fit_box(&m, &rgb, face_box).unwrap().unwrap();
-    let (tasks, task_rx) = sync_channel::<Arc<CoarseTask>>(1);
+    let (tasks, task_rx) = sync_channel::<CoarseWork>(1);
     let (done_tx, done) = sync_channel::<usize>(1);
-    let (shared, taken) = std::thread::scope(|sc| {
+    let (shared, taken, offloads) = std::thread::scope(|sc| {
         sc.spawn(|| {
             let mut f = make();
-            for task in task_rx {
+            for work in task_rx {
+                let task = match work {
+                    CoarseWork::Task(task) => task,
+                    CoarseWork::Blocks(server) => {
+                        BLOCKS.fetch_add(server.serve(), std::sync::atomic::Ordering::Relaxed);
+                        continue;
+                    }
+                };
                 f.set_image(task.image());
                 let n = f.take_jobs(&m, &task);
                 drop(task);
@@ -245,14 +263,24 @@ fn coarse_jobs_on_another_thread_give_the_same_fit_to_the_bit() {
             tasks,
             done,
             taken: 0,
+            offloads: 0,
         };
         let fit = make()
             .fit_box_with(&m, &rgb, face_box, Some(&mut helper))
             .unwrap()
             .unwrap();
-        (fit, helper.taken) // dropping the helper ends the worker
+        (fit, helper.taken, helper.offloads) // dropping the helper ends the worker
     });
     assert_eq!(taken, 45 + 6, "jobs the other thread ran");
+    assert_eq!(
+        offloads, 1,
+        "sums of the finer fits handed to the other thread"
+    );
+    let blocks = BLOCKS.load(std::sync::atomic::Ordering::Relaxed);
+    assert!(
+        blocks > 100,
+        "{blocks} blocks of the finer fits' sums added on the other thread"
+    );
     assert_eq!(shared.fit.params, alone.fit.params);
     assert_eq!(
         (shared.fit.residual.to_bits(), shared.fit.iterations),

@@ -15,6 +15,11 @@
 //!
 //! f32 throughout; the buffers are owned by the accumulator and reused between calls: once they
 //! have grown to the largest parameter count, accumulating allocates nothing.
+//!
+//! The blocks' kernel can run on another thread ([`Gram::set_offload`], [`serve`]): each full
+//! block is handed over as it is filled and the other thread adds it to its own sum, block by
+//! block in the same order, so the sum is the same to the bit while this thread goes on to the
+//! next block's rows.
 
 /// Rows gathered before each block is added (32 pixels of 3 channels).
 pub const BLOCK_ROWS: usize = 96;
@@ -24,12 +29,111 @@ pub const BLOCK_ROWS: usize = 96;
 const MR: usize = 8;
 const NR: usize = 8;
 
+/// What the accumulating thread sends to the one serving its blocks ([`serve`]).
+#[derive(Debug)]
+pub enum BlockMsg {
+    /// A new sum of rows of stride `stride`, into `lower` (any contents; made `stride x stride`
+    /// zeros).
+    Start { stride: usize, lower: Vec<f32> },
+    /// The first `k` rows of a block, and the same rows times their weights.
+    Block {
+        rows: Vec<f32>,
+        weighted: Vec<f32>,
+        k: usize,
+    },
+    /// The sum is complete: send it back.
+    Finish,
+}
+
+/// What the serving thread sends back.
+#[derive(Debug)]
+pub enum BlockReply {
+    /// A block's buffers, added in, for reuse.
+    Spare { rows: Vec<f32>, weighted: Vec<f32> },
+    /// The sum's tiles on and below the diagonal (`stride x stride`, row-major).
+    Lower(Vec<f32>),
+}
+
+/// The accumulating end of another thread's block kernel ([`serve`]).
+#[derive(Clone, Debug)]
+pub struct Offload {
+    pub to: crossbeam_channel::Sender<BlockMsg>,
+    pub from: crossbeam_channel::Receiver<BlockReply>,
+}
+
+/// The serving end of an [`Offload`]: [`BlockServer::serve`] on the thread that adds the blocks.
+#[derive(Debug)]
+pub struct BlockServer {
+    rx: crossbeam_channel::Receiver<BlockMsg>,
+    tx: crossbeam_channel::Sender<BlockReply>,
+}
+
+impl BlockServer {
+    /// Adds the blocks until every [`Offload`] of the pair is dropped ([`serve`]); how many.
+    pub fn serve(self) -> usize {
+        serve(&self.rx, &self.tx)
+    }
+}
+
+/// A connected [`Offload`] and [`BlockServer`] (room for the blocks a [`Gram`] can have out).
+pub fn offload_pair() -> (Offload, BlockServer) {
+    let (to, rx) = crossbeam_channel::bounded(4);
+    let (tx, from) = crossbeam_channel::bounded(4);
+    (Offload { to, from }, BlockServer { rx, tx })
+}
+
+/// The serving thread lost (it is gone): the sum must be made again without it.
+#[derive(Debug)]
+pub struct Lost;
+
+/// Adds the blocks arriving on `rx` to their sums, answering on `tx`, until `rx` closes (every
+/// [`Offload`] dropped) or `tx` does. Returns how many blocks it added.
+pub fn serve(
+    rx: &crossbeam_channel::Receiver<BlockMsg>,
+    tx: &crossbeam_channel::Sender<BlockReply>,
+) -> usize {
+    let mut lower = Vec::new();
+    let mut stride = 0;
+    let mut added = 0;
+    for msg in rx {
+        let reply = match msg {
+            BlockMsg::Start {
+                stride: s,
+                lower: mut l,
+            } => {
+                l.clear();
+                l.resize(s * s, 0.0);
+                (lower, stride) = (l, s);
+                continue;
+            }
+            BlockMsg::Block { rows, weighted, k } => {
+                let n = k * stride;
+                if stride > 0
+                    && rows.len() >= n
+                    && weighted.len() >= n
+                    && lower.len() == stride * stride
+                {
+                    add_lower_best(stride, &weighted[..n], &rows[..n], &mut lower);
+                    added += 1;
+                }
+                BlockReply::Spare { rows, weighted }
+            }
+            BlockMsg::Finish => BlockReply::Lower(std::mem::take(&mut lower)),
+        };
+        if tx.send(reply).is_err() {
+            break;
+        }
+    }
+    added
+}
+
 /// Accumulates `H = sum_k w_k j_k j_k^T` over rows `j_k` of `n` entries.
 #[derive(Debug, Default)]
 pub struct Gram {
     n: usize,
     /// `n` rounded up to a whole number of tiles: the row stride of the buffers below, whose
-    /// padding columns stay zero.
+    /// padding columns are zero (in a spare back from the offload, perhaps an earlier sum's
+    /// values: those are summed only into entries past `n`, never read).
     stride: usize,
     /// The block's rows, row-major (`BLOCK_ROWS x stride`).
     rows: Vec<f32>,
@@ -40,6 +144,13 @@ pub struct Gram {
     lower: Vec<f32>,
     /// `H`, row-major `n x n` (made by [`Gram::finish`]).
     h: Vec<f32>,
+    /// The other thread adding the blocks, if any, with the blocks out there and the buffers
+    /// back from it.
+    offload: Option<Offload>,
+    in_flight: usize,
+    spares: Vec<(Vec<f32>, Vec<f32>)>,
+    /// The offload failed in this sum.
+    lost: bool,
 }
 
 impl Gram {
@@ -47,14 +158,38 @@ impl Gram {
         Gram::default()
     }
 
+    /// Hands the blocks' kernel to the thread serving `offload` ([`serve`]) from the next
+    /// [`Gram::reset`] on, or takes it back (`None`).
+    pub fn set_offload(&mut self, offload: Option<Offload>) {
+        self.offload = offload;
+        self.in_flight = 0;
+    }
+
     /// Starts a new sum over rows of `n` entries.
     pub fn reset(&mut self, n: usize) {
         self.n = n;
         self.stride = n.div_ceil(NR.max(MR)) * NR.max(MR);
         self.filled = 0;
+        self.lost = false;
+        self.in_flight = 0;
         for buf in [&mut self.rows, &mut self.weighted] {
             buf.clear();
             buf.resize(BLOCK_ROWS * self.stride, 0.0);
+        }
+        if let Some(o) = &self.offload {
+            let lower = std::mem::take(&mut self.lower);
+            let start = BlockMsg::Start {
+                stride: self.stride,
+                lower,
+            };
+            if o.to.send(start).is_err() {
+                self.lost = true;
+            }
+            // Two blocks can be out while this thread fills a third.
+            while self.spares.len() < 2 {
+                let buf = vec![0.0; BLOCK_ROWS * self.stride];
+                self.spares.push((buf.clone(), buf));
+            }
         }
         self.lower.clear();
         self.lower.resize(self.stride * self.stride, 0.0);
@@ -81,14 +216,73 @@ impl Gram {
         if k == 0 || s == 0 {
             return;
         }
+        self.filled = 0;
+        if let Some(o) = self.offload.as_ref().filter(|_| !self.lost) {
+            // The block goes over; this thread goes on in a spare pair of buffers.
+            let block = BlockMsg::Block {
+                rows: std::mem::take(&mut self.rows),
+                weighted: std::mem::take(&mut self.weighted),
+                k,
+            };
+            let spare = match o.to.send(block) {
+                Ok(()) => {
+                    self.in_flight += 1;
+                    self.spares.pop().or_else(|| match o.from.recv() {
+                        Ok(BlockReply::Spare { rows, weighted }) => {
+                            self.in_flight -= 1;
+                            Some((rows, weighted))
+                        }
+                        _ => None,
+                    })
+                }
+                Err(_) => None,
+            };
+            let (mut rows, mut weighted) = spare.unwrap_or_else(|| {
+                self.lost = true;
+                (Vec::new(), Vec::new())
+            });
+            // Sized for this stride (a spare's padding columns may hold an earlier sum's larger
+            // rows: they are summed only into entries past `n`, which are never read).
+            for buf in [&mut rows, &mut weighted] {
+                if buf.len() != BLOCK_ROWS * s {
+                    buf.clear();
+                    buf.resize(BLOCK_ROWS * s, 0.0);
+                }
+            }
+            (self.rows, self.weighted) = (rows, weighted);
+            return;
+        }
         let (weighted, rows) = (&self.weighted[..k * s], &self.rows[..k * s]);
         add_lower_best(s, weighted, rows, &mut self.lower);
-        self.filled = 0;
     }
 
-    /// The sum, row-major `n x n`.
-    pub fn finish(&mut self) -> &[f32] {
+    /// The sum, row-major `n x n`; [`Lost`] if the thread its blocks went to is gone (then
+    /// nothing can be said of the sum: make it again without the offload).
+    pub fn finish(&mut self) -> Result<&[f32], Lost> {
         self.flush();
+        if let Some(o) = &self.offload {
+            if self.lost || o.to.send(BlockMsg::Finish).is_err() {
+                self.lost = true;
+                return Err(Lost);
+            }
+            // The spare buffers come back first (the replies are in order), then the sum.
+            loop {
+                match o.from.recv() {
+                    Ok(BlockReply::Spare { rows, weighted }) => {
+                        self.in_flight = self.in_flight.saturating_sub(1);
+                        self.spares.push((rows, weighted));
+                    }
+                    Ok(BlockReply::Lower(l)) if l.len() == self.stride * self.stride => {
+                        self.lower = l;
+                        break;
+                    }
+                    _ => {
+                        self.lost = true;
+                        return Err(Lost);
+                    }
+                }
+            }
+        }
         let (n, s) = (self.n, self.stride);
         self.h.clear();
         self.h.resize(n * n, 0.0);
@@ -99,7 +293,7 @@ impl Gram {
                 self.h[b * n + a] = v;
             }
         }
-        &self.h
+        Ok(&self.h)
     }
 }
 
@@ -198,7 +392,7 @@ mod tests {
             for (row, &wk) in j.chunks_exact(n).zip(&w) {
                 g.push(row, wk);
             }
-            let fast = g.finish().to_vec();
+            let fast = g.finish().expect("no offload").to_vec();
             let slow = gram_reference(&j, &w, n);
             let scale = slow.iter().fold(0.0f32, |m, v| m.max(v.abs()));
             let worst = fast
@@ -250,6 +444,52 @@ mod tests {
     }
 
     #[test]
+    fn blocks_summed_on_another_thread_give_the_same_sum_to_the_bit() {
+        let (offload, server) = offload_pair();
+        let server = std::thread::spawn(move || server.serve());
+        let mut away = Gram::new();
+        away.set_offload(Some(offload));
+        let mut here = Gram::new();
+        // Several sums in a row, of other sizes, through the same thread (its buffers reused).
+        for (count, n) in [(250, 140), (1000, 69), (95, 71), (300, 137)] {
+            let j = rows(count, n, 0x1234_5678 + n as u64);
+            let w: Vec<f32> = (0..count).map(|k| 0.75 + (k % 4) as f32 * 0.5).collect();
+            away.reset(n);
+            here.reset(n);
+            for (row, &wk) in j.chunks_exact(n).zip(&w) {
+                away.push(row, wk);
+                here.push(row, wk);
+            }
+            let a = away.finish().expect("the serving thread is there").to_vec();
+            let b = here.finish().expect("no offload");
+            for (i, (x, y)) in a.iter().zip(b).enumerate() {
+                assert_eq!(
+                    x.to_bits(),
+                    y.to_bits(),
+                    "{count} rows of {n}, entry {i}: {x} summed on the other thread, {y} here"
+                );
+            }
+        }
+        // The server gone, the sum says so (and makes none up).
+        away.set_offload(None);
+        let added = server.join().expect("server");
+        assert_eq!(
+            added,
+            [250, 1000, 95, 300]
+                .map(|c: usize| c.div_ceil(BLOCK_ROWS))
+                .iter()
+                .sum::<usize>()
+        );
+        let (to, rx) = crossbeam_channel::bounded::<BlockMsg>(1);
+        let (_tx, from) = crossbeam_channel::bounded(1);
+        drop(rx);
+        away.set_offload(Some(Offload { to, from }));
+        away.reset(8);
+        away.push(&[1.0; 8], 1.0);
+        assert!(away.finish().is_err());
+    }
+
+    #[test]
     fn reset_forgets_the_previous_sum() {
         let mut g = Gram::new();
         g.reset(4);
@@ -257,6 +497,6 @@ mod tests {
         let _ = g.finish();
         g.reset(2);
         g.push(&[1.0, -1.0], 1.0);
-        assert_eq!(g.finish(), &[1.0, -1.0, -1.0, 1.0]);
+        assert_eq!(g.finish().expect("no offload"), &[1.0, -1.0, -1.0, 1.0]);
     }
 }

@@ -4,6 +4,7 @@
 
 use super::detect::{DetectError, Detector, DetectorConfig, FaceBox};
 use super::gaze::GazeSearch;
+use super::gram::{BlockServer, Offload};
 use super::params::ParamSet;
 use super::pyramid::{Phase, PyramidFitter};
 use super::solve::{FitOptions, FitResult};
@@ -435,6 +436,38 @@ impl ImageFitter {
         let t_coarse = t1.elapsed().as_secs_f64() * 1e3;
         let Some(coarse) = best else { return Ok(None) };
         let t2 = Instant::now();
+        // The finer levels' fits are one after another: the other worker adds their normal
+        // equations' blocks meanwhile, and is let go after them whatever happens.
+        let offload = helper.and_then(|h| h.gram());
+        let helped = offload.is_some();
+        self.pyramid.set_gram_offload(offload);
+        let fitted = self.fit_finer(model, &coarse, rest);
+        if helped {
+            self.pyramid.set_gram_offload(None);
+        }
+        let Some(mut fit) = fitted? else {
+            return Ok(None);
+        };
+        fit.iterations += coarse.iterations;
+        let t_refine = t2.elapsed().as_secs_f64() * 1e3;
+        let (confidence, agreement) =
+            confidence_in_box(model, &self.cam, &fit.params, fit.residual, &face_box);
+        Ok(Some(ImageFit {
+            face_box,
+            confidence,
+            box_agreement: agreement,
+            fit,
+            timings_ms: vec![("coarse", t_coarse), ("refine", t_refine)],
+        }))
+    }
+
+    /// The phases after the coarsest level, from its best fit `coarse`.
+    fn fit_finer(
+        &mut self,
+        model: &FaceModel,
+        coarse: &FitResult,
+        rest: &[Phase],
+    ) -> Result<Option<FitResult>, FitError> {
         // The phases before the last; the gaze search over the eyes; the last phase, which
         // holds the gaze that the search found (the solver's capped, sampled cost would pull
         // it back toward the start of the search: see the gaze module).
@@ -460,17 +493,8 @@ impl ImageFitter {
         else {
             return Ok(None);
         };
-        fit.iterations += coarse.iterations + mid.iterations;
-        let t_refine = t2.elapsed().as_secs_f64() * 1e3;
-        let (confidence, agreement) =
-            confidence_in_box(model, &self.cam, &fit.params, fit.residual, &face_box);
-        Ok(Some(ImageFit {
-            face_box,
-            confidence,
-            box_agreement: agreement,
-            fit,
-            timings_ms: vec![("coarse", t_coarse), ("refine", t_refine)],
-        }))
+        fit.iterations += mid.iterations;
+        Ok(Some(fit))
     }
 }
 
@@ -570,6 +594,21 @@ pub trait CoarseHelper {
     fn offer(&mut self, task: Arc<CoarseTask>) -> bool;
     /// Returns once the other worker has let go of the task it was last offered.
     fn wait(&mut self);
+    /// Has the other worker add the blocks of the fits' normal equations from now until the
+    /// returned [`Offload`] and its clones are dropped
+    /// ([`super::solve::Fitter::set_gram_offload`]: the same
+    /// sums to the bit), if it can; meanwhile it takes no task.
+    fn gram(&mut self) -> Option<Offload> {
+        None
+    }
+}
+
+/// What a [`CoarseHelper`]'s other worker is handed: a task of coarse jobs, or the blocks of the
+/// normal equations to add until the offload is dropped.
+#[derive(Debug)]
+pub enum CoarseWork {
+    Task(Arc<CoarseTask>),
+    Blocks(BlockServer),
 }
 
 impl ImageFitter {

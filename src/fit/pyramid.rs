@@ -68,6 +68,13 @@ impl PyramidFitter {
         PyramidFitter { levels }
     }
 
+    /// [`Fitter::set_gram_offload`] on every level.
+    pub fn set_gram_offload(&mut self, offload: Option<super::gram::Offload>) {
+        for (_, _, f) in &mut self.levels {
+            f.set_gram_offload(offload.clone());
+        }
+    }
+
     pub fn n_levels(&self) -> usize {
         self.levels.len()
     }

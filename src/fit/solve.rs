@@ -304,6 +304,13 @@ impl Fitter {
         }
     }
 
+    /// Adds the blocks of `J^T W J` on the thread serving `offload` ([`super::gram::serve`]),
+    /// or here again (`None`): the same sums to the bit, while this thread makes the next
+    /// block's rows. (If that thread goes, the linearisation is made again here.)
+    pub fn set_gram_offload(&mut self, offload: Option<super::gram::Offload>) {
+        self.gram.set_offload(offload);
+    }
+
     /// Makes room for grids of fits of about `samples` sample pixels (see
     /// [`FitOptions::samples`]) on images of `cam`: up to 16 times as many grid points (the
     /// grid spans the face's box and a margin, and its stride is rounded down), at most one per
@@ -724,12 +731,23 @@ impl Fitter {
         grid: &Grid,
         opts: &FitOptions,
     ) -> Result<usize, RenderError> {
-        #[cfg(target_arch = "x86_64")]
-        if super::has_avx2_fma() {
-            // SAFETY: the CPU has the features `linearise_avx2` is compiled for (checked above).
-            return unsafe { self.linearise_avx2(model, cur, layout, grid, opts) };
+        loop {
+            #[cfg(target_arch = "x86_64")]
+            let used = if super::has_avx2_fma() {
+                // SAFETY: the CPU has the features `linearise_avx2` is compiled for (checked
+                // above).
+                unsafe { self.linearise_avx2(model, cur, layout, grid, opts) }?
+            } else {
+                self.linearise_impl(model, cur, layout, grid, opts)?
+            };
+            #[cfg(not(target_arch = "x86_64"))]
+            let used = self.linearise_impl(model, cur, layout, grid, opts)?;
+            match used {
+                Some(used) => return Ok(used),
+                // The thread the Gram's blocks went to is gone: again, on this thread alone.
+                None => self.gram.set_offload(None),
+            }
         }
-        self.linearise_impl(model, cur, layout, grid, opts)
     }
 
     /// [`Fitter::linearise`] compiled for AVX2 and FMA, the Jacobian's preparation and its
@@ -744,11 +762,11 @@ impl Fitter {
         layout: &Layout,
         grid: &Grid,
         opts: &FitOptions,
-    ) -> Result<usize, RenderError> {
+    ) -> Result<Option<usize>, RenderError> {
         self.linearise_impl(model, cur, layout, grid, opts)
     }
 
-    /// The body of [`Fitter::linearise`].
+    /// The body of [`Fitter::linearise`]; `None` if the Gram's offload failed.
     #[inline(always)]
     fn linearise_impl(
         &mut self,
@@ -757,7 +775,7 @@ impl Fitter {
         layout: &Layout,
         grid: &Grid,
         opts: &FitOptions,
-    ) -> Result<usize, RenderError> {
+    ) -> Result<Option<usize>, RenderError> {
         let mut used = 0;
         let n = layout.n;
         let inv_s2 = 1.0 / (opts.sigma * opts.sigma) as f64;
@@ -837,10 +855,13 @@ impl Fitter {
                 );
             }
         }
+        let Ok(sum) = self.gram.finish() else {
+            return Ok(None); // the offload's thread is gone
+        };
         self.h.clear();
-        self.h.extend(self.gram.finish().iter().map(|&v| v as f64));
+        self.h.extend(sum.iter().map(|&v| v as f64));
         self.add_prior_terms(cur, layout, opts);
-        Ok(used)
+        Ok(Some(used))
     }
 
     /// The normal equations of the energy of `p` (free set `set`, over `grid` of `image`):

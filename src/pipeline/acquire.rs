@@ -86,17 +86,24 @@ impl Acquirer {
     }
 
     /// [`Acquirer::acquire`] with `helper` taking some of the coarsest level's jobs on another
-    /// thread ([`ImageFitter::fit_box_with`]): the same result to the bit, sooner.
+    /// thread ([`ImageFitter::fit_box_with`]) and then adding the blocks of the finer fits'
+    /// normal equations ([`CoarseHelper::gram`]): the same result to the bit, sooner.
     pub fn acquire_with(
         &mut self,
         model: &FaceModel,
         seq: u64,
         rgb: &[u8],
         face_box: FaceBox,
-        helper: Option<&mut dyn CoarseHelper>,
+        mut helper: Option<&mut dyn CoarseHelper>,
     ) -> Result<Option<Acquired>, FitError> {
         let t = Instant::now();
-        let Some(fit) = self.image.fit_box_with(model, rgb, face_box, helper)? else {
+        let Some(fit) = self.image.fit_box_with(
+            model,
+            rgb,
+            face_box,
+            helper.as_mut().map(|h| &mut **h as _),
+        )?
+        else {
             return Ok(None);
         };
         let t_acquire = ms(t);
@@ -123,9 +130,17 @@ impl Acquirer {
                 expression_linear: self.cfg.expression_linear,
                 ..FitOptions::default()
             };
+            // The other worker adds the settling's normal equations' blocks too.
+            let offload = helper.and_then(|h| h.gram());
+            let helped = offload.is_some();
+            self.settle.set_gram_offload(offload);
             let r = self
                 .settle
-                .fit(model, &self.cam, rgb, &params, &set, &grid, &opts)?;
+                .fit(model, &self.cam, rgb, &params, &set, &grid, &opts);
+            if helped {
+                self.settle.set_gram_offload(None);
+            }
+            let r = r?;
             tracing::debug!(iterations = r.iterations, ms = ms(t), "settle");
             iterations += r.iterations;
             residual = r.residual;

@@ -12,7 +12,8 @@ use super::TrackConfig;
 use super::acquire::image_config;
 use super::stages::{Ready, for_size};
 use crate::aaaam::Database;
-use crate::fit::image::{CoarseHelper, CoarseTask, ImageFitter};
+use crate::fit::gram::{Offload, offload_pair};
+use crate::fit::image::{CoarseHelper, CoarseTask, CoarseWork, ImageFitter};
 use crate::model::FaceModel;
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 use std::sync::Arc;
@@ -20,13 +21,13 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// The acquisition stage's end of the coarse stage's channels.
 pub(super) struct CoarseLink {
-    pub tasks: Sender<Arc<CoarseTask>>,
+    pub tasks: Sender<CoarseWork>,
     pub done: Receiver<()>,
 }
 
 impl CoarseHelper for CoarseLink {
     fn offer(&mut self, task: Arc<CoarseTask>) -> bool {
-        match self.tasks.try_send(task) {
+        match self.tasks.try_send(CoarseWork::Task(task)) {
             Ok(()) => true,
             // Busy (it cannot be: one task is out at a time) or gone: the acquisition runs them.
             Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => false,
@@ -37,17 +38,24 @@ impl CoarseHelper for CoarseLink {
         // A stage gone (it panicked) lets go too: the acquisition runs any job it left.
         let _ = self.done.recv();
     }
+
+    fn gram(&mut self) -> Option<Offload> {
+        let (offload, server) = offload_pair();
+        self.tasks.try_send(CoarseWork::Blocks(server)).ok()?;
+        Some(offload)
+    }
 }
 
 /// Takes jobs from each task that arrives until none is left (counting them in `jobs_run`),
-/// then says so on `done`. Returns
-/// when the task channel closes or the acquisition stage is gone.
+/// then says so on `done`; between tasks, adds the blocks of the acquisition's normal equations
+/// while it offloads them. Returns when the task channel closes or the acquisition stage is
+/// gone.
 pub(super) fn coarse_stage(
     model: &FaceModel,
     db: &Database,
     cfg: &TrackConfig,
     (size, ready, jobs_run): ((u32, u32), Ready, &AtomicUsize),
-    tasks: Receiver<Arc<CoarseTask>>,
+    tasks: Receiver<CoarseWork>,
     done: Sender<()>,
 ) {
     let make =
@@ -58,7 +66,18 @@ pub(super) fn coarse_stage(
     drop(ready);
     // The frame the fitter's pyramid holds (kept, so that its address is not reused).
     let mut holds: Option<Arc<[u8]>> = None;
-    for task in tasks {
+    for work in tasks {
+        let task = match work {
+            CoarseWork::Task(task) => task,
+            CoarseWork::Blocks(server) => {
+                // Until the acquisition drops its end (no `done`: it does not wait for this).
+                let t = std::time::Instant::now();
+                let blocks = server.serve();
+                let ms = t.elapsed().as_secs_f64() * 1e3;
+                tracing::debug!(blocks, ms, "coarse helper blocks");
+                continue;
+            }
+        };
         let cam = *task.camera();
         if let Ok(f) = for_size(&mut fitter, (cam.width, cam.height), || make(&cam)) {
             let t = std::time::Instant::now();

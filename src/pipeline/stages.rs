@@ -11,7 +11,7 @@ use super::tracker::{Hints, PersonJob, Step, TrackState, Tracker};
 use crate::aaaam::{Aaaam, Database};
 use crate::capture::{CaptureError, Frame, Source};
 use crate::fit::detect::{DetectError, Detector, DetectorConfig, FaceBox};
-use crate::fit::image::{CoarseTask, FitError};
+use crate::fit::image::{CoarseWork, FitError};
 use crate::model::FaceModel;
 use crate::output::record::{FitFields, FrameRecord};
 use crate::output::track::RecordMaker;
@@ -21,7 +21,7 @@ use ringbuf::HeapRb;
 use ringbuf::traits::{Consumer, Producer, Split};
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
-use std::sync::{Arc, Condvar, Mutex};
+use std::sync::{Condvar, Mutex};
 use std::time::{Duration, Instant};
 use thiserror::Error;
 
@@ -274,7 +274,7 @@ fn run_dyn(
             let (person_tx, person_rx) = bounded::<PersonJob>(1);
             let (person_done_tx, person_done_rx) = bounded::<Result<PersonJob, PipelineError>>(1);
             let (aaaam_tx, aaaam_rx) = bounded::<Result<PersonAaaam, PipelineError>>(4);
-            let (task_tx, task_rx) = bounded::<Arc<CoarseTask>>(1);
+            let (task_tx, task_rx) = bounded::<CoarseWork>(1);
             let (task_done_tx, task_done_rx) = bounded::<()>(1);
             let acquisitions = &acquisitions;
             let ready_acquire = Ready(ready.clone());
