@@ -365,9 +365,10 @@ impl ImageFitter {
 
     /// [`ImageFitter::fit_box`], sharing the jobs of the coarsest level (scoring the start
     /// rotations, fitting the kept starts) with `helper`, another worker with an `ImageFitter`
-    /// of the same settings on another thread. The result is the same to the bit with or
-    /// without it: each job is the same arithmetic whichever worker runs it, and the results
-    /// are taken in the jobs' order.
+    /// of the same settings on another thread, which then adds the finer fits' normal
+    /// equations' blocks ([`CoarseHelper::gram`]). The result is the same to the bit with or
+    /// without it: each job is the same arithmetic whichever worker runs it, the results are
+    /// taken in the jobs' order, and the blocks are summed in theirs.
     pub fn fit_box_with(
         &mut self,
         model: &FaceModel,

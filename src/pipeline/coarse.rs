@@ -1,12 +1,15 @@
 //! The coarse stage (live, realtime and `--fast`): a second worker for the acquisition's
 //! coarsest-level jobs, scoring the start rotations and fitting the kept starts
-//! ([`ImageFitter::fit_box_with`]), on a thread of its own.
+//! ([`ImageFitter::fit_box_with`]), and then for the blocks of its finer fits' normal
+//! equations ([`CoarseHelper::gram`]), on a thread of its own.
 //!
 //! While a face is being acquired, the refinement has nothing to track and one core is idle
 //! but for decoding: the coarse jobs are independent of one another, so this stage takes them
-//! one at a time beside the acquisition stage, whichever is free, and the acquisition's result
-//! is the same to the bit as it would be alone (each job is the same arithmetic on either
-//! worker, and its outcomes are taken in the jobs' order).
+//! one at a time beside the acquisition stage, whichever is free; the finer fits run one after
+//! another, so this stage adds each block of their `J^T W J` while the acquisition makes the
+//! next block's rows. The acquisition's result is the same to the bit as it would be alone
+//! (each job is the same arithmetic on either worker, its outcomes are taken in the jobs'
+//! order, and the blocks are summed in theirs).
 
 use super::TrackConfig;
 use super::acquire::image_config;
