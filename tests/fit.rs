@@ -289,6 +289,64 @@ fn coarse_jobs_on_another_thread_give_the_same_fit_to_the_bit() {
     assert_eq!(shared.confidence.to_bits(), alone.confidence.to_bits());
 }
 
+/// A fit whose Gram blocks go to a thread that quits after a few of them: the fitter makes its
+/// linearisation again on its own and ends where the fit without any offload does, to the bit.
+#[test]
+fn a_fit_whose_block_server_quits_gives_the_fit_without_one() {
+    use facetrack::fit::gram::{BlockMsg, BlockReply};
+    use facetrack::fit::solve::{FitOptions, Fitter};
+    let m = model::embedded().unwrap();
+    let (rgb, start) = common::bench_frame(&m);
+    let cam = Camera::new(640, 480, None);
+    let set = ParamSet {
+        identity: 20,
+        texture: 10,
+        ..ParamSet::tracking()
+    };
+    let opts = FitOptions {
+        max_iterations: 4,
+        ..FitOptions::default()
+    };
+    let fit = |f: &mut Fitter| {
+        let grid = f
+            .grid_for(&m, &cam, &start, opts.samples, 0.15)
+            .unwrap()
+            .expect("face on screen");
+        f.fit(&m, &cam, &rgb, &start, &set, &grid, &opts).unwrap()
+    };
+    let alone = fit(&mut Fitter::new(&m, &cam));
+    // A server that takes the sum's start and five blocks, answers them, and goes.
+    let (to, rx) = crossbeam_channel::bounded::<BlockMsg>(4);
+    let (tx, from) = crossbeam_channel::bounded::<BlockReply>(4);
+    let quitter = std::thread::spawn(move || {
+        let mut blocks = 0;
+        for msg in &rx {
+            if let BlockMsg::Block { rows, weighted, .. } = msg {
+                tx.send(BlockReply::Spare { rows, weighted }).unwrap();
+                blocks += 1;
+                if blocks == 5 {
+                    return blocks;
+                }
+            }
+        }
+        blocks
+    });
+    let mut f = Fitter::new(&m, &cam);
+    f.set_gram_offload(Some(Offload { to, from }));
+    let left = fit(&mut f);
+    assert_eq!(
+        quitter.join().unwrap(),
+        5,
+        "blocks the server took before it quit"
+    );
+    assert!(alone.iterations > 0);
+    assert_eq!(left.params, alone.params);
+    assert_eq!(
+        (left.energy.to_bits(), left.iterations),
+        (alone.energy.to_bits(), alone.iterations)
+    );
+}
+
 /// A real photo (a London neutral photo held out of the texture model), through the command: the
 /// 18 README landmarks land within 8 % of the eye-corner distance of the template points.
 #[test]
