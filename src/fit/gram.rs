@@ -144,10 +144,8 @@ pub struct Gram {
     lower: Vec<f32>,
     /// `H`, row-major `n x n` (made by [`Gram::finish`]).
     h: Vec<f32>,
-    /// The other thread adding the blocks, if any, with the blocks out there and the buffers
-    /// back from it.
+    /// The other thread adding the blocks, if any, and the buffers back from it.
     offload: Option<Offload>,
-    in_flight: usize,
     spares: Vec<(Vec<f32>, Vec<f32>)>,
     /// The offload failed in this sum.
     lost: bool,
@@ -162,7 +160,6 @@ impl Gram {
     /// [`Gram::reset`] on, or takes it back (`None`).
     pub fn set_offload(&mut self, offload: Option<Offload>) {
         self.offload = offload;
-        self.in_flight = 0;
     }
 
     /// Starts a new sum over rows of `n` entries.
@@ -171,7 +168,6 @@ impl Gram {
         self.stride = n.div_ceil(NR.max(MR)) * NR.max(MR);
         self.filled = 0;
         self.lost = false;
-        self.in_flight = 0;
         for buf in [&mut self.rows, &mut self.weighted] {
             buf.clear();
             buf.resize(BLOCK_ROWS * self.stride, 0.0);
@@ -225,16 +221,10 @@ impl Gram {
                 k,
             };
             let spare = match o.to.send(block) {
-                Ok(()) => {
-                    self.in_flight += 1;
-                    self.spares.pop().or_else(|| match o.from.recv() {
-                        Ok(BlockReply::Spare { rows, weighted }) => {
-                            self.in_flight -= 1;
-                            Some((rows, weighted))
-                        }
-                        _ => None,
-                    })
-                }
+                Ok(()) => self.spares.pop().or_else(|| match o.from.recv() {
+                    Ok(BlockReply::Spare { rows, weighted }) => Some((rows, weighted)),
+                    _ => None,
+                }),
                 Err(_) => None,
             };
             let (mut rows, mut weighted) = spare.unwrap_or_else(|| {
@@ -268,10 +258,7 @@ impl Gram {
             // The spare buffers come back first (the replies are in order), then the sum.
             loop {
                 match o.from.recv() {
-                    Ok(BlockReply::Spare { rows, weighted }) => {
-                        self.in_flight = self.in_flight.saturating_sub(1);
-                        self.spares.push((rows, weighted));
-                    }
+                    Ok(BlockReply::Spare { rows, weighted }) => self.spares.push((rows, weighted)),
                     Ok(BlockReply::Lower(l)) if l.len() == self.stride * self.stride => {
                         self.lower = l;
                         break;
