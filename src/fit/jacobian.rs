@@ -511,11 +511,18 @@ pub fn pixel_jacobian(
                     o2[j] += pdn[2].x * dx + pdn[2].y * dy + pdn[2].z * dz;
                 }
             }
+            // The expression columns of the three rows, as long as the lanes: one bound check
+            // per mode covers all six accesses.
+            let cols = layout.expression.clone();
+            let (w0, w1, w2) = (&mut r0[cols.clone()], &mut r1[cols.clone()], &mut r2[cols]);
+            let m = w0.len().min(ne);
             for &j in free {
                 let j = j as usize;
-                r0[e0 + j] = o0[j];
-                r1[e0 + j] = o1[j];
-                r2[e0 + j] = o2[j];
+                if j < m {
+                    w0[j] = o0[j];
+                    w1[j] = o1[j];
+                    w2[j] = o2[j];
+                }
             }
         } else if s.with_expression {
             let pdn_rows = Mat3::from_cols(pdn[0], pdn[1], pdn[2]).transpose();
