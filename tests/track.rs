@@ -338,6 +338,13 @@ fn fast_feed_tracks_every_frame_through_the_live_tracker() {
         "the coarse stage ran {} of the first acquisition's 51 coarse jobs",
         summary.coarse_jobs
     );
+    // And it added blocks of the finer fits' normal equations (the half- and full-resolution
+    // phases and the settling: hundreds of blocks of 32 pixels).
+    assert!(
+        summary.coarse_blocks > 100,
+        "the coarse stage added {} blocks of the acquisition's normal equations",
+        summary.coarse_blocks
+    );
     for (k, r) in records.iter().enumerate() {
         assert_eq!(r.frame, k as u64, "records out of order");
     }

@@ -51,13 +51,13 @@ impl CoarseHelper for CoarseLink {
 
 /// Takes jobs from each task that arrives until none is left (counting them in `jobs_run`),
 /// then says so on `done`; between tasks, adds the blocks of the acquisition's normal equations
-/// while it offloads them. Returns when the task channel closes or the acquisition stage is
+/// while it offloads them (counting them in `blocks_added`). Returns when the task channel closes or the acquisition stage is
 /// gone.
 pub(super) fn coarse_stage(
     model: &FaceModel,
     db: &Database,
     cfg: &TrackConfig,
-    (size, ready, jobs_run): ((u32, u32), Ready, &AtomicUsize),
+    (size, ready, (jobs_run, blocks_added)): ((u32, u32), Ready, (&AtomicUsize, &AtomicUsize)),
     tasks: Receiver<CoarseWork>,
     done: Sender<()>,
 ) {
@@ -76,6 +76,7 @@ pub(super) fn coarse_stage(
                 // Until the acquisition drops its end (no `done`: it does not wait for this).
                 let t = std::time::Instant::now();
                 let blocks = server.serve();
+                blocks_added.fetch_add(blocks, Ordering::Relaxed);
                 let ms = t.elapsed().as_secs_f64() * 1e3;
                 tracing::debug!(blocks, ms, "coarse helper blocks");
                 continue;

@@ -79,6 +79,9 @@ pub struct RunSummary {
     /// Jobs of the acquisitions' coarsest level (start scores, coarse fits) that the coarse
     /// stage ran beside the acquisition stage (live, realtime and fast; offline none).
     pub coarse_jobs: usize,
+    /// Blocks of the acquisitions' finer fits' normal equations the coarse stage added
+    /// ([`crate::fit::image::CoarseHelper::gram`]; offline none).
+    pub coarse_blocks: usize,
     /// Wall time of the run, seconds.
     pub wall_s: f64,
     /// Seconds from the first record to the last (the steady state after the first frame's
@@ -228,6 +231,7 @@ fn run_dyn(
     // Acquisitions requested (see [`PersonLink::acquisitions`]).
     let acquisitions = AtomicU64::new(0);
     let coarse_jobs = AtomicUsize::new(0);
+    let coarse_blocks = AtomicUsize::new(0);
     // Capture hands over its first frame once the stages behind it are built: their set-up
     // (14-22 ms in all on the shipped clip, once fitters stopped filling full-size targets up
     // front; 35-48 before) is not the first frame's latency, nor the first acquisition's.
@@ -293,13 +297,13 @@ fn run_dyn(
                 )
             });
             let ready_coarse = Ready(ready.clone());
-            let coarse_jobs = &coarse_jobs;
+            let coarse_counts = (&coarse_jobs, &coarse_blocks);
             let coarse = spawn(sc, placement, "coarse", move || {
                 coarse_stage(
                     model,
                     db,
                     cfg,
-                    (size, ready_coarse, coarse_jobs),
+                    (size, ready_coarse, coarse_counts),
                     task_rx,
                     task_done_tx,
                 )
@@ -372,6 +376,7 @@ fn run_dyn(
     }
     summary.dropped = dropped.load(Ordering::Relaxed);
     summary.coarse_jobs = coarse_jobs.load(Ordering::Relaxed);
+    summary.coarse_blocks = coarse_blocks.load(Ordering::Relaxed);
     summary.person_aaaams = lock(&shared).person_aaaams;
     summary.wall_s = t_start.elapsed().as_secs_f64();
     Ok(summary)
