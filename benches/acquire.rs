@@ -9,34 +9,13 @@ mod common;
 use criterion::{Criterion, criterion_group, criterion_main};
 use facetrack::aaaam::Database;
 use facetrack::fit::detect::{Detector, DetectorConfig};
-use facetrack::fit::gram::{Offload, offload_pair};
-use facetrack::fit::image::{CoarseHelper, CoarseTask, CoarseWork, ImageFitter};
+use facetrack::fit::image::ImageFitter;
 use facetrack::model;
 use facetrack::pipeline::TrackConfig;
 use facetrack::pipeline::acquire::{Acquirer, image_config};
+use facetrack::pipeline::coarse::coarse_channels;
 use facetrack::render::Camera;
-use std::sync::Arc;
-use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
-
-/// The bench's end of a worker thread (the pipeline's coarse stage, in miniature).
-struct Worker {
-    tasks: SyncSender<CoarseWork>,
-    done: Receiver<()>,
-}
-
-impl CoarseHelper for Worker {
-    fn offer(&mut self, task: Arc<CoarseTask>) -> bool {
-        self.tasks.try_send(CoarseWork::Task(task)).is_ok()
-    }
-    fn wait(&mut self) {
-        let _ = self.done.recv();
-    }
-    fn gram(&mut self) -> Option<Offload> {
-        let (offload, server) = offload_pair();
-        self.tasks.try_send(CoarseWork::Blocks(server)).ok()?;
-        Some(offload)
-    }
-}
+use std::sync::atomic::AtomicUsize;
 
 fn bench(c: &mut Criterion) {
     let m = model::embedded().expect("model");
@@ -55,28 +34,15 @@ fn bench(c: &mut Criterion) {
     group.bench_function("one_acquisition_640x480", |b| {
         b.iter(|| acquirer.acquire(&m, 0, &rgb, face_box).expect("acquire"))
     });
-    let (tasks, task_rx) = sync_channel::<CoarseWork>(1);
-    let (done_tx, done) = sync_channel::<()>(1);
+    // The pipeline's coarse stage's own link and queue, the worker on a thread of the bench.
+    let (mut worker, queue) = coarse_channels();
+    let counts = (AtomicUsize::new(0), AtomicUsize::new(0));
     std::thread::scope(|sc| {
         sc.spawn(|| {
-            let mut f = ImageFitter::new(&m, &cam, image_config(&cfg), db.clone()).expect("fitter");
-            for work in task_rx {
-                let task = match work {
-                    CoarseWork::Task(task) => task,
-                    CoarseWork::Blocks(server) => {
-                        server.serve();
-                        continue;
-                    }
-                };
-                f.set_image(task.image());
-                f.take_jobs(&m, &task);
-                drop(task);
-                if done_tx.send(()).is_err() {
-                    return;
-                }
-            }
+            let make = |cam: &Camera| ImageFitter::new(&m, cam, image_config(&cfg), db.clone());
+            let mut fitter = Some(((640, 480), make(&cam).expect("fitter")));
+            queue.run(&m, &mut fitter, make, (&counts.0, &counts.1));
         });
-        let mut worker = Worker { tasks, done };
         group.bench_function("one_acquisition_640x480_with_the_coarse_worker", |b| {
             b.iter(|| {
                 acquirer

@@ -32,7 +32,7 @@
 //! gone on).
 
 pub mod acquire;
-mod coarse;
+pub mod coarse;
 mod person;
 mod placement;
 pub mod series;

@@ -3,7 +3,7 @@
 
 use super::TrackConfig;
 use super::acquire::{Acquired, Acquirer};
-use super::coarse::{CoarseLink, coarse_stage};
+use super::coarse::{CoarseLink, coarse_channels, coarse_stage};
 use super::person::{PersonAaaam, PersonLink, person_stage};
 use super::placement::Placement;
 use super::series::Series;
@@ -11,7 +11,7 @@ use super::tracker::{Hints, PersonJob, Step, TrackState, Tracker};
 use crate::aaaam::{Aaaam, Database};
 use crate::capture::{CaptureError, Frame, Source};
 use crate::fit::detect::{DetectError, Detector, DetectorConfig, FaceBox};
-use crate::fit::image::{CoarseWork, FitError};
+use crate::fit::image::FitError;
 use crate::model::FaceModel;
 use crate::output::record::{FitFields, FrameRecord};
 use crate::output::track::RecordMaker;
@@ -278,14 +278,9 @@ fn run_dyn(
             let (person_tx, person_rx) = bounded::<PersonJob>(1);
             let (person_done_tx, person_done_rx) = bounded::<Result<PersonJob, PipelineError>>(1);
             let (aaaam_tx, aaaam_rx) = bounded::<Result<PersonAaaam, PipelineError>>(4);
-            let (task_tx, task_rx) = bounded::<CoarseWork>(1);
-            let (task_done_tx, task_done_rx) = bounded::<()>(1);
+            let (coarse_link, coarse_queue) = coarse_channels();
             let acquisitions = &acquisitions;
             let ready_acquire = Ready(ready.clone());
-            let coarse_link = CoarseLink {
-                tasks: task_tx,
-                done: task_done_rx,
-            };
             let acquire = spawn(sc, placement, "acquire", move || {
                 acquire_stage(
                     model,
@@ -304,8 +299,7 @@ fn run_dyn(
                     db,
                     cfg,
                     (size, ready_coarse, coarse_counts),
-                    task_rx,
-                    task_done_tx,
+                    coarse_queue,
                 )
             });
             let link = PersonLink {
