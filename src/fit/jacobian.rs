@@ -19,8 +19,8 @@ use crate::model::{FaceModel, FaceParams, Material, Texture};
 use crate::render::{Camera, NO_TRIANGLE, RenderError, Renderer, Target};
 use glam::{Mat3, Vec3};
 
-/// Expression modes the Jacobian computes side by side in vector lanes (a model with more
-/// takes them one at a time).
+/// Expression modes the Jacobian computes side by side in vector lanes at a time (the model's
+/// 53 in one go).
 const LANE_MODES: usize = 64;
 
 pub use crate::model::MODE_EPS_CM;
@@ -464,30 +464,27 @@ pub fn pixel_jacobian(
         } else {
             &fl.tri_expr[ti as usize]
         };
-        // Column j per channel c: u_c . mk_j (+ pdn_c . dn_j), as the rows of 3x3 matrices
-        // times the mode's vectors (the same sums in the same order as the dot products).
-        let e0 = layout.expression.start;
-        let u_rows = Mat3::from_cols(u[0], u[1], u[2]).transpose();
+        // Column j per channel c: u_c . mk_j (+ pdn_c . dn_j), every mode of a chunk at once,
+        // side by side in vector lanes (the modes of one vertex and axis are contiguous), then
+        // the free ones written. The products and sums are those of the 3x3 matrices of the
+        // rows u_c (and pdn_c) times the blended mode vector, in the same order.
         let (r0, rest) = rows.split_at_mut(n);
         let (r1, r2) = rest.split_at_mut(n);
-        let mut write = |col: usize, v: Vec3| {
-            r0[col] = v.x;
-            r1[col] = v.y;
-            r2[col] = v.z;
-        };
-        if ne <= LANE_MODES {
-            // Every mode at once, side by side in vector lanes (the modes of one vertex and
-            // axis are contiguous), then the free ones written: the same products and sums in
-            // the same order as the matrix-vector products below, so the same values.
-            let mut o = [[0.0f32; LANE_MODES]; 3];
+        // The expression columns of the three rows: one bound check per mode covers all six
+        // accesses below.
+        let cols = layout.expression.clone();
+        let (w0, w1, w2) = (&mut r0[cols.clone()], &mut r1[cols.clone()], &mut r2[cols]);
+        let mut o = [[0.0f32; LANE_MODES]; 3];
+        for base in (0..ne.min(w0.len())).step_by(LANE_MODES) {
+            let m = (ne.min(w0.len()) - base).min(LANE_MODES);
             let axes = |v: usize| {
-                let at = |a: usize| &fl.expression_axes[(3 * v + a) * ne..][..ne];
+                let at = |a: usize| &fl.expression_axes[(3 * v + a) * ne + base..][..m];
                 [at(0), at(1), at(2)]
             };
             let (m0, m1, m2) = (axes(i0), axes(i1), axes(i2));
             let [o0, o1, o2] = &mut o;
-            let (o0, o1, o2) = (&mut o0[..ne], &mut o1[..ne], &mut o2[..ne]);
-            for j in 0..ne {
+            let (o0, o1, o2) = (&mut o0[..m], &mut o1[..m], &mut o2[..m]);
+            for j in 0..m {
                 let vx = m0[0][j] * b[0] + m1[0][j] * b[1] + m2[0][j] * b[2];
                 let vy = m0[1][j] * b[0] + m1[1][j] * b[1] + m2[1][j] * b[2];
                 let vz = m0[2][j] * b[0] + m1[2][j] * b[1] + m2[2][j] * b[2];
@@ -498,11 +495,12 @@ pub fn pixel_jacobian(
             if s.with_expression {
                 // Plus the normal turn, `pdn_c . dn_j` with `dn_j` as `dnorm` makes it.
                 let slots = |v: usize| {
-                    let at = |a: usize| &s.dnormal[(3 * v + a) * ns + s.n_identity_slots..][..ne];
+                    let first = (3 * v) * ns + s.n_identity_slots + base;
+                    let at = |a: usize| &s.dnormal[first + a * ns..][..m];
                     [at(0), at(1), at(2)]
                 };
                 let (d0, d1, d2) = (slots(i0), slots(i1), slots(i2));
-                for j in 0..ne {
+                for j in 0..m {
                     let dx = (d0[0][j] * b[0] + d1[0][j] * b[1] + d2[0][j] * b[2]) / len;
                     let dy = (d0[1][j] * b[0] + d1[1][j] * b[1] + d2[1][j] * b[2]) / len;
                     let dz = (d0[2][j] * b[0] + d1[2][j] * b[1] + d2[2][j] * b[2]) / len;
@@ -511,30 +509,14 @@ pub fn pixel_jacobian(
                     o2[j] += pdn[2].x * dx + pdn[2].y * dy + pdn[2].z * dz;
                 }
             }
-            // The expression columns of the three rows, as long as the lanes: one bound check
-            // per mode covers all six accesses.
-            let cols = layout.expression.clone();
-            let (w0, w1, w2) = (&mut r0[cols.clone()], &mut r1[cols.clone()], &mut r2[cols]);
-            let m = w0.len().min(ne);
             for &j in free {
                 let j = j as usize;
-                if j < m {
-                    w0[j] = o0[j];
-                    w1[j] = o1[j];
-                    w2[j] = o2[j];
+                let k = j.wrapping_sub(base); // past `m` for the modes of other chunks
+                if k < m {
+                    w0[j] = o0[k];
+                    w1[j] = o1[k];
+                    w2[j] = o2[k];
                 }
-            }
-        } else if s.with_expression {
-            let pdn_rows = Mat3::from_cols(pdn[0], pdn[1], pdn[2]).transpose();
-            for &j in free {
-                let j = j as usize;
-                let dn = dnorm(s.n_identity_slots + j);
-                write(e0 + j, u_rows * blend_expr(j) + pdn_rows * dn);
-            }
-        } else {
-            for &j in free {
-                let j = j as usize;
-                write(e0 + j, u_rows * blend_expr(j));
             }
         }
     }
