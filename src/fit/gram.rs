@@ -16,7 +16,7 @@
 //! f32 throughout; the buffers are owned by the accumulator and reused between calls: once they
 //! have grown to the largest parameter count, accumulating allocates nothing.
 //!
-//! The blocks' kernel can run on another thread ([`Gram::set_offload`], [`serve`]): each full
+//! The blocks' kernel can run on another thread ([`Gram::set_offload`], [`BlockServer::serve`]): each full
 //! block is handed over as it is filled and the other thread adds it to its own sum, block by
 //! block in the same order, so the sum is the same to the bit while this thread goes on to the
 //! next block's rows.
@@ -29,7 +29,7 @@ pub const BLOCK_ROWS: usize = 96;
 const MR: usize = 8;
 const NR: usize = 8;
 
-/// What the accumulating thread sends to the one serving its blocks ([`serve`]).
+/// What the accumulating thread sends to the one serving its blocks ([`BlockServer::serve`]).
 #[derive(Debug)]
 pub enum BlockMsg {
     /// A new sum of rows of stride `stride`, into `lower` (any contents; made `stride x stride`
@@ -54,7 +54,7 @@ pub enum BlockReply {
     Lower(Vec<f32>),
 }
 
-/// The accumulating end of another thread's block kernel ([`serve`]).
+/// The accumulating end of another thread's block kernel ([`BlockServer::serve`]).
 #[derive(Clone, Debug)]
 pub struct Offload {
     pub to: crossbeam_channel::Sender<BlockMsg>,
@@ -68,13 +68,6 @@ pub struct BlockServer {
     tx: crossbeam_channel::Sender<BlockReply>,
 }
 
-impl BlockServer {
-    /// Adds the blocks until every [`Offload`] of the pair is dropped ([`serve`]); how many.
-    pub fn serve(self) -> usize {
-        serve(&self.rx, &self.tx)
-    }
-}
-
 /// A connected [`Offload`] and [`BlockServer`] (room for the blocks a [`Gram`] can have out).
 pub fn offload_pair() -> (Offload, BlockServer) {
     let (to, rx) = crossbeam_channel::bounded(4);
@@ -86,45 +79,46 @@ pub fn offload_pair() -> (Offload, BlockServer) {
 #[derive(Debug)]
 pub struct Lost;
 
-/// Adds the blocks arriving on `rx` to their sums, answering on `tx`, until `rx` closes (every
-/// [`Offload`] dropped) or `tx` does. Returns how many blocks it added.
-pub fn serve(
-    rx: &crossbeam_channel::Receiver<BlockMsg>,
-    tx: &crossbeam_channel::Sender<BlockReply>,
-) -> usize {
-    let mut lower = Vec::new();
-    let mut stride = 0;
-    let mut added = 0;
-    for msg in rx {
-        let reply = match msg {
-            BlockMsg::Start {
-                stride: s,
-                lower: mut l,
-            } => {
-                l.clear();
-                l.resize(s * s, 0.0);
-                (lower, stride) = (l, s);
-                continue;
-            }
-            BlockMsg::Block { rows, weighted, k } => {
-                let n = k * stride;
-                if stride > 0
-                    && rows.len() >= n
-                    && weighted.len() >= n
-                    && lower.len() == stride * stride
-                {
-                    add_lower_best(stride, &weighted[..n], &rows[..n], &mut lower);
-                    added += 1;
+impl BlockServer {
+    /// Adds the blocks arriving from the [`Offload`] to their sums, answering each, until every
+    /// [`Offload`] of the pair is dropped (or the answers' channel is). Returns how many blocks
+    /// it added.
+    pub fn serve(self) -> usize {
+        let (rx, tx) = (self.rx, self.tx);
+        let mut lower = Vec::new();
+        let mut stride = 0;
+        let mut added = 0;
+        for msg in &rx {
+            let reply = match msg {
+                BlockMsg::Start {
+                    stride: s,
+                    lower: mut l,
+                } => {
+                    l.clear();
+                    l.resize(s * s, 0.0);
+                    (lower, stride) = (l, s);
+                    continue;
                 }
-                BlockReply::Spare { rows, weighted }
+                BlockMsg::Block { rows, weighted, k } => {
+                    let n = k * stride;
+                    if stride > 0
+                        && rows.len() >= n
+                        && weighted.len() >= n
+                        && lower.len() == stride * stride
+                    {
+                        add_lower_best(stride, &weighted[..n], &rows[..n], &mut lower);
+                        added += 1;
+                    }
+                    BlockReply::Spare { rows, weighted }
+                }
+                BlockMsg::Finish => BlockReply::Lower(std::mem::take(&mut lower)),
+            };
+            if tx.send(reply).is_err() {
+                break;
             }
-            BlockMsg::Finish => BlockReply::Lower(std::mem::take(&mut lower)),
-        };
-        if tx.send(reply).is_err() {
-            break;
         }
+        added
     }
-    added
 }
 
 /// Accumulates `H = sum_k w_k j_k j_k^T` over rows `j_k` of `n` entries.
@@ -156,7 +150,7 @@ impl Gram {
         Gram::default()
     }
 
-    /// Hands the blocks' kernel to the thread serving `offload` ([`serve`]) from the next
+    /// Hands the blocks' kernel to the thread serving `offload` ([`BlockServer::serve`]) from the next
     /// [`Gram::reset`] on, or takes it back (`None`).
     pub fn set_offload(&mut self, offload: Option<Offload>) {
         self.offload = offload;

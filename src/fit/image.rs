@@ -439,13 +439,9 @@ impl ImageFitter {
         let t2 = Instant::now();
         // The finer levels' fits are one after another: the other worker adds their normal
         // equations' blocks meanwhile, and is let go after them whatever happens.
-        let offload = helper.and_then(|h| h.gram());
-        let helped = offload.is_some();
-        self.pyramid.set_gram_offload(offload);
+        self.pyramid.set_gram_offload(helper.and_then(|h| h.gram()));
         let fitted = self.fit_finer(model, &coarse, rest);
-        if helped {
-            self.pyramid.set_gram_offload(None);
-        }
+        self.pyramid.set_gram_offload(None);
         let Some(mut fit) = fitted? else {
             return Ok(None);
         };

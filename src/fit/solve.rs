@@ -304,7 +304,7 @@ impl Fitter {
         }
     }
 
-    /// Adds the blocks of `J^T W J` on the thread serving `offload` ([`super::gram::serve`]),
+    /// Adds the blocks of `J^T W J` on the thread serving `offload` ([`super::gram::BlockServer::serve`]),
     /// or here again (`None`): the same sums to the bit, while this thread makes the next
     /// block's rows. (If that thread goes, the linearisation is made again here.)
     pub fn set_gram_offload(&mut self, offload: Option<super::gram::Offload>) {

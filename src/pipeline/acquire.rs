@@ -131,15 +131,11 @@ impl Acquirer {
                 ..FitOptions::default()
             };
             // The other worker adds the settling's normal equations' blocks too.
-            let offload = helper.and_then(|h| h.gram());
-            let helped = offload.is_some();
-            self.settle.set_gram_offload(offload);
+            self.settle.set_gram_offload(helper.and_then(|h| h.gram()));
             let r = self
                 .settle
                 .fit(model, &self.cam, rgb, &params, &set, &grid, &opts);
-            if helped {
-                self.settle.set_gram_offload(None);
-            }
+            self.settle.set_gram_offload(None);
             let r = r?;
             tracing::debug!(iterations = r.iterations, ms = ms(t), "settle");
             iterations += r.iterations;
