@@ -283,6 +283,10 @@ enum EvalCommand {
         /// Override the identity modes of the acquisition's fit and settling.
         #[arg(long)]
         acquire_identity: Option<usize>,
+        /// Override the identity modes of the background joint keyframe fits (live, realtime,
+        /// fast).
+        #[arg(long)]
+        live_identity: Option<usize>,
         /// Override how often a fresh acquisition may compete (0: never).
         #[arg(long)]
         reacquire_every: Option<usize>,
@@ -602,6 +606,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             keyframe_deg,
             keyframe_iterations,
             acquire_identity,
+            live_identity,
             jaw_prior_scale,
             keyframe_prior_scale,
             person_aaaams,
@@ -633,6 +638,7 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             tc.keyframe_deg = keyframe_deg.unwrap_or(tc.keyframe_deg);
             tc.keyframe_iterations = keyframe_iterations.unwrap_or(tc.keyframe_iterations);
             tc.acquire_identity = acquire_identity.unwrap_or(tc.acquire_identity);
+            tc.live_identity = live_identity.unwrap_or(tc.live_identity);
             tc.jaw_prior_scale = jaw_prior_scale.unwrap_or(tc.jaw_prior_scale);
             tc.keyframe_prior_scale = keyframe_prior_scale.unwrap_or(tc.keyframe_prior_scale);
             tc.person_aaaams = person_aaaams.unwrap_or(tc.person_aaaams);

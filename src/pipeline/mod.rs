@@ -149,8 +149,14 @@ pub struct TrackConfig {
     /// 14 of 15).
     pub identity: usize,
     /// Identity modes of the joint keyframe fits when they run in the background (live,
-    /// realtime and `bench --fast`; default 30: at 60 each fit takes about twice as long beside
-    /// the refinement, and the paced p99 went from 11.2 to 14.9 ms, medians of five runs).
+    /// realtime and `bench --fast`; default 60, as offline). At 30, the default up to the
+    /// sixteenth round (when each fit at 60 took twice as long beside the refinement and the
+    /// paced p99 went from 11.2 to 14.9 ms), `eval track --fast` had 12 of 15 clips under 2
+    /// degrees (mean 1.66) against 13 of 15 (mean 1.44) at 60, realtime three sweeps 10-11 of
+    /// 15 against 12-14, while the paced p99 on the person stage's lowered priority was 9.8
+    /// against 10.3 ms (medians of 8 runs, 8 of 8 under 13 both). Offline at 30 easy and hard
+    /// 9106 are 2.95 and 2.09 degrees off, at 60 1.35 and 1.14: the fewer modes cannot take
+    /// that person's face.
     pub live_identity: usize,
     /// Identity modes of the acquisition's single-image fit and settling (default 30).
     pub acquire_identity: usize,
@@ -239,7 +245,7 @@ impl TrackConfig {
             background_nice: 10,
             fast_placement: true,
             identity: 60,
-            live_identity: 30,
+            live_identity: 60,
             acquire_identity: 30,
             texture: 20,
             acquire_expression_prior: 5.0,
