@@ -419,6 +419,32 @@ fn rec_lists_junk_and_avix_are_scanned() {
         std::fs::write(&path, build_avi(&items, mode, None, 24)).unwrap();
         check_frames(&path, &j[..4], &slots[..4], 24.0);
     }
+    // Cut anywhere (in a 'rec ' list, in the AVIX part): a prefix of the pictures, each whole,
+    // at its own time slot, or an error naming the file.
+    let bytes = build_avi(&items, Idx1::None, Some(&avix), 24);
+    let path = tmp_path("rec_avix_cut.avi");
+    let mut seen = vec![0usize; j.len() + 1];
+    let mut buf = Vec::new();
+    for len in 0..bytes.len() {
+        std::fs::write(&path, &bytes[..len]).unwrap();
+        let Ok(mut reader) = AviReader::open(&path) else {
+            assert_err_names_path(AviReader::open(&path), &path);
+            continue;
+        };
+        let n = reader.frame_count();
+        // Cut at the end of the first RIFF (or in the next header's first bytes): a whole AVI
+        // 1.0 file of its four pictures.
+        assert!(reader.truncation().is_some() || n == 4, "cut at {len}");
+        for i in 0..n {
+            reader.read_frame(i, &mut buf).unwrap();
+            assert_eq!(buf, j[i], "cut at {len}: frame {i}");
+            assert!((reader.timestamp(i) - slots[i] as f64 / 24.0).abs() < 1e-12);
+        }
+        seen[n] += 1;
+    }
+    // Every prefix but the whole occurs (a cut after the last picture leaves the AVIX's
+    // closing bytes short, so all six can be salvaged too).
+    assert!(seen[..j.len()].iter().all(|&k| k > 0), "{seen:?}");
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -460,15 +486,57 @@ fn garbage_and_wrong_magic_are_errors_naming_the_path() {
 }
 
 #[test]
-fn every_truncation_is_an_error_naming_the_path() {
+fn a_file_cut_anywhere_gives_its_complete_frames_then_an_error_naming_it() {
     let bytes = small_valid_file();
+    let jpegs = small_jpegs(2);
     let path = tmp_path("truncated.avi");
+    let name = path.to_str().unwrap().to_string();
+    // Frames salvaged at each cut: header cuts fail to open; cuts in the data keep the
+    // pictures before them; a cut in the index keeps both.
+    let mut salvaged = [0usize; 3];
+    let mut failed = 0;
+    let mut buf = Vec::new();
     for len in 0..bytes.len() {
         std::fs::write(&path, &bytes[..len]).unwrap();
-        assert_err_names_path(AviReader::open(&path), &path);
+        let mut reader = match AviReader::open(&path) {
+            Ok(r) => r,
+            Err(e) => {
+                assert_err_names_path::<()>(Err(e), &path);
+                failed += 1;
+                continue;
+            }
+        };
+        let cut = reader.truncation().expect("a cut file says it is cut");
+        assert!(
+            cut.contains("truncated") && cut.contains(&format!("{len} bytes")),
+            "{cut}"
+        );
+        let n = reader.frame_count();
+        for (i, want) in jpegs.iter().enumerate().take(n) {
+            reader.read_frame(i, &mut buf).unwrap();
+            assert_eq!(&buf, want, "cut at {len}: frame {i}");
+        }
+        salvaged[n] += 1;
+        // As a source: the complete frames, then an error naming the file and the cut.
+        let mut src = facetrack::capture::open(&name).unwrap();
+        let mut frame = facetrack::capture::Frame::empty();
+        for i in 0..n {
+            assert!(src.read(&mut frame).unwrap(), "cut at {len}: frame {i}");
+        }
+        let e = src.read(&mut frame).unwrap_err().to_string();
+        assert!(
+            e.contains(&format!("{name}: frame {n}: missing: truncated")),
+            "cut at {len}: {e}"
+        );
     }
+    assert!(
+        failed > 0 && salvaged.iter().all(|&k| k > 0),
+        "{failed} {salvaged:?}"
+    );
     std::fs::write(&path, &bytes).unwrap();
-    assert_eq!(AviReader::open(&path).unwrap().frame_count(), 2);
+    let reader = AviReader::open(&path).unwrap();
+    assert_eq!(reader.frame_count(), 2);
+    assert_eq!(reader.truncation(), None);
 }
 
 fn patched(bytes: &[u8], off: usize, value: &[u8]) -> Vec<u8> {
@@ -483,11 +551,6 @@ fn absurd_sizes_and_fields_are_errors() {
     let u = |v: u32| v.to_le_bytes();
     // Offsets in the writer's layout: RIFF size 4, avih 32.., strh 108.., strf 172.., movi size 216.
     let cases: Vec<(&str, Vec<u8>, &str)> = vec![
-        (
-            "riff_huge.avi",
-            patched(&bytes, 4, &u(u32::MAX)),
-            "truncated",
-        ),
         ("riff_tiny.avi", patched(&bytes, 4, &u(2)), "RIFF"),
         (
             "hdrl_huge.avi",
@@ -529,6 +592,12 @@ fn absurd_sizes_and_fields_are_errors() {
         let msg = assert_err_names_path(AviReader::open(&path), &path);
         assert!(msg.contains(needle), "{name}: '{needle}' not in: {msg}");
     }
+    // A RIFF size past the end of the file reads as a file cut short: its whole pictures open.
+    let path = tmp_path("riff_huge.avi");
+    std::fs::write(&path, patched(&bytes, 4, &u(u32::MAX))).unwrap();
+    let reader = AviReader::open(&path).unwrap();
+    assert_eq!(reader.frame_count(), 2);
+    assert!(reader.truncation().is_some_and(|c| c.contains("truncated")));
 }
 
 #[test]

@@ -297,6 +297,36 @@ fn a_bad_frame_mid_stream_fails_after_writing_the_records_before_it() {
 }
 
 #[test]
+fn a_recording_cut_short_is_tracked_up_to_the_cut_and_then_fails_naming_it() {
+    let _serial = beside_others();
+    // An unfinished recording: the shipped clip cut mid-picture, its index gone with the end.
+    let src = std::fs::read(recording("synth_easy_s7002.mjpeg.avi")).unwrap();
+    let starts: Vec<usize> = (0..src.len() - 8)
+        .filter(|&i| &src[i..i + 4] == b"00dc" && src[i + 8..i + 10] == [0xFF, 0xD8])
+        .collect();
+    assert!(starts.len() > 8, "found {} frames", starts.len());
+    let input = tmp("cut.avi");
+    std::fs::write(&input, &src[..starts[7] + 100]).unwrap();
+    let out_path = tmp("cut.jsonl");
+    let out = facetrack(&[
+        "track",
+        input.to_str().unwrap(),
+        "--out",
+        out_path.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("cut.avi: frame 7: missing: truncated"),
+        "{stderr}"
+    );
+    let records = read_records(&out_path);
+    assert_eq!(records.len(), 7, "the seven complete frames before the cut");
+    let _ = std::fs::remove_file(input);
+    let _ = std::fs::remove_file(out_path);
+}
+
+#[test]
 fn missing_inputs_are_named() {
     let _serial = beside_others();
     let out = facetrack(&["track", "/nonexistent/clip.avi"]);

@@ -11,6 +11,12 @@
 //!
 //! Every size read from the file is checked against the file length and its enclosing chunk;
 //! malformed input yields an [`AviError`] that names the file and what was expected.
+//!
+//! A file cut short (a recording that was never finished: its RIFF chunk declares more bytes
+//! than the file has) still opens if its headers are whole: its frames are the complete
+//! pictures before the cut, and [`AviReader::truncation`] says what was cut. As a
+//! [`Source`](super::Source), it delivers those frames and then fails naming the file, the
+//! frame that is missing and the cut, so that a replay keeps what it could read.
 
 use std::fs::File;
 use std::io::{self, BufReader, Cursor, Read, Seek, SeekFrom};
@@ -110,6 +116,9 @@ struct Chunk {
     size: u32,
     /// The list type for `RIFF`/`LIST` chunks.
     list_type: Option<[u8; 4]>,
+    /// Cut by the end of a file cut short: `size` is what the file holds, not what the
+    /// header declares.
+    cut: bool,
 }
 
 impl Chunk {
@@ -130,6 +139,8 @@ pub struct AviReader {
     /// The two accepted chunk ids of the video stream: `##dc` and `##db`.
     video_ids: [[u8; 4]; 2],
     frames: Vec<FrameEntry>,
+    /// What was cut, for a file shorter than its RIFF chunk declares.
+    truncation: Option<String>,
 }
 
 impl AviReader {
@@ -153,6 +164,7 @@ impl AviReader {
             reader: BufReader::with_capacity(64 << 10, &file),
             pos: 0,
             file_len,
+            cut: false,
         };
         let parsed = parser.parse()?;
         drop(parser);
@@ -164,7 +176,14 @@ impl AviReader {
             fps: parsed.fps,
             video_ids: parsed.video_ids,
             frames: parsed.frames,
+            truncation: parsed.truncation,
         })
+    }
+
+    /// For a file cut short (see the module doc), what was cut: its frames are the complete
+    /// pictures before the cut. `None` for a whole file.
+    pub fn truncation(&self) -> Option<&str> {
+        self.truncation.as_deref()
     }
 
     /// The file this reader was opened from.
@@ -377,7 +396,15 @@ impl super::Source for AviSource {
     fn read(&mut self, frame: &mut super::Frame) -> Result<bool, super::CaptureError> {
         let i = self.next;
         if i >= self.reader.frame_count() {
-            return Ok(false);
+            return match self.reader.truncation() {
+                // The frames before the cut are delivered; the end of a cut file is an error.
+                Some(cut) => Err(super::CaptureError::frame(
+                    &self.info.name,
+                    i as u64,
+                    format!("missing: {cut}; the {i} complete frames before the cut were read"),
+                )),
+                None => Ok(false),
+            };
         }
         self.reader.read_frame(i, &mut self.jpeg)?;
         let captured = std::time::Instant::now();
@@ -413,6 +440,7 @@ struct Parsed {
     fps: f64,
     video_ids: [[u8; 4]; 2],
     frames: Vec<FrameEntry>,
+    truncation: Option<String>,
 }
 
 /// The video stream's header information from `hdrl`.
@@ -429,6 +457,9 @@ struct Parser<'a> {
     reader: BufReader<&'a File>,
     pos: u64,
     file_len: u64,
+    /// The file is shorter than its RIFF chunk(s) declare: chunks cut by its end are kept
+    /// (see [`Parser::list_chunks`]).
+    cut: bool,
 }
 
 impl Parser<'_> {
@@ -482,7 +513,9 @@ impl Parser<'_> {
 
     /// Lists the chunks in `[start, end)` (a RIFF or LIST body after its type fourcc).
     ///
-    /// A tail shorter than a chunk header is ignored; a chunk running past `end` is an error.
+    /// A tail shorter than a chunk header is ignored; a chunk running past `end` is an error,
+    /// unless `end` is the end of a file cut short (`self.cut`): then the cut chunk ends the
+    /// list, its size clipped to what the file holds and `cut` set on it.
     fn list_chunks(&mut self, start: u64, end: u64, parent: &str) -> Result<Vec<Chunk>, AviError> {
         let mut chunks = Vec::new();
         let mut pos = start;
@@ -492,6 +525,28 @@ impl Parser<'_> {
             let (fourcc, size) = split_header(&header);
             let data_pos = pos + 8;
             let data_end = data_pos + u64::from(size);
+            if data_end > end && self.cut && end == self.file_len {
+                let held = (end - data_pos) as u32; // < size, so it fits
+                let is_list = &fourcc == b"LIST" || &fourcc == b"RIFF";
+                let list_type = if is_list && held >= 4 {
+                    let mut t = [0u8; 4];
+                    self.read_at(data_pos, &mut t)?;
+                    Some(t)
+                } else {
+                    None
+                };
+                if !is_list || list_type.is_some() {
+                    chunks.push(Chunk {
+                        fourcc,
+                        pos,
+                        data_pos,
+                        size: held,
+                        list_type,
+                        cut: true,
+                    });
+                }
+                break;
+            }
             if data_end > end {
                 let what = if data_end > self.file_len {
                     format!(
@@ -525,6 +580,7 @@ impl Parser<'_> {
                 data_pos,
                 size,
                 list_type,
+                cut: false,
             });
             // Chunks are padded to even sizes; a missing final pad byte is tolerated.
             pos = data_end + u64::from(size & 1);
@@ -550,18 +606,22 @@ impl Parser<'_> {
                 fourcc_str(&form)
             )));
         }
-        let riff_end = 8 + u64::from(riff_size);
+        let mut riff_end = 8 + u64::from(riff_size);
         if riff_size < 4 {
             return Err(self.malformed(format!(
                 "RIFF chunk declares {riff_size} bytes (expected at least 4; unfinished recording?)"
             )));
         }
+        let mut truncation = None;
         if riff_end > self.file_len {
-            return Err(self.malformed(format!(
-                "truncated file: the RIFF chunk declares {riff_size} bytes (ending at offset {riff_end}) \
-                 but the file is only {} bytes",
+            // Cut short: the complete pictures before the cut are its frames.
+            truncation = Some(format!(
+                "truncated file: the RIFF chunk declares {riff_size} bytes (ending at \
+                 offset {riff_end}) but the file is only {} bytes",
                 self.file_len
-            )));
+            ));
+            self.cut = true;
+            riff_end = self.file_len;
         }
 
         let top = self.list_chunks(12, riff_end, "'RIFF' chunk")?;
@@ -572,6 +632,13 @@ impl Parser<'_> {
             .ok_or_else(|| {
                 self.malformed("no header list (expected a LIST 'hdrl' inside RIFF 'AVI ')".into())
             })?;
+        if hdrl.cut {
+            return Err(self.malformed(format!(
+                "truncated file: the header list (LIST 'hdrl' at offset {}) is cut by the end \
+                 of the file ({} bytes)",
+                hdrl.pos, self.file_len
+            )));
+        }
         let stream = self.parse_hdrl(&hdrl)?;
 
         let mut movis: Vec<Chunk> = top
@@ -584,7 +651,8 @@ impl Parser<'_> {
                 self.malformed("no data list (expected a LIST 'movi' inside RIFF 'AVI ')".into())
             );
         };
-        let idx1 = top.iter().find(|c| &c.fourcc == b"idx1").copied();
+        // A cut index is not used: the scan finds the pictures before the cut.
+        let idx1 = top.iter().find(|c| &c.fourcc == b"idx1" && !c.cut).copied();
 
         // OpenDML: further RIFF 'AVIX' chunks, each with its own LIST 'movi'.
         let mut avix_count = 0usize;
@@ -603,13 +671,20 @@ impl Parser<'_> {
                 );
                 break;
             }
-            let end = pos + 8 + u64::from(size);
-            if size < 4 || end > self.file_len {
+            let mut end = pos + 8 + u64::from(size);
+            if size < 4 {
                 return Err(self.malformed(format!(
-                    "truncated file: RIFF 'AVIX' chunk at offset {pos} declares {size} bytes \
-                     (ending at offset {end}) but the file is only {} bytes",
-                    self.file_len
+                    "RIFF 'AVIX' chunk at offset {pos} declares {size} bytes (expected at least 4)"
                 )));
+            }
+            if end > self.file_len {
+                truncation = Some(format!(
+                    "truncated file: RIFF 'AVIX' chunk at offset {pos} declares {size} \
+                     bytes (ending at offset {end}) but the file is only {} bytes",
+                    self.file_len
+                ));
+                self.cut = true;
+                end = self.file_len;
             }
             let inner = self.list_chunks(pos + 12, end, "'RIFF' 'AVIX' chunk")?;
             movis.extend(
@@ -653,6 +728,7 @@ impl Parser<'_> {
             fps: stream.fps,
             video_ids: stream.video_ids,
             frames,
+            truncation,
         })
     }
 
@@ -917,6 +993,8 @@ impl Parser<'_> {
                 if c.list_type == Some(*b"rec ") {
                     self.scan_movi(&c, stream, out, depth + 1)?;
                 }
+            } else if c.cut {
+                // A picture cut by the end of the file is not a frame.
             } else if stream.video_ids.contains(&c.fourcc) {
                 out.push(VideoChunk {
                     chunk_pos: c.pos,
