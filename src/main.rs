@@ -72,6 +72,11 @@ struct TrackArgs {
     /// Focal length in pixels (default: the image width).
     #[arg(long)]
     focal_px: Option<f32>,
+    /// Also write this MJPEG AVI: every frame of the recording with its record drawn over it
+    /// (the fitted model blended in, the 68 landmarks, a border by state). Recordings only: the
+    /// frames are read again after tracking.
+    #[arg(long)]
+    overlay: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -736,6 +741,52 @@ where
     Ok(facetrack::pipeline::run(&m, &db, source, &cfg, feed, sink)?)
 }
 
+/// `track --overlay`: reads `input` again and writes each frame with its record (if any) drawn
+/// over it to `path`, up to the last record's frame; returns the pictures written.
+fn write_overlay(
+    input: &str,
+    records: &[output::record::FrameRecord],
+    path: &std::path::Path,
+) -> Result<usize, Exit> {
+    let m = model::embedded()?;
+    let mut src = facetrack::capture::open(input)?;
+    let info = src.info().clone();
+    let mut video = output::overlay::OverlayVideo::create(
+        path,
+        &m,
+        info.width,
+        info.height,
+        info.fps.unwrap_or(30.0),
+    )?;
+    let mut frame = facetrack::capture::Frame::empty();
+    let mut k = 0;
+    let mut read = Ok(());
+    if let Some(last) = records.last().map(|r| r.frame) {
+        loop {
+            match src.read(&mut frame) {
+                Ok(true) => {}
+                Ok(false) => break,
+                Err(e) => {
+                    read = Err(e);
+                    break;
+                }
+            }
+            while records.get(k).is_some_and(|r| r.frame < frame.seq) {
+                k += 1;
+            }
+            let record = records.get(k).filter(|r| r.frame == frame.seq);
+            video.add(&m, frame.seq, &mut frame.rgb, record)?;
+            if frame.seq >= last {
+                break;
+            }
+        }
+    }
+    // The pictures drawn so far are kept whatever stopped the reading.
+    let n = video.finish()?;
+    read?;
+    Ok(n)
+}
+
 fn run(cli: Cli) -> Result<(), Exit> {
     match cli.command {
         Command::Track(a) => {
@@ -745,6 +796,18 @@ fn run(cli: Cli) -> Result<(), Exit> {
             } else {
                 facetrack::pipeline::Feed::Offline
             };
+            let input = a.input.as_deref().unwrap_or(DEFAULT_CLIP);
+            if a.overlay.is_some() && facetrack::capture::is_camera(input) {
+                return Err(Exit(
+                    1,
+                    format!(
+                        "{input}: --overlay needs a recording (its frames are read again after \
+                         tracking), not a camera"
+                    ),
+                ));
+            }
+            // The records the overlay draws (kept only for it).
+            let kept = std::sync::Mutex::new(Vec::new());
             let mut out: Box<dyn Write + Send> = match &a.out {
                 Some(p) => Box::new(std::io::BufWriter::new(
                     std::fs::File::create(p)
@@ -759,12 +822,22 @@ fn run(cli: Cli) -> Result<(), Exit> {
                 (a.focal_px, true),
                 feed,
                 |r| {
+                    if a.overlay.is_some() {
+                        kept.lock()
+                            .unwrap_or_else(|p| p.into_inner())
+                            .push(r.clone());
+                    }
                     serde_json::to_writer(&mut out, r)?;
                     out.write_all(b"\n")
                 },
             );
-            // Whatever happened, the records produced so far are written out.
+            // Whatever happened, the records produced so far are written out, and drawn.
             out.flush().map_err(|e| format!("writing records: {e}"))?;
+            if let Some(path) = &a.overlay {
+                let records = kept.into_inner().unwrap_or_else(|p| p.into_inner());
+                let n = write_overlay(input, &records, path)?;
+                tracing::info!(frames = n, path = %path.display(), "overlay written");
+            }
             let s = result?;
             tracing::info!(
                 records = s.records,

@@ -327,6 +327,101 @@ fn a_recording_cut_short_is_tracked_up_to_the_cut_and_then_fails_naming_it() {
 }
 
 #[test]
+fn the_overlay_video_draws_every_record_over_its_frame() {
+    use facetrack::capture::avi::{AviReader, decode_jpeg_rgb8};
+    use facetrack::output::overlay::{BORDER_PX, TRACKING_COLOUR};
+    let _serial = beside_others();
+    let input = recording("synth_easy_s7002.mjpeg.avi");
+    let (video, out_path) = (tmp("overlay.avi"), tmp("overlay.jsonl"));
+    let out = facetrack(&[
+        "track",
+        &input,
+        "--out",
+        out_path.to_str().unwrap(),
+        "--overlay",
+        video.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let records = read_records(&out_path);
+    let mut drawn = AviReader::open(&video).unwrap();
+    let mut source = AviReader::open(Path::new(&input)).unwrap();
+    assert_eq!(drawn.frame_count(), records.len());
+    assert_eq!((drawn.width(), drawn.height()), (640, 480));
+    let (mut jpeg, mut a, mut b) = (Vec::new(), Vec::new(), Vec::new());
+    let px = |img: &[u8], x: usize, y: usize| {
+        let i = (y * 640 + x) * 3;
+        [img[i] as f32, img[i + 1] as f32, img[i + 2] as f32]
+    };
+    for k in [0, 45, 89] {
+        let r = &records[k];
+        assert_eq!(state(r), "tracking", "frame {k}");
+        drawn.read_frame(k, &mut jpeg).unwrap();
+        decode_jpeg_rgb8(&jpeg, &mut a).unwrap();
+        source.read_frame(k, &mut jpeg).unwrap();
+        decode_jpeg_rgb8(&jpeg, &mut b).unwrap();
+        // The border says "tracking".
+        let mid = BORDER_PX as usize / 2;
+        for (x, y) in [(320, mid), (mid, 240), (639 - mid, 240), (320, 479 - mid)] {
+            let c = px(&a, x, y);
+            for (got, want) in c.iter().zip(TRACKING_COLOUR) {
+                assert!(
+                    (got - want as f32).abs() < 40.0,
+                    "frame {k} ({x}, {y}): {c:?}"
+                );
+            }
+        }
+        // The visible landmarks are green crosses on the face; away from the face (inside the
+        // border) the frame is the recording's, up to JPEG coding.
+        let lm = r.landmarks68_px.as_ref().unwrap();
+        let vis = r.landmarks68_visible.as_ref().unwrap();
+        let (mut green, mut n) = (0.0, 0);
+        for (p, _) in lm.iter().zip(vis).filter(|(_, v)| **v) {
+            let (x, y) = (p[0].round() as usize, p[1].round() as usize);
+            green += px(&a, x, y)[1] - px(&b, x, y)[1];
+            n += 1;
+        }
+        let green = green / n as f32;
+        assert!(
+            n > 40 && green > 40.0,
+            "frame {k}: {n} visible, green up {green}"
+        );
+        let mut off = 0.0;
+        for y in 10..60 {
+            for x in 10..60 {
+                let (p, q) = (px(&a, x, y), px(&b, x, y));
+                off += (0..3).map(|c| (p[c] - q[c]).abs()).sum::<f32>() / 3.0;
+            }
+        }
+        let off = off / 2500.0;
+        println!(
+            "overlay frame {k}: {n} visible landmarks, green up {green:.0}; background off {off:.2}"
+        );
+        assert!(
+            off < 4.0,
+            "frame {k}: the background moved by {off} on average"
+        );
+    }
+    // A camera's frames cannot be read again.
+    let out = facetrack(&[
+        "track",
+        "/dev/video99",
+        "--overlay",
+        video.to_str().unwrap(),
+    ]);
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && e.contains("/dev/video99: --overlay needs a recording"),
+        "{e}"
+    );
+    let _ = std::fs::remove_file(video);
+    let _ = std::fs::remove_file(out_path);
+}
+
+#[test]
 fn missing_inputs_are_named() {
     let _serial = beside_others();
     let out = facetrack(&["track", "/nonexistent/clip.avi"]);

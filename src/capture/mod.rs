@@ -285,6 +285,12 @@ pub fn open(input: &str) -> Result<Box<dyn Source>, CaptureError> {
     open_with(input, &CaptureOptions::from_env())
 }
 
+/// Whether [`open`] takes `input` for a camera (`camera:N`, `/dev/...`), whose frames cannot
+/// be read a second time.
+pub fn is_camera(input: &str) -> bool {
+    input.starts_with("camera:") || input.starts_with("/dev/")
+}
+
 /// [`open`] with explicit options (ffmpeg programs, assumed frame rate).
 pub fn open_with(input: &str, options: &CaptureOptions) -> Result<Box<dyn Source>, CaptureError> {
     if input.is_empty() {
@@ -296,7 +302,7 @@ pub fn open_with(input: &str, options: &CaptureOptions) -> Result<Box<dyn Source
     if let Some(index) = input.strip_prefix("camera:") {
         return open_camera(input, index);
     }
-    if input.starts_with("/dev/") {
+    if is_camera(input) {
         return Ok(Box::new(v4l2::V4l2Source::open(input)?));
     }
     let path = Path::new(input);
