@@ -376,3 +376,184 @@ pub fn score_track(records: &[FrameRecord], truth: &[FrameRecord]) -> TrackScore
 pub fn mean(v: &[f32]) -> f32 {
     v.iter().sum::<f32>() / v.len() as f32
 }
+
+/// One frame of another tracker's output (`../shared/recordings/mediapipe/*.jsonl`): whether
+/// it found a face, and its 68 points (iBUG order) in pixels.
+#[derive(Clone, Debug, serde::Deserialize)]
+pub struct PeerFrame {
+    pub frame: u64,
+    pub found: bool,
+    #[serde(default)]
+    pub landmarks68_px: Option<Vec<[f32; 2]>>,
+}
+
+/// Reads a peer's JSON lines; the error names the file and the line.
+pub fn read_peer(path: &std::path::Path) -> Result<Vec<PeerFrame>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            let f: PeerFrame = serde_json::from_str(l)
+                .map_err(|e| format!("{}: line {}: {e}", path.display(), i + 1))?;
+            match &f.landmarks68_px {
+                Some(p) if p.len() != 68 => Err(format!(
+                    "{}: line {}: {} landmarks, expected 68",
+                    path.display(),
+                    i + 1,
+                    p.len()
+                )),
+                None if f.found => Err(format!(
+                    "{}: line {}: a found face without landmarks68_px",
+                    path.display(),
+                    i + 1
+                )),
+                _ => Ok(f),
+            }
+        })
+        .collect()
+}
+
+/// The landmark groups [`PeerScore`] reports (iBUG point ranges).
+pub const PEER_GROUPS: [(&str, std::ops::Range<usize>); 4] = [
+    ("brows", 17..27),
+    ("nose", 27..36),
+    ("eyes", 36..48),
+    ("mouth", 48..68),
+];
+
+/// Our tracked frames against a peer's found ones, matched by frame number; on the frames both
+/// have a face, the distance between the two point sets (points 17-67: a peer's jaw line may be
+/// fixed mesh vertices) over the peer's 36-45 distance, as [`TrackScore::nme`] is over the
+/// truth's.
+#[derive(Clone, Debug, Default)]
+pub struct PeerScore {
+    /// Frames both have a face on.
+    pub both: usize,
+    /// Frames we track and the peer finds no face on.
+    pub only_ours: usize,
+    /// Frames the peer finds a face on and we do not track.
+    pub only_peer: usize,
+    /// Per frame both have a face on: the mean point distance (17-67) over the peer's 36-45.
+    pub nme: Vec<f32>,
+    /// Per [`PEER_GROUPS`] group: the median of the per-frame mean distance (over the peer's
+    /// 36-45), and the same after each point's mean offset over the frames is taken out. Two
+    /// landmark definitions differ by a fixed offset per point (where each places the brow,
+    /// the nose's sides); what is left moves from frame to frame.
+    pub groups: Vec<(&'static str, f32, f32)>,
+}
+
+/// Scores `records` against a peer's frames (see [`PeerScore`]).
+pub fn score_against_peer(records: &[FrameRecord], peer: &[PeerFrame]) -> PeerScore {
+    let mut s = PeerScore::default();
+    // Per frame both have a face on: each point's offset from the peer's, over its 36-45.
+    let mut offsets: Vec<Vec<Vec2>> = Vec::new();
+    for r in records {
+        let tracked = r.fit.as_ref().and_then(|f| f.state.as_deref()) == Some("tracking");
+        let p = peer.iter().find(|p| p.frame == r.frame);
+        let peer_points = p
+            .filter(|p| p.found)
+            .and_then(|p| p.landmarks68_px.as_ref());
+        match (
+            tracked.then_some(r.landmarks68_px.as_ref()).flatten(),
+            peer_points,
+        ) {
+            (Some(ours), Some(theirs)) => {
+                let d = Vec2::from(theirs[36]).distance(Vec2::from(theirs[45]));
+                if d <= 0.0 {
+                    continue;
+                }
+                s.both += 1;
+                let o: Vec<Vec2> = ours
+                    .iter()
+                    .zip(theirs)
+                    .map(|(a, b)| (Vec2::from(*a) - Vec2::from(*b)) / d)
+                    .collect();
+                s.nme
+                    .push(o[17..68].iter().map(|v| v.length()).sum::<f32>() / 51.0);
+                offsets.push(o);
+            }
+            (Some(_), None) => s.only_ours += 1,
+            (None, Some(_)) => s.only_peer += 1,
+            (None, None) => {}
+        }
+    }
+    if offsets.is_empty() {
+        return s;
+    }
+    let n = offsets.len() as f32;
+    let bias: Vec<Vec2> = (0..68)
+        .map(|k| offsets.iter().map(|o| o[k]).sum::<Vec2>() / n)
+        .collect();
+    for (name, range) in PEER_GROUPS {
+        let per_frame = |centre: bool| {
+            median(
+                offsets
+                    .iter()
+                    .map(|o| {
+                        range
+                            .clone()
+                            .map(|k| (o[k] - if centre { bias[k] } else { Vec2::ZERO }).length())
+                            .sum::<f32>()
+                            / range.len() as f32
+                    })
+                    .collect(),
+            )
+        };
+        s.groups.push((name, per_frame(false), per_frame(true)));
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::output::record::FitFields;
+
+    fn ours(frame: u64, points: &[[f32; 2]], state: &str) -> FrameRecord {
+        FrameRecord {
+            frame,
+            landmarks68_px: Some(points.to_vec()),
+            fit: Some(FitFields {
+                state: Some(state.into()),
+                ..FitFields::default()
+            }),
+            ..FrameRecord::default()
+        }
+    }
+
+    #[test]
+    fn a_peer_offset_by_a_fixed_shift_per_point_differs_by_that_and_moves_by_nothing() {
+        // The peer's points: a grid 100 px across its 36-45; ours the same, each point shifted
+        // by its own fixed offset, and the whole face moving from frame to frame.
+        let mut peer = Vec::new();
+        let mut records = Vec::new();
+        for f in 0..5u64 {
+            let at = |k: usize| [k as f32 * 3.0 + f as f32 * 7.0, (k % 7) as f32 * 11.0];
+            let mut theirs: Vec<[f32; 2]> = (0..68).map(at).collect();
+            theirs[36] = [f as f32 * 7.0, 0.0];
+            theirs[45] = [100.0 + f as f32 * 7.0, 0.0];
+            let mine: Vec<[f32; 2]> = theirs
+                .iter()
+                .enumerate()
+                .map(|(k, p)| [p[0] + if k % 2 == 0 { 3.0 } else { -4.0 }, p[1]])
+                .collect();
+            peer.push(PeerFrame {
+                frame: f,
+                found: f != 4,
+                landmarks68_px: Some(theirs),
+            });
+            records.push(ours(f, &mine, if f == 3 { "lost" } else { "tracking" }));
+        }
+        let s = score_against_peer(&records, &peer);
+        assert_eq!((s.both, s.only_ours, s.only_peer), (3, 1, 1));
+        // Points 17-67: 25 even ones 3 px off, 26 odd ones 4 px, over 100 px.
+        let want = (25.0 * 3.0 + 26.0 * 4.0) / 51.0 / 100.0;
+        for v in &s.nme {
+            assert!((v - want).abs() < 1e-5, "{v} against {want}");
+        }
+        for (g, all, moving) in &s.groups {
+            assert!(*all > 0.029 && *moving < 1e-5, "{g}: {all} {moving}");
+        }
+    }
+}

@@ -317,6 +317,18 @@ enum EvalCommand {
         #[command(flatten)]
         solver: SolverArgs,
     },
+    /// Track a recording and compare the records with another tracker's on it (frames with a
+    /// face, landmark distance): `../shared/recordings/mediapipe` has MediaPipe's.
+    Peer {
+        /// The recording (as for `track`).
+        input: String,
+        /// The other tracker's JSON lines: per frame `frame`, `found`, `landmarks68_px`.
+        #[arg(long)]
+        peer: PathBuf,
+        /// Feed the recording at its frame rate, as a camera would.
+        #[arg(long)]
+        realtime: bool,
+    },
 }
 
 #[derive(Subcommand)]
@@ -686,6 +698,44 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
                 s.jitter_deg,
                 median(s.gaze_err_deg.clone()),
                 lat.percentile(50.0)
+            );
+        }
+        EvalCommand::Peer {
+            input,
+            peer,
+            realtime,
+        } => {
+            use facetrack::eval::{read_peer, score_against_peer};
+            let peer_frames = read_peer(&peer).map_err(|e| Exit(1, e))?;
+            let feed = if realtime {
+                facetrack::pipeline::Feed::Realtime
+            } else {
+                facetrack::pipeline::Feed::Offline
+            };
+            let records = std::sync::Mutex::new(Vec::new());
+            run_pipeline(Some(&input), (30.0, 1.0), (None, true), feed, |r| {
+                records
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .push(r.clone());
+                Ok(())
+            })?;
+            let records = records.into_inner().unwrap_or_else(|p| p.into_inner());
+            let s = score_against_peer(&records, &peer_frames);
+            let groups: Vec<String> = s
+                .groups
+                .iter()
+                .map(|(g, raw, moving)| format!("{g} {:.1} / {:.1}", 100.0 * raw, 100.0 * moving))
+                .collect();
+            println!(
+                "{} frames: a face in both {}, only ours {}, only the peer's {}; distance to the peer's points 17-67 over its 36-45: median {:.2} %, worst {:.2} %; by group, median (all / less each point's mean offset) %: {}",
+                records.len(),
+                s.both,
+                s.only_ours,
+                s.only_peer,
+                100.0 * median(s.nme.clone()),
+                100.0 * s.nme.iter().copied().fold(0.0, f32::max),
+                groups.join(", ")
             );
         }
         EvalCommand::London { faces, solver } => {

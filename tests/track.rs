@@ -4,7 +4,7 @@
 mod common;
 use common::recording;
 use facetrack::aaaam::Database;
-use facetrack::eval::{TrackScore, score_track};
+use facetrack::eval::{TrackScore, read_peer, score_against_peer, score_track};
 use facetrack::model;
 use facetrack::output::record::FrameRecord;
 use facetrack::pipeline::{Feed, TrackConfig, run};
@@ -233,7 +233,38 @@ fn real_recordings_acquire_lose_and_never_invent_a_face() {
             .collect()
     };
 
+    // Against MediaPipe's face mesh on the same clips (not ground truth): we never track a
+    // frame on which it finds no face, and our points lie near its points.
+    let against_mediapipe = |name: &str, r: &[FrameRecord], max_missed: usize| {
+        let peer = shared.join(format!("recordings/mediapipe/{name}.mediapipe.jsonl"));
+        let s = score_against_peer(r, &read_peer(&peer).unwrap());
+        let nme = 100.0 * median(s.nme.clone());
+        println!(
+            "{name} against MediaPipe: both {}, only ours {}, only its {}; median {nme:.2} %; groups {:?}",
+            s.both, s.only_ours, s.only_peer, s.groups
+        );
+        assert_eq!(
+            s.only_ours, 0,
+            "{name}: tracked where MediaPipe finds no face"
+        );
+        assert!(
+            s.only_peer <= max_missed,
+            "{name}: {} frames missed",
+            s.only_peer
+        );
+        if s.both > 0 {
+            assert!(nme < 6.0, "{name}: {nme} % from MediaPipe's points");
+            for (g, _, moving) in &s.groups {
+                assert!(
+                    *moving < 0.05,
+                    "{name}: {g} moves {moving} from MediaPipe's"
+                );
+            }
+        }
+    };
+
     let r = track(&clip("single_face.mjpeg.avi"));
+    against_mediapipe("single_face", &r, 3);
     assert_eq!(r.len(), 72);
     let t = tracked(&r);
     for f in 3..72 {
@@ -241,6 +272,7 @@ fn real_recordings_acquire_lose_and_never_invent_a_face() {
     }
 
     let r = track(&clip("face_noface.mjpeg.avi"));
+    against_mediapipe("face_noface", &r, 12);
     assert_eq!(r.len(), 169);
     let t = tracked(&r);
     assert!(t.iter().all(|&f| f < 75), "face_noface tracked {t:?}");
@@ -249,6 +281,7 @@ fn real_recordings_acquire_lose_and_never_invent_a_face() {
     assert!(r[80..].iter().all(|r| state(r) == "acquiring"));
 
     let r = track(&clip("noface_face.mjpeg.avi"));
+    against_mediapipe("noface_face", &r, 10);
     assert_eq!(r.len(), 169);
     let t = tracked(&r);
     assert!(t.iter().all(|&f| f >= 96), "noface_face tracked {t:?}");
@@ -258,6 +291,7 @@ fn real_recordings_acquire_lose_and_never_invent_a_face() {
     assert!(!t.contains(&168), "noface_face frame 168 is black");
 
     let r = track(&clip("no_face.mjpeg.avi"));
+    against_mediapipe("no_face", &r, 0);
     assert_eq!(r.len(), 95);
     assert!(tracked(&r).is_empty());
 }
