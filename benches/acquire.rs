@@ -12,7 +12,7 @@ use facetrack::fit::detect::{Detector, DetectorConfig};
 use facetrack::fit::image::ImageFitter;
 use facetrack::model;
 use facetrack::pipeline::TrackConfig;
-use facetrack::pipeline::acquire::{Acquirer, image_config};
+use facetrack::pipeline::acquire::{Acquirer, Where, image_config};
 use facetrack::pipeline::coarse::coarse_channels;
 use facetrack::render::Camera;
 use std::sync::atomic::AtomicUsize;
@@ -28,7 +28,7 @@ fn bench(c: &mut Criterion) {
         .best(&rgb, 640, 480)
         .expect("detect")
         .expect("a face in the bench frame");
-    let mut acquirer = Acquirer::new(&m, &cam, &cfg, db.clone()).expect("acquirer");
+    let mut acquirer = Acquirer::new(&m, &cam, &cfg, db.clone(), Where::Live).expect("acquirer");
     let mut group = c.benchmark_group("acquire");
     group.sample_size(10);
     group.bench_function("one_acquisition_640x480", |b| {
@@ -39,7 +39,9 @@ fn bench(c: &mut Criterion) {
     let counts = (AtomicUsize::new(0), AtomicUsize::new(0));
     std::thread::scope(|sc| {
         sc.spawn(|| {
-            let make = |cam: &Camera| ImageFitter::new(&m, cam, image_config(&cfg), db.clone());
+            let make = |cam: &Camera| {
+                ImageFitter::new(&m, cam, image_config(&cfg, Where::Live), db.clone())
+            };
             let mut fitter = Some(((640, 480), make(&cam).expect("fitter")));
             queue.run(&m, &mut fitter, make, (&counts.0, &counts.1));
         });

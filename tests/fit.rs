@@ -289,6 +289,54 @@ fn coarse_jobs_on_another_thread_give_the_same_fit_to_the_bit() {
     assert_eq!(shared.confidence.to_bits(), alone.confidence.to_bits());
 }
 
+/// The live acquisition (the acquisition stage's: fewer steps once shape and appearance are
+/// free, [`TrackConfig::live_acquire_iterations`]) acquires the bench frame as the offline one
+/// does, in fewer steps.
+#[test]
+fn the_live_acquisition_takes_fewer_steps_and_lands_where_the_offline_one_does() {
+    use facetrack::pipeline::TrackConfig;
+    use facetrack::pipeline::acquire::{Acquirer, Where};
+    let m = model::embedded().unwrap();
+    let (rgb, start) = common::bench_frame(&m);
+    let cam = Camera::new(640, 480, None);
+    let db = Database::embedded(&m).unwrap();
+    let face_box = Detector::new(DetectorConfig::default())
+        .unwrap()
+        .best(&rgb, 640, 480)
+        .unwrap()
+        .expect("a face in the bench frame");
+    let cfg = TrackConfig::default();
+    let acquire = |at| {
+        Acquirer::new(&m, &cam, &cfg, db.clone(), at)
+            .unwrap()
+            .acquire(&m, 0, &rgb, face_box)
+            .unwrap()
+            .expect("acquired")
+    };
+    let (offline, live) = (acquire(Where::Offline), acquire(Where::Live));
+    // The bench frame's start is 2 degrees from the truth.
+    let off = |a: &facetrack::pipeline::acquire::Acquired| {
+        facetrack::model::rotation_angle_deg(a.params.pose.rotation, start.pose.rotation)
+    };
+    println!(
+        "offline: {} steps, {:.2} deg from the start, confidence {:.2}; live: {} steps, {:.2} deg, {:.2}",
+        offline.iterations,
+        off(&offline),
+        offline.confidence,
+        live.iterations,
+        off(&live),
+        live.confidence
+    );
+    for a in [&offline, &live] {
+        assert!(a.confidence >= cfg.acquire_confidence && off(a) < 5.0);
+    }
+    assert!(live.iterations < offline.iterations);
+    let mut bad = cfg.clone();
+    bad.live_acquire_iterations[1] = 0;
+    let e = bad.validate().unwrap_err().to_string();
+    assert!(e.contains("live_acquire_iterations[1]"), "{e}");
+}
+
 /// A fit whose Gram blocks go to a thread that quits after a few of them: the fitter makes its
 /// linearisation again on its own and ends where the fit without any offload does, to the bit.
 #[test]

@@ -33,8 +33,16 @@ pub struct Acquired {
     pub timings_ms: Vec<(&'static str, f64)>,
 }
 
-/// The settings of the acquisition's single-image fit.
-pub fn image_config(cfg: &TrackConfig) -> ImageFitConfig {
+/// Where an acquisition runs: inline in offline replay, or on the acquisition stage's thread
+/// (live, realtime, `--fast`), where it takes [`TrackConfig::live_acquire_iterations`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Where {
+    Offline,
+    Live,
+}
+
+/// The settings of the acquisition's single-image fit, offline or live.
+pub fn image_config(cfg: &TrackConfig, at: Where) -> ImageFitConfig {
     let mut image_cfg = ImageFitConfig {
         identity: cfg.acquire_identity,
         texture: cfg.texture,
@@ -44,6 +52,9 @@ pub fn image_config(cfg: &TrackConfig) -> ImageFitConfig {
         ..ImageFitConfig::default()
     };
     image_cfg.solver.expression_prior = cfg.acquire_expression_prior;
+    if at == Where::Live {
+        [image_cfg.half_iterations, image_cfg.final_iterations] = cfg.live_acquire_iterations;
+    }
     image_cfg
 }
 
@@ -63,9 +74,10 @@ impl Acquirer {
         cam: &Camera,
         cfg: &TrackConfig,
         db: Database,
+        at: Where,
     ) -> Result<Acquirer, FitError> {
         Ok(Acquirer {
-            image: ImageFitter::new(model, cam, image_config(cfg), db)?,
+            image: ImageFitter::new(model, cam, image_config(cfg, at), db)?,
             settle: Fitter::new(model, cam),
             cfg: cfg.clone(),
             cam: *cam,

@@ -12,7 +12,7 @@
 //! order, and the blocks are summed in theirs).
 
 use super::TrackConfig;
-use super::acquire::image_config;
+use super::acquire::{Where, image_config};
 use super::stages::{Ready, for_size};
 use crate::aaaam::Database;
 use crate::fit::gram::{Offload, offload_pair};
@@ -79,7 +79,8 @@ pub(super) fn coarse_stage(
     (size, ready, counts): ((u32, u32), Ready, (&AtomicUsize, &AtomicUsize)),
     queue: CoarseQueue,
 ) {
-    let make = |cam: &Camera| ImageFitter::new(model, cam, image_config(cfg), db.clone());
+    let make =
+        |cam: &Camera| ImageFitter::new(model, cam, image_config(cfg, Where::Live), db.clone());
     let cam = Camera::new(size.0, size.1, cfg.focal_px);
     let mut fitter: Option<((u32, u32), ImageFitter)> = make(&cam).ok().map(|f| (size, f));
     drop(ready);

@@ -160,6 +160,17 @@ pub struct TrackConfig {
     pub live_identity: usize,
     /// Identity modes of the acquisition's single-image fit and settling (default 30).
     pub acquire_identity: usize,
+    /// Live, realtime and `--fast`: the steps at most of the acquisition's single-image fit at
+    /// half resolution and then at full resolution, once shape and appearance are free
+    /// (default 4 and 6; offline the single-image fit's own 8 and 12,
+    /// [`crate::fit::image::ImageFitConfig`]). The tracker refines the state from the next
+    /// frame on and the person's keyframes fit identity and texture again, while every
+    /// millisecond of the acquisition is a frame that waits: in one slow spell of the
+    /// machine `bench --fast` ran at a median of 130.8 fps against 111.5 (twelve runs
+    /// interleaved, the first record at 328 against 396 ms), with `eval track --fast` 13 of 15
+    /// clips under 2 degrees both (mean 1.46 against 1.44) and `--realtime` 14 and 14 of 15
+    /// against 13 and 13. At 3 and 4, 129.4 fps, but easy 9106 3.10 degrees under `--fast`.
+    pub live_acquire_iterations: [usize; 2],
     /// Texture modes estimated (default 20).
     pub texture: usize,
     /// The pull of expressions toward 0 in the acquisition's single-image fit (default 5, the
@@ -247,6 +258,7 @@ impl TrackConfig {
             identity: 60,
             live_identity: 60,
             acquire_identity: 30,
+            live_acquire_iterations: [4, 6],
             texture: 20,
             acquire_expression_prior: 5.0,
             acquire_confidence: 0.5,
@@ -286,6 +298,20 @@ impl TrackConfig {
         }
         if self.samples < 50 {
             return err("samples", self.samples as f32, "at least 50");
+        }
+        for (name, v) in [
+            (
+                "live_acquire_iterations[0]",
+                self.live_acquire_iterations[0],
+            ),
+            (
+                "live_acquire_iterations[1]",
+                self.live_acquire_iterations[1],
+            ),
+        ] {
+            if v == 0 {
+                return err(name, 0.0, "at least 1 step");
+            }
         }
         if !(0.0..=1.0).contains(&self.acquire_confidence) {
             return err("acquire_confidence", self.acquire_confidence, "in [0, 1]");

@@ -2,7 +2,7 @@
 //! [`super`]).
 
 use super::TrackConfig;
-use super::acquire::{Acquired, Acquirer};
+use super::acquire::{Acquired, Acquirer, Where};
 use super::coarse::{CoarseLink, coarse_channels, coarse_stage};
 use super::person::{PersonAaaam, PersonLink, person_stage};
 use super::placement::Placement;
@@ -734,9 +734,10 @@ fn acquire_stage(
     };
     // Built ahead for the source's size (an error is reported by the first request instead).
     let cam = Camera::new(size.0, size.1, cfg.focal_px);
-    let mut acquirer: Option<((u32, u32), Acquirer)> = Acquirer::new(model, &cam, cfg, db.clone())
-        .ok()
-        .map(|a| (size, a));
+    let mut acquirer: Option<((u32, u32), Acquirer)> =
+        Acquirer::new(model, &cam, cfg, db.clone(), Where::Live)
+            .ok()
+            .map(|a| (size, a));
     let mut catch_up: Option<((u32, u32), Tracker)> =
         Tracker::new(model, &cam, &catch_up_cfg, None)
             .ok()
@@ -771,7 +772,7 @@ fn acquire_stage(
         let size = (req.width, req.height);
         let cam = Camera::new(req.width, req.height, cfg.focal_px);
         let a = match for_size(&mut acquirer, size, || {
-            Acquirer::new(model, &cam, cfg, db.clone())
+            Acquirer::new(model, &cam, cfg, db.clone(), Where::Live)
         }) {
             Ok(a) => a,
             Err(e) => {

@@ -22,7 +22,7 @@
 //!   frontal). The next frame acquires again.
 
 use super::TrackConfig;
-use super::acquire::{Acquired, Acquirer};
+use super::acquire::{Acquired, Acquirer, Where};
 use crate::aaaam::Aaaam;
 use crate::fit::detect::{Detector, FaceBox};
 use crate::fit::image::{FitError, confidence};
@@ -359,7 +359,7 @@ impl Tracker {
         inline_db: Option<crate::aaaam::Database>,
     ) -> Result<Tracker, FitError> {
         let acquirer = match inline_db {
-            Some(db) => Some(Acquirer::new(model, cam, cfg, db)?),
+            Some(db) => Some(Acquirer::new(model, cam, cfg, db, Where::Offline)?),
             None => None,
         };
         Ok(Tracker {

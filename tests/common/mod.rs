@@ -71,7 +71,7 @@ pub fn live_start_on_the_pose_clip(
     cfg: &facetrack::pipeline::TrackConfig,
 ) -> LiveStart {
     use facetrack::fit::detect::Detector;
-    use facetrack::pipeline::acquire::Acquirer;
+    use facetrack::pipeline::acquire::{Acquirer, Where};
     let clip = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/recordings/synth_pose_s7001.mjpeg.avi"
@@ -86,7 +86,7 @@ pub fn live_start_on_the_pose_clip(
         .best(&frame.rgb, w, h)
         .unwrap()
         .expect("a face on frame 0");
-    let acquired = Acquirer::new(m, &cam, cfg, db.clone())
+    let acquired = Acquirer::new(m, &cam, cfg, db.clone(), Where::Live)
         .unwrap()
         .acquire(m, 0, &frame.rgb, face)
         .unwrap()
