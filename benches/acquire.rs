@@ -2,7 +2,7 @@
 //! single-image fit and the settling in the tracker's energy), alone and with the coarse
 //! stage's second worker taking the coarsest level's jobs beside it on another thread and then
 //! adding the finer fits' normal equations' blocks, as live, realtime and `--fast` tracking run
-//! it. The two give the same fit to the bit (`tests/fit.rs`).
+//! it (with their fewer steps, `TrackConfig::live_acquire_iterations`). The two give the same fit to the bit (`tests/fit.rs`).
 //! Inputs from a fixed seed.
 #[path = "../tests/common/mod.rs"]
 mod common;
