@@ -224,20 +224,32 @@ impl CoarseHelper for WholeTaskHelper {
     }
 }
 
+/// The bench frame (`common::bench_frame`), its start, and the detector's box on it.
+fn bench_frame_in_box(
+    m: &facetrack::model::FaceModel,
+) -> (
+    Vec<u8>,
+    facetrack::model::FaceParams,
+    facetrack::fit::detect::FaceBox,
+) {
+    let (rgb, start) = common::bench_frame(m);
+    let face_box = Detector::new(DetectorConfig::default())
+        .unwrap()
+        .best(&rgb, 640, 480)
+        .unwrap()
+        .expect("a face in the bench frame");
+    (rgb, start, face_box)
+}
+
 /// The coarsest level's jobs of a fit from a box (scoring the 45 start rotations, fitting the
 /// six kept starts) run on a second `ImageFitter` on another thread, and the finer fits' normal
 /// equations are summed there: the fit is the same to the bit as one fitter's alone.
 #[test]
 fn coarse_jobs_on_another_thread_give_the_same_fit_to_the_bit() {
     let m = model::embedded().unwrap();
-    let (rgb, _) = common::bench_frame(&m);
+    let (rgb, _, face_box) = bench_frame_in_box(&m);
     let cam = Camera::new(640, 480, None);
     let db = Database::embedded(&m).unwrap();
-    let face_box = Detector::new(DetectorConfig::default())
-        .unwrap()
-        .best(&rgb, 640, 480)
-        .unwrap()
-        .expect("a face in the bench frame");
     let make = || ImageFitter::new(&m, &cam, ImageFitConfig::default(), db.clone()).unwrap();
     let alone = make().fit_box(&m, &rgb, face_box).unwrap().unwrap();
     let (tasks, task_rx) = sync_channel::<CoarseWork>(1);
@@ -297,14 +309,9 @@ fn the_live_acquisition_takes_fewer_steps_and_lands_where_the_offline_one_does()
     use facetrack::pipeline::TrackConfig;
     use facetrack::pipeline::acquire::{Acquirer, Where};
     let m = model::embedded().unwrap();
-    let (rgb, start) = common::bench_frame(&m);
+    let (rgb, start, face_box) = bench_frame_in_box(&m);
     let cam = Camera::new(640, 480, None);
     let db = Database::embedded(&m).unwrap();
-    let face_box = Detector::new(DetectorConfig::default())
-        .unwrap()
-        .best(&rgb, 640, 480)
-        .unwrap()
-        .expect("a face in the bench frame");
     let cfg = TrackConfig::default();
     let acquire = |at| {
         Acquirer::new(&m, &cam, &cfg, db.clone(), at)

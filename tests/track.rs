@@ -296,15 +296,43 @@ fn real_recordings_acquire_lose_and_never_invent_a_face() {
     assert!(tracked(&r).is_empty());
 }
 
+/// Where each picture's chunk starts in an MJPEG AVI's bytes (`00dc` then a JPEG start).
+fn picture_starts(avi: &[u8]) -> Vec<usize> {
+    (0..avi.len() - 8)
+        .filter(|&i| &avi[i..i + 4] == b"00dc" && avi[i + 8..i + 10] == [0xFF, 0xD8])
+        .collect()
+}
+
+/// Tracks `bytes` written as file `name`: the run must fail naming `needle`, after writing
+/// `want` records.
+fn track_damaged(name: &str, bytes: &[u8], needle: &str, want: usize) {
+    let input = tmp(name);
+    std::fs::write(&input, bytes).unwrap();
+    let out_path = tmp(&format!("{name}.jsonl"));
+    let out = facetrack(&[
+        "track",
+        input.to_str().unwrap(),
+        "--out",
+        out_path.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains(needle), "{stderr}");
+    assert_eq!(
+        read_records(&out_path).len(),
+        want,
+        "records before the damage"
+    );
+    let _ = std::fs::remove_file(input);
+    let _ = std::fs::remove_file(out_path);
+}
+
 #[test]
 fn a_bad_frame_mid_stream_fails_after_writing_the_records_before_it() {
     let _serial = beside_others();
     // Copy the shipped clip and spoil frame 5's JPEG data (keeping its start marker).
-    let src = std::fs::read(recording("synth_easy_s7002.mjpeg.avi")).unwrap();
-    let mut bad = src.clone();
-    let starts: Vec<usize> = (0..src.len() - 8)
-        .filter(|&i| &src[i..i + 4] == b"00dc" && src[i + 8..i + 10] == [0xFF, 0xD8])
-        .collect();
+    let mut bad = std::fs::read(recording("synth_easy_s7002.mjpeg.avi")).unwrap();
+    let starts = picture_starts(&bad);
     assert!(starts.len() > 6, "found {} frames", starts.len());
     let at = starts[5] + 8;
     for b in &mut bad[at + 2..at + 400] {
@@ -312,22 +340,7 @@ fn a_bad_frame_mid_stream_fails_after_writing_the_records_before_it() {
     }
     bad[at + 2] = 0xFF; // an invalid marker right after SOI
     bad[at + 3] = 0x01;
-    let input = tmp("bad.avi");
-    std::fs::write(&input, &bad).unwrap();
-    let out_path = tmp("bad.jsonl");
-    let out = facetrack(&[
-        "track",
-        input.to_str().unwrap(),
-        "--out",
-        out_path.to_str().unwrap(),
-    ]);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success());
-    assert!(stderr.contains("bad.avi"), "{stderr}");
-    let records = read_records(&out_path);
-    assert_eq!(records.len(), 5, "the five frames before the bad one");
-    let _ = std::fs::remove_file(input);
-    let _ = std::fs::remove_file(out_path);
+    track_damaged("bad.avi", &bad, "bad.avi", 5);
 }
 
 #[test]
@@ -335,29 +348,10 @@ fn a_recording_cut_short_is_tracked_up_to_the_cut_and_then_fails_naming_it() {
     let _serial = beside_others();
     // An unfinished recording: the shipped clip cut mid-picture, its index gone with the end.
     let src = std::fs::read(recording("synth_easy_s7002.mjpeg.avi")).unwrap();
-    let starts: Vec<usize> = (0..src.len() - 8)
-        .filter(|&i| &src[i..i + 4] == b"00dc" && src[i + 8..i + 10] == [0xFF, 0xD8])
-        .collect();
+    let starts = picture_starts(&src);
     assert!(starts.len() > 8, "found {} frames", starts.len());
-    let input = tmp("cut.avi");
-    std::fs::write(&input, &src[..starts[7] + 100]).unwrap();
-    let out_path = tmp("cut.jsonl");
-    let out = facetrack(&[
-        "track",
-        input.to_str().unwrap(),
-        "--out",
-        out_path.to_str().unwrap(),
-    ]);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success());
-    assert!(
-        stderr.contains("cut.avi: frame 7: missing: truncated"),
-        "{stderr}"
-    );
-    let records = read_records(&out_path);
-    assert_eq!(records.len(), 7, "the seven complete frames before the cut");
-    let _ = std::fs::remove_file(input);
-    let _ = std::fs::remove_file(out_path);
+    let cut = &src[..starts[7] + 100];
+    track_damaged("cut.avi", cut, "cut.avi: frame 7: missing: truncated", 7);
 }
 
 #[test]

@@ -5,7 +5,7 @@ use super::avi::{AviWriter, encode_jpeg_rgb8};
 use super::record::FrameRecord;
 use crate::capture::avi::AviError;
 use crate::model::{FaceModel, Texture};
-use crate::render::{Camera, MeshRef, RenderError, Renderer, Target};
+use crate::render::{Camera, RenderError, Renderer, Target};
 use glam::{Vec2, Vec3};
 use std::fs::File;
 use std::io::BufWriter;
@@ -170,14 +170,13 @@ impl OverlayVideo {
                 height,
             };
             model.texture_instance(&p.texture, &mut self.texture);
-            model.shape_of(&p, &mut self.shape);
             self.renderer
-                .render(
-                    &MeshRef::of(model, &self.shape),
+                .render_face(
+                    model,
+                    &p,
+                    &mut self.shape,
                     &self.texture,
                     &cam,
-                    &p.pose,
-                    &p.light,
                     Vec3::ZERO,
                     &mut self.target,
                 )
