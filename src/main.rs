@@ -517,14 +517,8 @@ fn cmd_fit(a: &FitArgs) -> Result<(), Exit> {
             height: h,
             data: &mut rgb,
         };
-        for i in 0..target.len() {
-            if target.covered(i) {
-                img.blend(i, target.color[i], 0.5);
-            }
-        }
-        for (k, p) in lm.iter().enumerate() {
-            img.cross(*p, 2, if vis[k] { [0, 255, 0] } else { [255, 160, 0] });
-        }
+        img.blend_render(target, 0.5);
+        img.landmarks(lm.iter().copied(), &vis);
         image::save_buffer(out, &rgb, w, h, image::ExtendedColorType::Rgb8)
             .map_err(|e| Exit(1, format!("{}: cannot write PNG: {e}", out.display())))?;
     }
@@ -712,15 +706,11 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             } else {
                 facetrack::pipeline::Feed::Offline
             };
-            let records = std::sync::Mutex::new(Vec::new());
+            let mut records = Vec::new();
             run_pipeline(Some(&input), (30.0, 1.0), (None, true), feed, |r| {
-                records
-                    .lock()
-                    .unwrap_or_else(|p| p.into_inner())
-                    .push(r.clone());
+                records.push(r.clone());
                 Ok(())
             })?;
-            let records = records.into_inner().unwrap_or_else(|p| p.into_inner());
             let s = score_against_peer(&records, &peer_frames);
             let groups: Vec<String> = s
                 .groups
@@ -857,7 +847,7 @@ fn run(cli: Cli) -> Result<(), Exit> {
                 ));
             }
             // The records the overlay draws (kept only for it).
-            let kept = std::sync::Mutex::new(Vec::new());
+            let mut kept = Vec::new();
             let mut out: Box<dyn Write + Send> = match &a.out {
                 Some(p) => Box::new(std::io::BufWriter::new(
                     std::fs::File::create(p)
@@ -873,9 +863,7 @@ fn run(cli: Cli) -> Result<(), Exit> {
                 feed,
                 |r| {
                     if a.overlay.is_some() {
-                        kept.lock()
-                            .unwrap_or_else(|p| p.into_inner())
-                            .push(r.clone());
+                        kept.push(r.clone());
                     }
                     serde_json::to_writer(&mut out, r)?;
                     out.write_all(b"\n")
@@ -884,8 +872,7 @@ fn run(cli: Cli) -> Result<(), Exit> {
             // Whatever happened, the records produced so far are written out, and drawn.
             out.flush().map_err(|e| format!("writing records: {e}"))?;
             if let Some(path) = &a.overlay {
-                let records = kept.into_inner().unwrap_or_else(|p| p.into_inner());
-                let n = write_overlay(input, &records, path)?;
+                let n = write_overlay(input, &kept, path)?;
                 tracing::info!(frames = n, path = %path.display(), "overlay written");
             }
             let s = result?;

@@ -49,6 +49,23 @@ impl RgbImage<'_> {
         }
     }
 
+    /// Blends the covered pixels of `render` (the image's size) over the image with opacity
+    /// `alpha`.
+    pub fn blend_render(&mut self, render: &Target, alpha: f32) {
+        for i in 0..render.len() {
+            if render.covered(i) {
+                self.blend(i, render.color[i], alpha);
+            }
+        }
+    }
+
+    /// Draws landmarks as crosses: green where `visible`, orange where hidden.
+    pub fn landmarks(&mut self, points: impl IntoIterator<Item = Vec2>, visible: &[bool]) {
+        for (p, &v) in points.into_iter().zip(visible) {
+            self.cross(p, 2, if v { [0, 255, 0] } else { [255, 160, 0] });
+        }
+    }
+
     /// Blends `colour` (linear, in \[0, 1\]) over pixel `i` with opacity `alpha`.
     pub fn blend(&mut self, i: usize, colour: Vec3, alpha: f32) {
         let c = colour.clamp(Vec3::ZERO, Vec3::ONE) * 255.0;
@@ -181,16 +198,9 @@ impl OverlayVideo {
                     &mut self.target,
                 )
                 .map_err(|e| OverlayError::Render(frame, e))?;
-            for i in 0..self.target.len() {
-                if self.target.covered(i) {
-                    img.blend(i, self.target.color[i], MODEL_ALPHA);
-                }
-            }
+            img.blend_render(&self.target, MODEL_ALPHA);
             if let (Some(px), Some(vis)) = (&r.landmarks68_px, &r.landmarks68_visible) {
-                for (p, &v) in px.iter().zip(vis) {
-                    let c = if v { [0, 255, 0] } else { [255, 160, 0] };
-                    img.cross(Vec2::from_array(*p), 2, c);
-                }
+                img.landmarks(px.iter().map(|p| Vec2::from_array(*p)), vis);
             }
         }
         let border = match (record, state) {
