@@ -3,6 +3,7 @@
 //! [`landmarks`]: a fit of pose, a few identity modes and chosen expressions to 2D landmark points
 //! (used to texture the model from photos, and as a geometric start).
 
+pub mod confidence;
 pub mod detect;
 pub mod features;
 pub mod gaze;

@@ -24,6 +24,10 @@
 use super::TrackConfig;
 use super::acquire::{Acquired, Acquirer, Where};
 use crate::aaaam::Aaaam;
+pub use crate::fit::confidence::{
+    CONFIDENT_DISAGREEMENT, CONFIDENT_UNEXPLAINED, Confidence, NO_DISAGREEMENT_CONFIDENCE,
+    NO_UNEXPLAINED_CONFIDENCE,
+};
 use crate::fit::detect::{Detector, FaceBox};
 use crate::fit::features::FeatureOptions;
 use crate::fit::image::{FitError, confidence, valid_residual};
@@ -1002,45 +1006,6 @@ impl Tracker {
         Ok(())
     }
 }
-
-/// What a tracked frame's confidence is made of when the landmark stage found the face.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Confidence {
-    /// The landmark model's face presence, in (0, 1).
-    pub presence: f32,
-    /// Root mean square distance between the fitted model's points 17-67 and the detected
-    /// ones, over the detected eye corners' distance (points 36 and 45).
-    pub disagreement: f32,
-    /// The fit's residual over the observed colours' variance on the pixels it covers: the
-    /// share of the face's colour variation the model leaves unexplained (a baseline on the
-    /// same frame, so that footage with more texture or noise than the model's renders is not
-    /// judged by an absolute level).
-    pub unexplained: f32,
-}
-
-impl Confidence {
-    /// In [0, 1]: the product of three ramps, each 1 on its good side and 0 on its bad side.
-    pub fn value(&self) -> f32 {
-        let ramp = |x: f32, good: f32, bad: f32| ((bad - x) / (bad - good)).clamp(0.0, 1.0);
-        ramp(self.presence, 0.9, 0.5)
-            * ramp(
-                self.disagreement,
-                CONFIDENT_DISAGREEMENT,
-                NO_DISAGREEMENT_CONFIDENCE,
-            )
-            * ramp(
-                self.unexplained,
-                CONFIDENT_UNEXPLAINED,
-                NO_UNEXPLAINED_CONFIDENCE,
-            )
-    }
-}
-
-/// See [`Confidence::value`].
-pub const CONFIDENT_DISAGREEMENT: f32 = 0.05;
-pub const NO_DISAGREEMENT_CONFIDENCE: f32 = 0.15;
-pub const CONFIDENT_UNEXPLAINED: f32 = 0.5;
-pub const NO_UNEXPLAINED_CONFIDENCE: f32 = 1.5;
 
 /// The feature term's points for this frame (none without landmarks) and its settings.
 fn set_features(
