@@ -6,9 +6,10 @@
 use crate::aaaam::Database;
 use crate::builder::london::{self, FRL_TO_IBUG};
 use crate::builder::texture::{HELD_OUT, PHOTO_FOCAL_WIDTHS};
-use crate::fit::image::{ImageFitConfig, ImageFitter};
+use crate::fit::image::ImageFitConfig;
 use crate::model::{FaceModel, rotation_angle_deg};
 use crate::output::record::{FrameRecord, PoseRecord};
+use crate::pipeline::photo::PhotoFitter;
 use crate::render::Camera;
 use crate::synth::{SynthConfig, generate};
 use glam::Vec2;
@@ -59,10 +60,11 @@ pub fn eval_synth(
     step: u32,
     max_yaw: f32,
     fit_cfg: ImageFitConfig,
+    frontend: bool,
     db: Database,
 ) -> Result<Vec<SynthFrame>, Box<dyn std::error::Error>> {
     let cam = Camera::new(cfg.width, cfg.height, Some(cfg.focal_px));
-    let mut fitter = ImageFitter::new(model, &cam, fit_cfg, db)?;
+    let mut fitter = PhotoFitter::with_frontend(model, &cam, fit_cfg, db, frontend)?;
     let mut out = Vec::new();
     let mut failure: Option<String> = None;
     generate(model, cfg, |rgb, rec| {
@@ -130,6 +132,7 @@ pub fn eval_london(
     model: &FaceModel,
     faces: &std::path::Path,
     fit_cfg: ImageFitConfig,
+    frontend: bool,
     db: Database,
 ) -> Result<Vec<LondonPerson>, Box<dyn std::error::Error>> {
     let people = london::people(faces)?;
@@ -138,7 +141,7 @@ pub fn eval_london(
         model.expression_index("mouthSmile_L"),
         model.expression_index("mouthSmile_R"),
     );
-    let mut fitter: Option<(u32, u32, ImageFitter)> = None;
+    let mut fitter: Option<(u32, u32, PhotoFitter)> = None;
     let mut out = Vec::new();
     for p in held {
         let pts = london::read_points(&p.points_file)?;
@@ -159,7 +162,7 @@ pub fn eval_london(
                 fitter = Some((
                     photo.width,
                     photo.height,
-                    ImageFitter::new(model, &cam, fit_cfg.clone(), db.clone())?,
+                    PhotoFitter::with_frontend(model, &cam, fit_cfg.clone(), db.clone(), frontend)?,
                 ));
             }
             let Some((_, _, f)) = fitter.as_mut() else {

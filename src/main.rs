@@ -113,8 +113,8 @@ struct FitArgs {
     /// An image (PNG, JPEG, PNM, BMP, TIFF or WebP; grey, 16-bit and alpha are converted to
     /// RGB8), or an MJPEG AVI (with --frame).
     image: PathBuf,
-    /// Print one JSON record (the ground-truth schema plus residual, confidence, iterations,
-    /// timings_ms) instead of a summary.
+    /// Print a JSON record (the ground-truth schema plus residual, confidence, iterations,
+    /// timings_ms) instead of a summary: one line per face.
     #[arg(long)]
     json: bool,
     /// Write the image with the fitted model blended over it and the 68 landmarks drawn.
@@ -126,6 +126,13 @@ struct FitArgs {
     /// Which stored picture of a video to fit (0-based).
     #[arg(long, default_value_t = 0)]
     frame: usize,
+    /// Fit from the face detector's box alone, without the learned front-end's points.
+    #[arg(long)]
+    no_frontend: bool,
+    /// Fit every face the front-end finds, largest first (one record or summary each), instead
+    /// of the largest alone.
+    #[arg(long)]
+    all_faces: bool,
 }
 
 /// Solver knobs for measurements (defaults: the fitter's).
@@ -164,6 +171,13 @@ struct SolverArgs {
     /// Leave the gaze to the Newton phases (no search over the eyes).
     #[arg(long)]
     no_gaze_search: bool,
+    /// Fit from the face detector's box alone, without the learned front-end's points (an
+    /// ablation).
+    #[arg(long)]
+    no_frontend: bool,
+    /// Weight of the feature term in a fit from the front-end's points.
+    #[arg(long)]
+    feature_weight: Option<f32>,
 }
 
 impl SolverArgs {
@@ -198,6 +212,9 @@ impl SolverArgs {
         }
         if self.no_gaze_search {
             c.gaze_search = false;
+        }
+        if let Some(v) = self.feature_weight {
+            c.features.weight = v;
         }
         if self.no_shape_normals {
             c.solver.expression_normals = false;
@@ -458,8 +475,8 @@ fn load_picture(path: &std::path::Path, frame: usize) -> Result<(u32, u32, Vec<u
 }
 
 fn cmd_fit(a: &FitArgs) -> Result<(), Exit> {
-    use facetrack::fit::image::{ImageFitConfig, ImageFitter};
-    let (w, h, mut rgb) = load_picture(&a.image, a.frame)?;
+    use facetrack::fit::image::ImageFitConfig;
+    let (w, h, rgb) = load_picture(&a.image, a.frame)?;
     if let Some(f) = a.focal_px
         && !(f.is_finite() && f > 0.0)
     {
@@ -471,81 +488,108 @@ fn cmd_fit(a: &FitArgs) -> Result<(), Exit> {
     let m = model::embedded()?;
     let db = aaaam::Database::embedded(&m)?;
     let cam = facetrack::render::Camera::new(w, h, a.focal_px);
-    let mut fitter = ImageFitter::new(&m, &cam, ImageFitConfig::default(), db)?;
-    let Some(fit) = fitter.fit(&m, &rgb)? else {
-        return Err(Exit(2, format!("no face found in {}", a.image.display())));
-    };
-    let p = &fit.fit.params;
-    let mut shape = Vec::new();
-    m.shape_of(p, &mut shape);
-    let target = fitter.pyramid_mut().finest_mut().render_full(&m, &cam, p)?;
-    let mut lm = vec![glam::Vec2::ZERO; m.landmarks.len()];
-    let mut vis = vec![false; m.landmarks.len()];
-    facetrack::render::landmarks(&m, &shape, &p.pose, &cam, target, &mut lm, &mut vis);
-    let mut rec =
-        output::record::FrameRecord::from_params(a.frame as u64, 0.0, &cam, &m, p, &lm, &vis);
-    rec.fit = Some(output::record::FitFields {
-        state: None,
-        confidence: fit.confidence,
-        residual: Some(fit.fit.residual),
-        iterations: fit.fit.iterations,
-        over_budget: None,
-        timings_ms: fit
-            .timings_ms
-            .iter()
-            .map(|(k, v)| (k.to_string(), *v))
-            .collect(),
-    });
-    if a.json {
-        println!("{}", serde_json::to_string(&rec)?);
+    let mut fitter = facetrack::pipeline::photo::PhotoFitter::with_frontend(
+        &m,
+        &cam,
+        ImageFitConfig::default(),
+        db,
+        !a.no_frontend,
+    )?;
+    let fits = if a.all_faces {
+        fitter.fit_all(&m, &rgb)?
     } else {
-        let e = p.pose.euler();
-        println!(
-            "{}: face at yaw {:.1}, pitch {:.1}, roll {:.1} deg, {:.1} cm away; residual {:.4}, confidence {:.2}, {} iterations, {:.0} ms",
-            a.image.display(),
-            e.yaw,
-            e.pitch,
-            e.roll,
-            p.pose.t_cm.length(),
-            fit.fit.residual,
-            fit.confidence,
-            fit.fit.iterations,
-            fit.timings_ms.last().map_or(0.0, |t| t.1)
-        );
-        let mut top: Vec<(f32, &str)> = p
-            .expression
-            .iter()
-            .copied()
-            .zip(m.expression_names.iter().map(|s| s.as_str()))
-            .collect();
-        top.sort_by(|x, y| y.0.total_cmp(&x.0));
-        let shown: Vec<String> = top
-            .iter()
-            .take(4)
-            .filter(|t| t.0 > 0.05)
-            .map(|(w, n)| format!("{n} {w:.2}"))
-            .collect();
-        println!(
-            "expressions: {}",
-            if shown.is_empty() {
-                "neutral".to_string()
-            } else {
-                shown.join(", ")
-            }
-        );
+        fitter.fit(&m, &rgb)?.into_iter().collect()
+    };
+    if fits.is_empty() {
+        return Err(Exit(2, format!("no face found in {}", a.image.display())));
     }
-    if let Some(out) = &a.overlay {
-        let mut img = output::overlay::RgbImage {
-            width: w,
-            height: h,
-            data: &mut rgb,
-        };
-        img.blend_render(target, 0.5);
-        img.landmarks(lm.iter().copied(), &vis);
-        image::save_buffer(out, &rgb, w, h, image::ExtendedColorType::Rgb8)
+    // The overlay is drawn on a copy: each face's render is blended over the picture.
+    let mut drawn = a.overlay.as_ref().map(|_| rgb.clone());
+    let mut shape = Vec::new();
+    for fit in &fits {
+        let p = &fit.fit.params;
+        m.shape_of(p, &mut shape);
+        let target = fitter
+            .image_fitter_mut()
+            .pyramid_mut()
+            .finest_mut()
+            .render_full(&m, &cam, p)?;
+        let mut lm = vec![glam::Vec2::ZERO; m.landmarks.len()];
+        let mut vis = vec![false; m.landmarks.len()];
+        facetrack::render::landmarks(&m, &shape, &p.pose, &cam, target, &mut lm, &mut vis);
+        if let Some(d) = drawn.as_mut() {
+            let mut img = output::overlay::RgbImage {
+                width: w,
+                height: h,
+                data: d,
+            };
+            img.blend_render(target, 0.5);
+            img.landmarks(lm.iter().copied(), &vis);
+        }
+        let mut rec =
+            output::record::FrameRecord::from_params(a.frame as u64, 0.0, &cam, &m, p, &lm, &vis);
+        rec.fit = Some(output::record::FitFields {
+            state: None,
+            confidence: fit.confidence,
+            residual: Some(fit.fit.residual),
+            iterations: fit.fit.iterations,
+            over_budget: None,
+            timings_ms: fit
+                .timings_ms
+                .iter()
+                .map(|(k, v)| (k.to_string(), *v))
+                .collect(),
+        });
+        if a.json {
+            println!("{}", serde_json::to_string(&rec)?);
+        } else {
+            print_fit(&m, &a.image, fit);
+        }
+    }
+    if let (Some(out), Some(d)) = (&a.overlay, &drawn) {
+        image::save_buffer(out, d, w, h, image::ExtendedColorType::Rgb8)
             .map_err(|e| Exit(1, format!("{}: cannot write PNG: {e}", out.display())))?;
     }
     Ok(())
+}
+
+/// `fit`'s summary of one face.
+fn print_fit(m: &model::FaceModel, image: &std::path::Path, fit: &facetrack::fit::image::ImageFit) {
+    let p = &fit.fit.params;
+    let e = p.pose.euler();
+    println!(
+        "{}: face at yaw {:.1}, pitch {:.1}, roll {:.1} deg, {:.1} cm away; residual {:.4}, confidence {:.2}, {} iterations, {:.0} ms",
+        image.display(),
+        e.yaw,
+        e.pitch,
+        e.roll,
+        p.pose.t_cm.length(),
+        fit.fit.residual,
+        fit.confidence,
+        fit.fit.iterations,
+        fit.timings_ms.last().map_or(0.0, |t| t.1)
+    );
+    let mut top: Vec<(f32, &str)> = p
+        .expression
+        .iter()
+        .copied()
+        .zip(m.expression_names.iter().map(|s| s.as_str()))
+        .collect();
+    top.sort_by(|x, y| y.0.total_cmp(&x.0));
+    let shown: Vec<String> = top
+        .iter()
+        .take(4)
+        .filter(|t| t.0 > 0.05)
+        .map(|(w, n)| format!("{n} {w:.2}"))
+        .collect();
+    println!(
+        "expressions: {}",
+        if shown.is_empty() {
+            "neutral".to_string()
+        } else {
+            shown.join(", ")
+        }
+    );
 }
 
 /// The 640x480 synthetic clip the `eval` commands measure on (made in memory, never written).
@@ -581,8 +625,16 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             solver,
         } => {
             let cfg = eval_clip(preset, frames, seed, None)?;
-            let r = eval_synth(&m, &cfg, step, max_yaw, solver.config(), db)
-                .map_err(|e| Exit(1, e.to_string()))?;
+            let r = eval_synth(
+                &m,
+                &cfg,
+                step,
+                max_yaw,
+                solver.config(),
+                !solver.no_frontend,
+                db,
+            )
+            .map_err(|e| Exit(1, e.to_string()))?;
             for f in &r {
                 println!(
                     "frame {:3} yaw {:6.1}: rotation error {}, landmark error {}, expression MAE {}, {:.0} ms",
@@ -757,8 +809,8 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             println!("{}", facetrack::eval::records_report(&recs, &truth));
         }
         EvalCommand::London { faces, solver } => {
-            let r =
-                eval_london(&m, &faces, solver.config(), db).map_err(|e| Exit(1, e.to_string()))?;
+            let r = eval_london(&m, &faces, solver.config(), !solver.no_frontend, db)
+                .map_err(|e| Exit(1, e.to_string()))?;
             for p in &r {
                 println!(
                     "{}: NME {}, smile neutral {} smiling {}",

@@ -13,7 +13,7 @@ use facetrack::aaaam::AaaamConfig;
 use facetrack::capture::CaptureOptions;
 use facetrack::fit::detect::DetectorConfig;
 use facetrack::fit::features::FeatureOptions;
-use facetrack::fit::image::{IMAGE_EXPRESSION_PRIOR, ImageFitConfig};
+use facetrack::fit::image::{IMAGE_EXPRESSION_PRIOR, IMAGE_FEATURE_WEIGHT, ImageFitConfig};
 use facetrack::fit::jacobian::JacobianScratch;
 use facetrack::fit::landmarks::LandmarkFitOptions;
 use facetrack::fit::solve::FitOptions;
@@ -388,6 +388,11 @@ const NO_DEFAULT_LINE: &[(&str, &str, &str)] = &[
         "a nested config: DetectorConfig's own (checked below)",
     ),
     (
+        "ImageFitConfig",
+        "features",
+        "a nested config: FeatureOptions's own with IMAGE_FEATURE_WEIGHT (checked below)",
+    ),
+    (
         "FitOptions",
         "features",
         "a nested config: FeatureOptions's own (checked below)",
@@ -612,6 +617,13 @@ fn nested_configs_default_to_their_own_defaults() {
     };
     assert_eq!(format!("{:?}", c.solver), format!("{solver:?}"));
     assert_eq!(FitOptions::default().features, FeatureOptions::default());
+    assert_eq!(
+        c.features,
+        FeatureOptions {
+            weight: IMAGE_FEATURE_WEIGHT,
+            ..FeatureOptions::default()
+        }
+    );
 }
 
 /// Every struct in `src/` whose field docs state a default this way is covered above.

@@ -8,6 +8,7 @@ use facetrack::fit::params::ParamSet;
 use facetrack::fit::pyramid::Phase;
 use facetrack::model::{self, FaceParams, Pose, rotation_angle_deg};
 use facetrack::output::record::FrameRecord;
+use facetrack::pipeline::photo::PhotoFitter;
 use facetrack::render::Camera;
 use facetrack::synth::{Preset, Rng, SynthConfig, generate};
 use glam::{Vec2, Vec3};
@@ -939,8 +940,6 @@ fn fit_reads_every_supported_image_format() {
 /// Grey pictures (PGM) of frames 0, 15 and 29 of each shipped clip: every fit within 3 px
 /// (mean, points 17-67) of the ground truth. The colour frames' fits are all within 1.2 px.
 #[test]
-#[ignore = "fails today: the colour model fits some grey pictures in a wrong minimum (4 of 12 \
-            beyond 3 px: 29.1 and 19.9 px on easy and pose frame 0); issue 23"]
 fn fit_on_grey_pictures_is_about_as_accurate_as_on_colour() {
     let dir = tmp("grey");
     std::fs::create_dir_all(&dir).unwrap();
@@ -965,11 +964,12 @@ fn fit_on_grey_pictures_is_about_as_accurate_as_on_colour() {
 /// scaled to `width` px wide, fitted through `fit` (focal length twice the width, as `eval
 /// london`): per person, the id and the NME of the 18 README landmarks over the eye-corner
 /// distance, or None when no face was found.
-fn grey_london_fits(width: u32) -> Vec<(String, Option<f32>)> {
+fn grey_london_fits(test: &str, width: u32) -> Vec<(String, Option<f32>)> {
     let faces = common::shared_file("faces-london");
     let people = facetrack::builder::london::people(&faces).unwrap();
     let held = &people[people.len() - facetrack::builder::texture::HELD_OUT..];
-    let dir = tmp(&format!("london-{width}"));
+    // Each test its own folder: tests run in parallel.
+    let dir = tmp(&format!("london-{test}-{width}"));
     std::fs::create_dir_all(&dir).unwrap();
     let mut out = Vec::new();
     for p in held {
@@ -1030,7 +1030,7 @@ fn grey_london_fits(width: u32) -> Vec<(String, Option<f32>)> {
 #[ignore = "needs ../shared"]
 fn grey_london_photos_small_and_large_are_read_and_their_faces_found() {
     for width in [150, 1920] {
-        let missed: Vec<String> = grey_london_fits(width)
+        let missed: Vec<String> = grey_london_fits("found", width)
             .into_iter()
             .filter(|(_, nme)| nme.is_none())
             .map(|(id, _)| id)
@@ -1039,15 +1039,14 @@ fn grey_london_photos_small_and_large_are_read_and_their_faces_found() {
     }
 }
 
-/// The same grey photos fit about as well as the colour ones at 675 px (median NME 3.8 % with
-/// `fit`, `eval london` 3.9 %): median NME under 5 % at each size.
+/// The same grey photos fit about as well as the colour ones at 675 px (`eval london`: median
+/// NME 3.2 %): median NME under 5 % at each size.
 #[test]
-#[ignore = "fails today: grey photos fit at a median NME of 8.8 % at 150 px and 6.7 % at \
-            1920 px (colour at 675 px: 3.8 %); needs ../shared; issue 23"]
+#[ignore = "needs ../shared"]
 fn grey_london_photos_small_and_large_fit_about_as_well_as_colour() {
     let mut worse = Vec::new();
     for width in [150, 1920] {
-        let mut nme: Vec<f32> = grey_london_fits(width)
+        let mut nme: Vec<f32> = grey_london_fits("fit", width)
             .into_iter()
             .map(|(_, nme)| nme.unwrap_or(f32::INFINITY))
             .collect();
@@ -1059,4 +1058,169 @@ fn grey_london_photos_small_and_large_fit_about_as_well_as_colour() {
         }
     }
     assert!(worse.is_empty(), "{worse:?}");
+}
+
+/// A single-image fit starts from the learned front-end's points (its timings say `points`)
+/// and lands within 2 px of the truth on shipped frames; without the front-end it fits the
+/// face detector's box (`detect`).
+#[test]
+fn a_fit_starts_from_the_front_ends_points_and_without_it_from_the_box() {
+    let m = model::embedded().unwrap();
+    let db = Database::embedded(&m).unwrap();
+    for (clip, k) in [("pose_s7001", 0), ("easy_s7002", 15)] {
+        let (w, h, rgb, truth) = clip_frame(clip, k);
+        let cam = Camera::new(w, h, Some(truth.camera.fx));
+        for frontend in [true, false] {
+            let mut f = PhotoFitter::with_frontend(
+                &m,
+                &cam,
+                ImageFitConfig::default(),
+                db.clone(),
+                frontend,
+            )
+            .unwrap();
+            let fit = f.fit(&m, &rgb).unwrap().expect("a face");
+            let first = fit.timings_ms[0].0;
+            assert_eq!(first, if frontend { "points" } else { "detect" });
+            let p = &fit.fit.params;
+            let mut shape = Vec::new();
+            m.shape_of(p, &mut shape);
+            let truth_lm = truth.landmarks68_px.as_ref().unwrap();
+            let vis = truth.landmarks68_visible.as_ref().unwrap();
+            let errs: Vec<f32> = (17..68)
+                .filter(|&i| vis[i])
+                .map(|i| {
+                    let x = cam.project(p.pose.apply(m.surface_point(&m.landmarks[i], &shape)));
+                    (x - Vec2::from(truth_lm[i])).length()
+                })
+                .collect();
+            let e = errs.iter().sum::<f32>() / errs.len() as f32;
+            println!(
+                "{clip} frame {k}, front-end {frontend}: landmarks {e:.2} px, confidence {:.2}",
+                fit.confidence
+            );
+            assert!(e < 2.0, "{clip} frame {k}, front-end {frontend}: {e} px");
+            if frontend {
+                assert!(fit.confidence > 0.5, "confidence {}", fit.confidence);
+            }
+        }
+    }
+}
+
+/// Two shipped frames side by side: `fit --all-faces` reports both faces, largest first, and
+/// each within 2 px of `fit`'s report in the same picture with the other half black (the
+/// landmark model's points move by about a pixel with its crop); without
+/// `--all-faces`, one face. (A face moved off the picture's centre is no perspective view of
+/// its truth, so the comparison is with the fit of the same pixels, not with the truth.)
+#[test]
+fn fit_all_faces_reports_each_face_of_a_picture() {
+    let (w, h, left, t_left) = clip_frame("pose_s7001", 0);
+    let (w2, h2, right, _) = clip_frame("hard_s7004", 10);
+    assert_eq!((w, h), (w2, h2));
+    let row = w as usize * 3;
+    let side_by_side = |l: Option<&[u8]>, r: Option<&[u8]>| {
+        let mut out = vec![0u8; 2 * row * h as usize];
+        for y in 0..h as usize {
+            if let Some(l) = l {
+                out[y * 2 * row..y * 2 * row + row].copy_from_slice(&l[y * row..(y + 1) * row]);
+            }
+            if let Some(r) = r {
+                out[y * 2 * row + row..(y + 1) * 2 * row]
+                    .copy_from_slice(&r[y * row..(y + 1) * row]);
+            }
+        }
+        out
+    };
+    let dir = tmp("two-faces");
+    std::fs::create_dir_all(&dir).unwrap();
+    let focal = format!("{}", t_left.camera.fx);
+    let fit = |name: &str, rgb: &[u8], extra: &[&str]| -> Vec<FrameRecord> {
+        let path = dir.join(name);
+        image::save_buffer(&path, rgb, 2 * w, h, image::ExtendedColorType::Rgb8).unwrap();
+        let mut args = vec![
+            "fit",
+            path.to_str().unwrap(),
+            "--json",
+            "--focal-px",
+            &focal,
+        ];
+        args.extend(extra);
+        let out = facetrack(&args);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8(out.stdout)
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect()
+    };
+    let both = side_by_side(Some(&left), Some(&right));
+    assert_eq!(fit("both.png", &both, &[]).len(), 1);
+    let all = fit("both.png", &both, &["--all-faces"]);
+    assert_eq!(all.len(), 2, "two faces");
+    let alone = [
+        fit("left.png", &side_by_side(Some(&left), None), &[]),
+        fit("right.png", &side_by_side(None, Some(&right)), &[]),
+    ];
+    let nose_x = |r: &FrameRecord| r.landmarks68_px.as_ref().unwrap()[30][0];
+    let mut halves: Vec<usize> = all
+        .iter()
+        .map(|r| (nose_x(r) >= w as f32) as usize)
+        .collect();
+    halves.sort();
+    assert_eq!(halves, [0, 1], "one face in each half");
+    for rec in &all {
+        let half = (nose_x(rec) >= w as f32) as usize;
+        assert_eq!(alone[half].len(), 1);
+        let (a, b) = (
+            rec.landmarks68_px.as_ref().unwrap(),
+            alone[half][0].landmarks68_px.as_ref().unwrap(),
+        );
+        let e = (17..68)
+            .map(|i| (Vec2::from(a[i]) - Vec2::from(b[i])).length())
+            .sum::<f32>()
+            / 51.0;
+        println!("face in half {half}: points {e:.2} px from that half's fit alone");
+        assert!(e < 2.0, "half {half}: {e} px");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `eval london`'s floors on the 20 people held out of the texture model: median NME of the 18
+/// README landmarks under 3.5 % of the eye-corner distance; the smiling photo smiles more than
+/// the neutral one for at least 18 of 20.
+#[test]
+#[ignore = "needs ../shared"]
+fn london_held_out_people_fit_within_the_floors() {
+    let m = model::embedded().unwrap();
+    let db = Database::embedded(&m).unwrap();
+    let people = facetrack::eval::eval_london(
+        &m,
+        &common::shared_file("faces-london"),
+        ImageFitConfig::default(),
+        true,
+        db,
+    )
+    .unwrap();
+    let mut nme: Vec<f32> = people
+        .iter()
+        .map(|p| p.nme.unwrap_or(f32::INFINITY))
+        .collect();
+    nme.sort_by(f32::total_cmp);
+    let median = nme[nme.len() / 2];
+    let smiles = people
+        .iter()
+        .filter(|p| matches!((p.smile_neutral, p.smile_smiling), (Some(a), Some(b)) if b > a))
+        .count();
+    println!(
+        "{} people: median NME {:.2} %, smiling photo smiles more for {smiles}",
+        people.len(),
+        100.0 * median
+    );
+    assert_eq!(people.len(), 20);
+    assert!(median < 0.035, "median NME {median}");
+    assert!(smiles >= 18, "{smiles} of 20");
 }

@@ -2,16 +2,19 @@
 //! coarse to fine in sub-spaces (pose and light first, then shape, expression and texture), as
 //! the thesis's "segmentation" does.
 
+use super::confidence::Confidence;
 use super::detect::{DetectError, Detector, DetectorConfig, FaceBox};
+use super::features::FeatureOptions;
 use super::gaze::GazeSearch;
 use super::gram::{BlockServer, Offload};
+use super::landmarks::{LandmarkFitOptions, LandmarkTarget, fit_landmarks, initial_pose};
 use super::params::ParamSet;
 use super::pyramid::{Phase, PyramidFitter};
 use super::solve::{FitOptions, FitResult};
 use crate::aaaam::Database;
 use crate::model::{Euler, FaceModel, FaceParams, Pose};
 use crate::render::{Camera, RenderError};
-use glam::Vec3;
+use glam::{Vec2, Vec3};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
@@ -34,6 +37,10 @@ pub const START_ROLLS: [f32; 3] = [-12.0, 0.0, 12.0];
 /// ([`FitOptions::expression_prior`]), since the gaze search took the lids' error out of the
 /// expressions (`eval synth --step 3`: the expressions' mean error about 13 % lower).
 pub const IMAGE_EXPRESSION_PRIOR: f32 = 3.5;
+
+/// The feature term's weight in a single-image fit from points: the tracker's
+/// ([`crate::pipeline::TrackConfig::feature_weight`]).
+pub const IMAGE_FEATURE_WEIGHT: f32 = 0.05;
 
 #[derive(Debug, Error)]
 pub enum FitError {
@@ -66,6 +73,10 @@ pub struct ImageFitConfig {
     /// The solver's options (sample count, robust threshold, priors): by default
     /// [`FitOptions`]'s own with [`IMAGE_EXPRESSION_PRIOR`].
     pub solver: FitOptions,
+    /// The feature term of a fit from a landmark model's points
+    /// ([`ImageFitter::fit_points`]): by default [`FeatureOptions`]'s own with weight
+    /// [`IMAGE_FEATURE_WEIGHT`].
+    pub features: FeatureOptions,
     /// The face detector's settings: by default [`DetectorConfig`]'s own.
     pub detector: DetectorConfig,
     /// Iterations of the AAAAM start from each start state; 0 skips the AAAAM.
@@ -96,6 +107,10 @@ impl Default for ImageFitConfig {
             solver: FitOptions {
                 expression_prior: IMAGE_EXPRESSION_PRIOR,
                 ..FitOptions::default()
+            },
+            features: FeatureOptions {
+                weight: IMAGE_FEATURE_WEIGHT,
+                ..FeatureOptions::default()
             },
             detector: DetectorConfig::default(),
             aaaam_iterations: 10,
@@ -339,16 +354,8 @@ impl ImageFitter {
 
     /// Detects the face in `rgb` and fits the model to it. `Ok(None)`: no face found.
     pub fn fit(&mut self, model: &FaceModel, rgb: &[u8]) -> Result<Option<ImageFit>, FitError> {
+        self.check_size(rgb)?;
         let (w, h) = (self.cam.width, self.cam.height);
-        let expected = w as usize * h as usize * 3;
-        if rgb.len() != expected {
-            return Err(FitError::ImageSize {
-                width: w,
-                height: h,
-                expected,
-                got: rgb.len(),
-            });
-        }
         let t0 = Instant::now();
         let detector = match &mut self.detector {
             Some(d) => d,
@@ -367,6 +374,103 @@ impl ImageFitter {
         fit.timings_ms
             .push(("total", t0.elapsed().as_secs_f64() * 1e3));
         Ok(Some(fit))
+    }
+
+    /// Fits the model to the face whose points a landmark model found (`targets`, full-image
+    /// pixels, on the model's surface points): the pose and the leading identity modes from a
+    /// 3D-2D fit of the points ([`fit_landmarks`]; no detector box, rotation grid or AAAAM
+    /// start), then [`ImageFitter::phases`] with the feature term on
+    /// ([`ImageFitConfig::features`]). `presence` (the landmark model's) and `eye_distance_px`
+    /// (the detected points 36 and 45 apart) go into the [`Confidence`]. `Ok(None)`: the model
+    /// could not be placed on screen, or the fit is degenerate.
+    pub fn fit_points(
+        &mut self,
+        model: &FaceModel,
+        rgb: &[u8],
+        targets: &[LandmarkTarget],
+        presence: f32,
+        eye_distance_px: f32,
+    ) -> Result<Option<ImageFit>, FitError> {
+        self.check_size(rgb)?;
+        let t0 = Instant::now();
+        let mut start = FaceParams::neutral(
+            model.identity.len(),
+            model.expression.len(),
+            model.texture.modes.len(),
+            50.0,
+        );
+        initial_pose(model, &self.cam, targets, &mut start);
+        let lm = fit_landmarks(
+            model,
+            &self.cam,
+            targets,
+            &start,
+            &LandmarkFitOptions {
+                sigma_px: self.config.features.sigma_px,
+                ..LandmarkFitOptions::default()
+            },
+        );
+        let t_points = t0.elapsed().as_secs_f64() * 1e3;
+        let t1 = Instant::now();
+        self.pyramid.set_image(rgb);
+        self.pyramid.set_features(targets);
+        let solver = FitOptions {
+            features: self.config.features,
+            ..self.config.solver.clone()
+        };
+        let phases = self.phases();
+        let fitted = self.fit_finer(model, &lm.params, &phases, &solver);
+        let rms_px = match &fitted {
+            Ok(Some(f)) => {
+                let mut shape = Vec::new();
+                model.shape_of(&f.params, &mut shape);
+                self.pyramid
+                    .finest_mut()
+                    .features
+                    .rms_px(model, &shape, &f.params, &self.cam)
+            }
+            _ => f32::NAN,
+        };
+        self.pyramid.clear_features();
+        let Some(mut fit) = fitted? else {
+            return Ok(None);
+        };
+        fit.iterations += lm.iterations;
+        if !valid_residual(fit.residual) {
+            tracing::debug!(residual = fit.residual, "a degenerate fit, rejected");
+            return Ok(None);
+        }
+        let confidence = Confidence {
+            presence,
+            disagreement: rms_px / eye_distance_px.max(1.0),
+            unexplained: fit.residual / fit.observed_variance.max(1e-6),
+        }
+        .value();
+        Ok(Some(ImageFit {
+            face_box: points_box(targets, presence),
+            confidence,
+            box_agreement: 1.0,
+            fit,
+            timings_ms: vec![
+                ("points", t_points),
+                ("refine", t1.elapsed().as_secs_f64() * 1e3),
+                ("total", t0.elapsed().as_secs_f64() * 1e3),
+            ],
+        }))
+    }
+
+    fn check_size(&self, rgb: &[u8]) -> Result<(), FitError> {
+        let (w, h) = (self.cam.width, self.cam.height);
+        let expected = w as usize * h as usize * 3;
+        if rgb.len() != expected {
+            return Err(FitError::ImageSize {
+                width: w,
+                height: h,
+                expected,
+                got: rgb.len(),
+            });
+        }
+        Ok(())
     }
 
     /// Fits the model to the face in `face_box` of `rgb` (which must match the camera):
@@ -458,7 +562,8 @@ impl ImageFitter {
         // The finer levels' fits are one after another: the other worker adds their normal
         // equations' blocks meanwhile, and is let go after them whatever happens.
         self.pyramid.set_gram_offload(helper.and_then(|h| h.gram()));
-        let fitted = self.fit_finer(model, &coarse, rest);
+        let solver = self.config.solver.clone();
+        let fitted = self.fit_finer(model, &coarse.params, rest, &solver);
         self.pyramid.set_gram_offload(None);
         let Some(mut fit) = fitted? else {
             return Ok(None);
@@ -480,40 +585,51 @@ impl ImageFitter {
         }))
     }
 
-    /// The phases after the coarsest level, from its best fit `coarse`.
+    /// The phases `rest` (for a fit from a box: those after the coarsest level) from `start`.
     fn fit_finer(
         &mut self,
         model: &FaceModel,
-        coarse: &FitResult,
+        start: &FaceParams,
         rest: &[Phase],
+        solver: &FitOptions,
     ) -> Result<Option<FitResult>, FitError> {
         // The phases before the last; the gaze search over the eyes; the last phase, which
         // holds the gaze that the search found (the solver's capped, sampled cost would pull
         // it back toward the start of the search: see the gaze module).
         let (middle, last) = rest.split_at(rest.len().saturating_sub(1));
-        let Some(mid) =
-            self.pyramid
-                .fit(model, &coarse.params, middle, &self.config.solver, 0.15)?
-        else {
+        let Some(mid) = self.pyramid.fit(model, start, middle, solver, 0.15)? else {
             return Ok(None);
         };
         let mut start = mid.params.clone();
         let mut last = last.to_vec();
         if self.config.gaze_search {
             self.pyramid
-                .search_gaze(&mut self.gaze, model, &mut start, &self.config.solver)?;
+                .search_gaze(&mut self.gaze, model, &mut start, solver)?;
             for ph in &mut last {
                 ph.set.gaze = false;
             }
         }
-        let Some(mut fit) = self
-            .pyramid
-            .fit(model, &start, &last, &self.config.solver, 0.15)?
-        else {
+        let Some(mut fit) = self.pyramid.fit(model, &start, &last, solver, 0.15)? else {
             return Ok(None);
         };
         fit.iterations += mid.iterations;
         Ok(Some(fit))
+    }
+}
+
+/// The bounding box of the points, as a detector box with score `score`.
+pub fn points_box(targets: &[LandmarkTarget], score: f32) -> FaceBox {
+    let (mut lo, mut hi) = (Vec2::splat(f32::MAX), Vec2::splat(f32::MIN));
+    for t in targets {
+        lo = lo.min(t.px);
+        hi = hi.max(t.px);
+    }
+    FaceBox {
+        x: lo.x,
+        y: lo.y,
+        width: (hi.x - lo.x).max(0.0),
+        height: (hi.y - lo.y).max(0.0),
+        score,
     }
 }
 

@@ -3,6 +3,7 @@
 //! Coarse levels widen the basin of convergence and make early iterations cheap.
 
 use super::gaze::GazeSearch;
+use super::landmarks::LandmarkTarget;
 use super::params::ParamSet;
 use super::solve::{FitOptions, FitResult, Fitter, Grid};
 use crate::model::{FaceModel, FaceParams};
@@ -116,6 +117,28 @@ impl PyramidFitter {
         search.run(fitter, model, cam, img, p, opts)
     }
 
+    /// Gives every level the feature term's points ([`super::features`]), given in full-image
+    /// pixels and scaled to the level's (the points weigh the same at every level: the noise
+    /// scale is scaled too, in [`PyramidFitter::fit`]).
+    pub fn set_features(&mut self, targets: &[LandmarkTarget]) {
+        for (l, (_, _, fitter)) in self.levels.iter_mut().enumerate() {
+            let s = 0.5f32.powi(l as i32);
+            fitter
+                .features
+                .set_targets(targets.iter().map(|t| LandmarkTarget {
+                    px: (t.px + 0.5) * s - 0.5,
+                    ..*t
+                }));
+        }
+    }
+
+    /// Switches the feature term off on every level.
+    pub fn clear_features(&mut self) {
+        for (_, _, fitter) in &mut self.levels {
+            fitter.features.clear();
+        }
+    }
+
     /// Builds the pyramid of `rgb` (which must match the level-0 camera).
     pub fn set_image(&mut self, rgb: &[u8]) {
         self.levels[0].1.clear();
@@ -146,10 +169,11 @@ impl PyramidFitter {
             let Some(grid) = fitter.grid_for(model, cam, &cur, opts.samples, margin)? else {
                 return Ok(None);
             };
-            let o = FitOptions {
+            let mut o = FitOptions {
                 max_iterations: ph.iterations,
                 ..opts.clone()
             };
+            o.features.sigma_px *= 0.5f32.powi(l as i32);
             let t = std::time::Instant::now();
             let r = fitter.fit(model, cam, img, &cur, &ph.set, &grid, &o)?;
             tracing::debug!(

@@ -4,7 +4,6 @@
 //! stage's thread (live and realtime input, so that frames keep flowing while it works).
 
 use super::TrackConfig;
-use super::frontend_points::FRONTEND_POINTS;
 use super::landmarks::FrameLandmarks;
 use super::tracker::Confidence;
 use crate::aaaam::Database;
@@ -13,7 +12,7 @@ use crate::fit::features::FeatureOptions;
 use crate::fit::image::{
     CoarseHelper, FitError, ImageFitConfig, ImageFitter, confidence_in_box, valid_residual,
 };
-use crate::fit::landmarks::{LandmarkFitOptions, LandmarkTarget, fit_landmarks, initial_pose};
+use crate::fit::landmarks::{LandmarkFitOptions, fit_landmarks, initial_pose};
 use crate::fit::params::ParamSet;
 use crate::fit::solve::{FitOptions, Fitter};
 use crate::model::{FaceModel, FaceParams};
@@ -200,15 +199,7 @@ impl Acquirer {
         landmarks: &FrameLandmarks,
     ) -> Result<Option<Acquired>, FitError> {
         let t = Instant::now();
-        let targets: Vec<LandmarkTarget> = FRONTEND_POINTS
-            .iter()
-            .zip(&landmarks.points)
-            .map(|(sp, p)| LandmarkTarget {
-                point: *sp,
-                px: glam::Vec2::from(*p),
-                weight: 1.0,
-            })
-            .collect();
+        let targets = super::photo::landmark_targets(landmarks);
         let mut start = FaceParams::neutral(
             model.identity.len(),
             model.expression.len(),

@@ -44,6 +44,7 @@ pub mod coarse;
 pub mod frontend_points;
 pub mod landmarks;
 mod person;
+pub mod photo;
 mod placement;
 pub mod series;
 pub mod stages;
