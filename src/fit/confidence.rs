@@ -21,6 +21,23 @@ pub struct Confidence {
 }
 
 impl Confidence {
+    /// The parts of a fit's confidence: `rms_px`, the fitted points' rms distance from the
+    /// detected ones, over `eye_distance_px`, the detected points 36 and 45 apart (at least 1);
+    /// the residual over the observed colours' variance on the covered pixels.
+    pub fn of_fit(
+        presence: f32,
+        rms_px: f32,
+        eye_distance_px: f32,
+        residual: f32,
+        observed_variance: f32,
+    ) -> Confidence {
+        Confidence {
+            presence,
+            disagreement: rms_px / eye_distance_px.max(1.0),
+            unexplained: residual / observed_variance.max(1e-6),
+        }
+    }
+
     /// In [0, 1]: the product of three ramps, each 1 on its good side and 0 on its bad side.
     pub fn value(&self) -> f32 {
         let ramp = |x: f32, good: f32, bad: f32| ((bad - x) / (bad - good)).clamp(0.0, 1.0);

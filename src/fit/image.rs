@@ -7,7 +7,7 @@ use super::detect::{DetectError, Detector, DetectorConfig, FaceBox};
 use super::features::FeatureOptions;
 use super::gaze::GazeSearch;
 use super::gram::{BlockServer, Offload};
-use super::landmarks::{LandmarkFitOptions, LandmarkTarget, fit_landmarks, initial_pose};
+use super::landmarks::{LandmarkTarget, start_from_points};
 use super::params::ParamSet;
 use super::pyramid::{Phase, PyramidFitter};
 use super::solve::{FitOptions, FitResult};
@@ -378,7 +378,7 @@ impl ImageFitter {
 
     /// Fits the model to the face whose points a landmark model found (`targets`, full-image
     /// pixels, on the model's surface points): the pose and the leading identity modes from a
-    /// 3D-2D fit of the points ([`fit_landmarks`]; no detector box, rotation grid or AAAAM
+    /// 3D-2D fit of the points ([`start_from_points`]; no detector box, rotation grid or AAAAM
     /// start), then [`ImageFitter::phases`] with the feature term on
     /// ([`ImageFitConfig::features`]). `presence` (the landmark model's) and `eye_distance_px`
     /// (the detected points 36 and 45 apart) go into the [`Confidence`]. `Ok(None)`: the model
@@ -393,23 +393,7 @@ impl ImageFitter {
     ) -> Result<Option<ImageFit>, FitError> {
         self.check_size(rgb)?;
         let t0 = Instant::now();
-        let mut start = FaceParams::neutral(
-            model.identity.len(),
-            model.expression.len(),
-            model.texture.modes.len(),
-            50.0,
-        );
-        initial_pose(model, &self.cam, targets, &mut start);
-        let lm = fit_landmarks(
-            model,
-            &self.cam,
-            targets,
-            &start,
-            &LandmarkFitOptions {
-                sigma_px: self.config.features.sigma_px,
-                ..LandmarkFitOptions::default()
-            },
-        );
+        let lm = start_from_points(model, &self.cam, targets, self.config.features.sigma_px);
         let t_points = t0.elapsed().as_secs_f64() * 1e3;
         let t1 = Instant::now();
         self.pyramid.set_image(rgb);
@@ -440,11 +424,13 @@ impl ImageFitter {
             tracing::debug!(residual = fit.residual, "a degenerate fit, rejected");
             return Ok(None);
         }
-        let confidence = Confidence {
+        let confidence = Confidence::of_fit(
             presence,
-            disagreement: rms_px / eye_distance_px.max(1.0),
-            unexplained: fit.residual / fit.observed_variance.max(1e-6),
-        }
+            rms_px,
+            eye_distance_px,
+            fit.residual,
+            fit.observed_variance,
+        )
         .value();
         Ok(Some(ImageFit {
             face_box: points_box(targets, presence),

@@ -111,6 +111,35 @@ fn skew(v: Vec3) -> Mat3 {
     )
 }
 
+/// A fit's start from detected points alone: the mean face at [`initial_pose`], then its pose
+/// and the default number of leading identity modes fitted to the points with noise scale
+/// `sigma_px` ([`fit_landmarks`]). The start of the tracker's acquisition from the landmarks and
+/// of the single-image fit from points.
+pub fn start_from_points(
+    model: &FaceModel,
+    cam: &Camera,
+    targets: &[LandmarkTarget],
+    sigma_px: f32,
+) -> LandmarkFit {
+    let mut start = FaceParams::neutral(
+        model.identity.len(),
+        model.expression.len(),
+        model.texture.modes.len(),
+        50.0,
+    );
+    initial_pose(model, cam, targets, &mut start);
+    fit_landmarks(
+        model,
+        cam,
+        targets,
+        &start,
+        &LandmarkFitOptions {
+            sigma_px,
+            ..LandmarkFitOptions::default()
+        },
+    )
+}
+
 /// Fits `start`'s pose, leading identity and chosen expression weights to the targets.
 pub fn fit_landmarks(
     model: &FaceModel,

@@ -12,7 +12,7 @@ use crate::fit::features::FeatureOptions;
 use crate::fit::image::{
     CoarseHelper, FitError, ImageFitConfig, ImageFitter, confidence_in_box, valid_residual,
 };
-use crate::fit::landmarks::{LandmarkFitOptions, fit_landmarks, initial_pose};
+use crate::fit::landmarks::start_from_points;
 use crate::fit::params::ParamSet;
 use crate::fit::solve::{FitOptions, Fitter};
 use crate::model::{FaceModel, FaceParams};
@@ -187,7 +187,7 @@ impl Acquirer {
 
 impl Acquirer {
     /// Acquires the face from the landmark stage's points of frame `seq`: the pose and the
-    /// leading identity modes from a 3D-2D fit of the points ([`fit_landmarks`]), then the
+    /// leading identity modes from a 3D-2D fit of the points ([`start_from_points`]), then the
     /// photometric phases in the tracker's energy with the feature term on (pose and light,
     /// then everything the settling moves). No detector box and no rotation grid: the points
     /// place the face. `Ok(None)`: the model could not be placed, or the fit is degenerate.
@@ -200,23 +200,7 @@ impl Acquirer {
     ) -> Result<Option<Acquired>, FitError> {
         let t = Instant::now();
         let targets = super::photo::landmark_targets(landmarks);
-        let mut start = FaceParams::neutral(
-            model.identity.len(),
-            model.expression.len(),
-            model.texture.modes.len(),
-            50.0,
-        );
-        initial_pose(model, &self.cam, &targets, &mut start);
-        let lm = fit_landmarks(
-            model,
-            &self.cam,
-            &targets,
-            &start,
-            &LandmarkFitOptions {
-                sigma_px: self.cfg.feature_sigma_px,
-                ..LandmarkFitOptions::default()
-            },
-        );
+        let lm = start_from_points(model, &self.cam, &targets, self.cfg.feature_sigma_px);
         let t_points = ms(t);
         let t = Instant::now();
         let mut params = lm.params;
@@ -269,11 +253,13 @@ impl Acquirer {
             tracing::debug!(residual, "a degenerate acquisition, rejected");
             return Ok(None);
         }
-        let confidence = Confidence {
-            presence: landmarks.presence,
-            disagreement: rms_px / landmarks.eye_distance_px(),
-            unexplained: residual / observed_variance.max(1e-6),
-        }
+        let confidence = Confidence::of_fit(
+            landmarks.presence,
+            rms_px,
+            landmarks.eye_distance_px(),
+            residual,
+            observed_variance,
+        )
         .value();
         Ok(Some(Acquired {
             seq,

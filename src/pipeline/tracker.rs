@@ -753,11 +753,13 @@ impl Tracker {
                 .fitter
                 .features
                 .rms_px(model, &self.shape, &s.work, &self.cam);
-            let c = Confidence {
-                presence: l.presence,
-                disagreement: rms_px / l.eye_distance_px(),
-                unexplained: r.residual / r.observed_variance.max(1e-6),
-            };
+            let c = Confidence::of_fit(
+                l.presence,
+                rms_px,
+                l.eye_distance_px(),
+                r.residual,
+                r.observed_variance,
+            );
             tracing::debug!(
                 seq = hints.seq,
                 presence = c.presence,
