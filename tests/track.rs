@@ -1068,3 +1068,92 @@ fn a_replay_is_paced_at_its_playback_rate() {
     assert_eq!(s.records + s.dropped, 90);
     assert!(s.wall_s >= 5.9, "{:.2} s: expected at least 5.93", s.wall_s);
 }
+
+/// A hand over the mouth: frames 40-89 of the independent `dev_easy` render with a flat
+/// skin-coloured block pasted over the true mouth (points 48-67, their box grown by half its
+/// size each way), re-coded as an MJPEG AVI. From the first tracked frame on, tracking is never
+/// lost for more than 15 frames in a row.
+#[test]
+#[ignore = "needs ../shared"]
+fn tracking_holds_through_a_hand_over_the_mouth() {
+    let _serial = beside_others();
+    let clip = common::shared_file("independent-renders/dev_easy.mjpeg.avi");
+    let truth = facetrack::eval::read_truth(&common::shared_file(
+        "independent-renders/dev_easy.gt.jsonl",
+    ))
+    .unwrap();
+    let occluded = 40..90u64;
+    let mut src = facetrack::capture::open(clip.to_str().unwrap()).unwrap();
+    let (w, h) = (src.info().width, src.info().height);
+    let dir = tmp("occluder");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("hand.mjpeg.avi");
+    let mut avi = facetrack::output::avi::AviWriter::create(&path, w, h, 30, 1).unwrap();
+    let mut frame = facetrack::capture::Frame::empty();
+    let mut jpeg = Vec::new();
+    while src.read(&mut frame).unwrap() {
+        if occluded.contains(&frame.seq) {
+            let lm = truth[frame.seq as usize].landmarks68_px.as_ref().unwrap();
+            let (mut x0, mut y0, mut x1, mut y1) = (f32::MAX, f32::MAX, f32::MIN, f32::MIN);
+            for p in &lm[48..68] {
+                (x0, y0, x1, y1) = (x0.min(p[0]), y0.min(p[1]), x1.max(p[0]), y1.max(p[1]));
+            }
+            let (gx, gy) = ((x1 - x0) * 0.5, (y1 - y0) * 0.5);
+            let clampx = |v: f32| v.round().clamp(0.0, w as f32 - 1.0) as usize;
+            let clampy = |v: f32| v.round().clamp(0.0, h as f32 - 1.0) as usize;
+            for y in clampy(y0 - gy)..=clampy(y1 + gy) {
+                for x in clampx(x0 - gx)..=clampx(x1 + gx) {
+                    let i = (y * w as usize + x) * 3;
+                    frame.rgb[i..i + 3].copy_from_slice(&[205, 160, 135]);
+                }
+            }
+        }
+        facetrack::output::avi::encode_jpeg_rgb8(&frame.rgb, w, h, 90, &mut jpeg).unwrap();
+        avi.write_jpeg(&jpeg).unwrap();
+    }
+    avi.finish().unwrap();
+    let cfg = TrackConfig {
+        focal_px: Some(truth[0].camera.fx),
+        ..TrackConfig::from_budget(1000.0)
+    };
+    let records = track_with(path.to_str().unwrap(), &cfg, Feed::Offline);
+    std::fs::remove_dir_all(&dir).ok();
+    assert_eq!(records.len(), truth.len());
+    let first = records
+        .iter()
+        .position(|r| state(r) == "tracking")
+        .expect("tracked at some point");
+    let (mut run_len, mut longest) = (0, 0);
+    for r in &records[first..] {
+        run_len = if state(r) == "tracking" {
+            0
+        } else {
+            run_len + 1
+        };
+        longest = longest.max(run_len);
+    }
+    let tracked_under = records
+        .iter()
+        .filter(|r| occluded.contains(&r.frame) && state(r) == "tracking")
+        .count();
+    let rotation_err = |r: &FrameRecord| {
+        let t = &truth[r.frame as usize];
+        facetrack::model::rotation_angle_deg(
+            r.pose.as_ref().unwrap().rotation(),
+            t.pose.as_ref().unwrap().rotation(),
+        )
+    };
+    let under: Vec<f32> = records
+        .iter()
+        .filter(|r| occluded.contains(&r.frame) && r.pose.is_some())
+        .map(rotation_err)
+        .collect();
+    println!(
+        "hand over the mouth in frames {occluded:?}: {tracked_under} of {} tracked, median \
+         rotation error there {:.2} deg; longest run not tracked after frame {first}: {longest} \
+         frames",
+        occluded.end - occluded.start,
+        median(under)
+    );
+    assert!(longest <= 15, "lost for {longest} frames in a row");
+}
