@@ -874,6 +874,65 @@ fn a_detector_miss_loses_a_frontal_face_but_not_a_turned_one() {
     );
 }
 
+/// With the landmark stage, its answer is the check on every frame and at any yaw: the same
+/// turning clip, tracked inline; once the face is turned past [`DETECTOR_YAW_DEG`] (where the
+/// cascade's misses do not count), the stage reporting no face on two frames in a row loses it.
+#[test]
+fn the_landmark_stage_finding_no_face_loses_it_at_any_yaw() {
+    let _serial = beside_others();
+    use facetrack::pipeline::tracker::DETECTOR_YAW_DEG;
+    use facetrack::pipeline::{Hints, TrackState, Tracker};
+    use facetrack::render::Camera;
+    use facetrack::synth::{Preset, SynthConfig};
+    use std::time::{Duration, Instant};
+    let m = model::embedded().unwrap();
+    let db = Database::embedded(&m).unwrap();
+    let clip = SynthConfig {
+        preset: Preset::Pose,
+        frames: 90,
+        seed: 7206,
+        width: 640,
+        height: 480,
+        focal_px: 640.0,
+        noise: 0.0,
+        jpeg_quality: 90,
+    };
+    let (frames, _) = facetrack::eval::synth_clip(&m, &clip).unwrap();
+    let cam = Camera::new(640, 480, None);
+    let cfg = TrackConfig {
+        detect_every: 0,
+        ..TrackConfig::from_budget(1000.0)
+    };
+    assert!(cfg.feature_weight > 0.0);
+    let mut tracker = Tracker::new(&m, &cam, &cfg, Some(db)).unwrap();
+    let mut misses = 0;
+    let mut lost_after = None;
+    for rgb in &frames {
+        let yaw = tracker.estimate().map(|p| p.pose.euler().yaw.abs());
+        let turned = yaw.is_some_and(|y| y > DETECTOR_YAW_DEG + 1.0);
+        let deadline = Instant::now() + Duration::from_secs(1);
+        // Before the turn the stage has no answer (no points, no check); turned, it finds no
+        // face.
+        let hints = Hints {
+            landmarks_seen: turned,
+            ..Hints::default()
+        };
+        let step = tracker.step(&m, rgb, hints, deadline).unwrap();
+        if turned {
+            misses += 1;
+            if step.state == TrackState::Lost {
+                lost_after = Some(misses);
+                break;
+            }
+        }
+    }
+    assert_eq!(
+        lost_after,
+        Some(2),
+        "turned, two frames without a face lose it"
+    );
+}
+
 /// The CPUs a `/proc` task status allows (`Cpus_allowed_list`, such as `0-1` or `0,2-3`).
 fn allowed_cpus(status: &str) -> Option<Vec<usize>> {
     let list = status

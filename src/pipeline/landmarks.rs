@@ -216,15 +216,18 @@ impl Offer {
     }
 }
 
-/// The newest points the stage beside the refinement found.
-pub(super) type Latest = Mutex<Option<FrameLandmarks>>;
+/// The newest frame the stage beside the refinement looked at: its number and the points it
+/// found there (`None`: no face).
+pub(super) type Latest = Mutex<Option<(u64, Option<FrameLandmarks>)>>;
 
-/// The points in `latest` if they are for frame `seq` or at most [`MAX_LAG_FRAMES`] before.
-pub(super) fn latest_for(latest: &Latest, seq: u64) -> Option<FrameLandmarks> {
+/// The stage's answer for the newest frame it looked at, if that is frame `seq` or at most
+/// [`MAX_LAG_FRAMES`] before: `Some(None)` when it found no face there, `None` when it has no
+/// answer that recent.
+pub(super) fn latest_for(latest: &Latest, seq: u64) -> Option<Option<FrameLandmarks>> {
     let l = latest.lock().unwrap_or_else(|e| e.into_inner());
     l.as_ref()
-        .filter(|l| l.seq <= seq && seq - l.seq <= MAX_LAG_FRAMES)
-        .cloned()
+        .filter(|(at, _)| *at <= seq && seq - *at <= MAX_LAG_FRAMES)
+        .map(|(_, found)| found.clone())
 }
 
 /// The stage beside the refinement: the points of each frame offered, into `latest`. An error
@@ -240,11 +243,12 @@ pub(super) fn landmark_stage_beside(offered: Offered, latest: &Latest, ready: Re
     drop(ready);
     for frame in offered.frames {
         let found = finder.find(&frame);
+        let seq = frame.seq;
         let _ = offered.spare.send(frame);
         match found {
             Ok(found) => {
                 // A frame with no face found clears the points: none are carried past it.
-                *latest.lock().unwrap_or_else(|e| e.into_inner()) = found;
+                *latest.lock().unwrap_or_else(|e| e.into_inner()) = Some((seq, found));
             }
             Err(e) => {
                 tracing::error!("landmark stage: {e}");

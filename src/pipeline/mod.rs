@@ -207,7 +207,9 @@ pub struct TrackConfig {
     /// many tracked frames (0: never re-acquire).
     /// Default: `45`.
     pub reacquire_every: usize,
-    /// While tracking, run the detector as a check every this many frames (0: never).
+    /// While tracking without the landmark stage ([`TrackConfig::feature_weight`] 0), run the
+    /// detector as a check every this many frames (0: never); with it, its answer on every
+    /// frame is the check.
     /// Default: `10`.
     pub detect_every: usize,
     /// The AAAAM coarse update runs when the predicted rotation moves more than this,

@@ -575,8 +575,11 @@ fn lookup_stage(
         let s = *lock(shared);
         let aaaam = s.rotation.and_then(|r| db.nearest_index(r));
         let tracking = s.state == TrackState::Tracking;
-        let check =
-            tracking && cfg.detect_every > 0 && cap.frame.seq % cfg.detect_every as u64 == 0;
+        // With the landmark stage, its answer on every frame is the check (see the tracker).
+        let check = tracking
+            && cfg.feature_weight <= 0.0
+            && cfg.detect_every > 0
+            && cap.frame.seq % cfg.detect_every as u64 == 0;
         let (w, h) = (cap.frame.width, cap.frame.height);
         // Not tracking: the detector's box is needed now. Tracking: the periodic check runs on
         // a copy after the frame has gone on, and its answer rides with a later frame.
@@ -1096,7 +1099,11 @@ fn refine_stage(
             detection: job.detection,
             check: job.check,
             acquisition_pending: acquiring,
-            landmarks: job.landmarks.as_ref().or(beside.as_ref()),
+            landmarks: job
+                .landmarks
+                .as_ref()
+                .or(beside.as_ref().and_then(Option::as_ref)),
+            landmarks_seen: job.landmarks_ms.is_some() || beside.is_some(),
             seq: Some(f.seq),
             aaaam: job.aaaam.map(|i| {
                 person_aaaams

@@ -16,10 +16,11 @@
 //!   texture when it comes back). When the motion is large or the residual jumps, the AAAAM the lookup stage picked
 //!   gives a coarse pose update first (kept only if it lowers the energy).
 //! - **Lost**: the confidence fell under [`TrackConfig::lost_confidence`], the fitted light went
-//!   dark ([`TrackConfig::min_light`]), the face left the image, or the detector (run every
-//!   [`TrackConfig::detect_every`] frames) twice in a row saw no face where the model is
-//!   (counted only while the face is turned at most [`DETECTOR_YAW_DEG`]: the detector is
-//!   frontal). The next frame acquires again.
+//!   dark ([`TrackConfig::min_light`]), the face left the image, or the check twice in a row
+//!   saw no face where the model is. The check is the landmark stage's answer on every frame it
+//!   looks at, at any yaw; without the stage, the detector's box every
+//!   [`TrackConfig::detect_every`] frames, counted only while the face is turned at most
+//!   [`DETECTOR_YAW_DEG`] (the detector is frontal). The next frame acquires again.
 
 use super::TrackConfig;
 use super::acquire::{Acquired, Acquirer, Where};
@@ -71,6 +72,10 @@ pub struct Hints<'a> {
     pub acquisition_pending: bool,
     /// The landmark stage's points for this frame, if it found a face.
     pub landmarks: Option<&'a super::landmarks::FrameLandmarks>,
+    /// Whether the landmark stage looked at this frame (live: at one at most
+    /// [`super::landmarks::MAX_LAG_FRAMES`] before), so that `landmarks` is its answer: `None`
+    /// then means it found no face. Its answer is then the check instead of the detector's.
+    pub landmarks_seen: bool,
     /// The frame's number in its stream, when known. A live pipeline passes frames over when
     /// it falls behind; with the number the constant-velocity prediction spans the frames
     /// since the last estimate's (without it, one).
@@ -782,8 +787,14 @@ impl Tracker {
             self.lose(step);
             return Ok(());
         }
-        if let Some(d) = hints.check.or(hints.detection) {
-            // The detector's check: a face box around the model's nose, or a miss.
+        // The check: the landmark stage's points (on every frame it looks at), else the
+        // detector's box now and then: a face found around the model's nose, or a miss.
+        let (check, at_any_yaw) = if hints.landmarks_seen && self.cfg.feature_weight > 0.0 {
+            (Some(hints.landmarks.map(|l| l.face_box())), true)
+        } else {
+            (hints.check.or(hints.detection), false)
+        };
+        if let Some(d) = check {
             let nose = {
                 model.shape_of(&s.work, &mut self.shape);
                 let x = model.surface_point(&model.landmarks[30], &self.shape);
@@ -800,10 +811,11 @@ impl Tracker {
                 }
                 .contains(nose.x, nose.y)
             });
-            // The detector is frontal: turned further than DETECTOR_YAW_DEG, a face it misses
+            // The cascade is frontal: turned further than DETECTOR_YAW_DEG, a face it misses
             // is no evidence that there is none (counting those misses loses a face turned
-            // far, and the re-acquisition can then lock onto the background).
-            let seen_by_detector = s.work.pose.euler().yaw.abs() <= DETECTOR_YAW_DEG;
+            // far, and the re-acquisition can then lock onto the background). The front-end
+            // sees turned faces.
+            let seen_by_detector = at_any_yaw || s.work.pose.euler().yaw.abs() <= DETECTOR_YAW_DEG;
             self.misses = if near {
                 0
             } else if seen_by_detector {
@@ -824,12 +836,28 @@ impl Tracker {
         let crept = r.residual > RESIDUAL_CREEP * self.acquired_residual
             && self.since_acquired >= self.cfg.reacquire_every;
         let t_reacquire = Instant::now();
-        if self.cfg.reacquire_every > 0
-            && (turned_easy || crept)
-            && let Some(acquirer) = &mut self.acquirer
-            && let Some(detector) = &mut self.detector
-            && let Some(b) = detector.best(rgb, self.cam.width, self.cam.height)?
-            && let Some(a) = acquirer.acquire(model, hints.seq.unwrap_or(0), rgb, b)?
+        // The fresh acquisition starts from the frame's points where the landmark stage found
+        // them, else from the detector's box.
+        let fresh = match &mut self.acquirer {
+            Some(acquirer) if self.cfg.reacquire_every > 0 && (turned_easy || crept) => {
+                let seq = hints.seq.unwrap_or(0);
+                match (
+                    hints.landmarks.filter(|_| self.cfg.feature_weight > 0.0),
+                    &mut self.detector,
+                ) {
+                    (Some(l), _) => acquirer.acquire_from_landmarks(model, seq, rgb, l)?,
+                    (None, Some(detector)) => {
+                        match detector.best(rgb, self.cam.width, self.cam.height)? {
+                            Some(b) => acquirer.acquire(model, seq, rgb, b)?,
+                            None => None,
+                        }
+                    }
+                    (None, None) => None,
+                }
+            }
+            _ => None,
+        };
+        if let Some(a) = fresh
             && a.confidence >= self.cfg.acquire_confidence
         {
             let judge = FitOptions {
