@@ -66,6 +66,7 @@ pub fn image_config(cfg: &TrackConfig, at: Where) -> ImageFitConfig {
 
 /// Reusable state of acquisitions at one image size.
 pub struct Acquirer {
+    at: Where,
     image: ImageFitter,
     settle: Fitter,
     cfg: TrackConfig,
@@ -83,6 +84,7 @@ impl Acquirer {
         at: Where,
     ) -> Result<Acquirer, FitError> {
         Ok(Acquirer {
+            at,
             image: ImageFitter::new(model, cam, image_config(cfg, at), db)?,
             settle: Fitter::new(model, cam),
             cfg: cfg.clone(),
@@ -211,15 +213,21 @@ impl Acquirer {
             ..FeatureOptions::default()
         };
         let (mut residual, mut iterations, mut observed_variance) = (f32::NAN, 0, 0.0);
+        // Live, as few steps as the fit from a box takes there: the tracker refines from the
+        // next frame on, and every millisecond here is a frame that waits.
+        let [pose_steps, all_steps] = match self.at {
+            Where::Live => self.cfg.live_acquire_iterations,
+            Where::Offline => [self.cfg.settle_iterations / 4, self.cfg.settle_iterations],
+        };
         let phases = [
-            (ParamSet::pose_light(), self.cfg.settle_iterations / 4),
+            (ParamSet::pose_light(), pose_steps),
             (
                 ParamSet {
                     identity: self.cfg.acquire_identity,
                     texture: self.cfg.texture,
                     ..ParamSet::tracking()
                 },
-                self.cfg.settle_iterations,
+                all_steps,
             ),
         ];
         for (set, max_iterations) in phases {

@@ -269,6 +269,9 @@ pub struct Tracker {
     tracked: usize,
     last_residual: f32,
     misses: usize,
+    /// Frames an acquisition has waited for the landmark stage's first answer (see
+    /// [`AWAIT_POINTS_FRAMES`]).
+    awaited_points: usize,
     shape: Vec<Vec3>,
     /// Frames since the last (re-)acquisition, its residual and |yaw|.
     since_acquired: usize,
@@ -355,6 +358,11 @@ impl Rest {
     }
 }
 
+/// Live, an acquisition waits at most this many frames for the landmark stage's first answer
+/// (it comes a frame or two after a start; a stage that has stopped gives none, and the
+/// detector's box is used then).
+pub const AWAIT_POINTS_FRAMES: usize = 3;
+
 /// The detector's check counts a miss only while the tracked face is turned at most this far
 /// (|yaw|, degrees); the frontal detector does not see faces turned further.
 pub const DETECTOR_YAW_DEG: f32 = 30.0;
@@ -400,6 +408,7 @@ impl Tracker {
             tracked: 0,
             last_residual: 0.0,
             misses: 0,
+            awaited_points: 0,
             shape: Vec::with_capacity(model.n_vertices()),
             since_acquired: 0,
             acquired_residual: f32::INFINITY,
@@ -503,8 +512,18 @@ impl Tracker {
         // `step` is cleared (by `step_into`); tracking may have handed the frame on.
         step.state = TrackState::Acquiring;
         if self.acquirer.is_none() {
-            // Acquisition runs elsewhere (detector included), off this frame's budget.
-            if !hints.acquisition_pending && hints.detection != Some(None) {
+            // Acquisition runs elsewhere (detector included), off this frame's budget. With the
+            // landmark stage on, it waits for the stage's first answer (a frame or two): its
+            // points place the face at a fraction of the cost of a fit from the detector's box.
+            let await_points = self.cfg.feature_weight > 0.0
+                && !hints.landmarks_seen
+                && self.awaited_points < AWAIT_POINTS_FRAMES;
+            self.awaited_points = if hints.landmarks_seen {
+                0
+            } else {
+                self.awaited_points + 1
+            };
+            if !hints.acquisition_pending && hints.detection != Some(None) && !await_points {
                 step.acquire = Some(hints.detection.flatten());
                 step.acquire_landmarks = hints
                     .landmarks
