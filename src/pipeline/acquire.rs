@@ -201,7 +201,7 @@ impl Acquirer {
         landmarks: &FrameLandmarks,
     ) -> Result<Option<Acquired>, FitError> {
         let t = Instant::now();
-        let targets = super::photo::landmark_targets(landmarks);
+        let targets: Vec<_> = super::photo::landmark_targets(landmarks).collect();
         let lm = start_from_points(model, &self.cam, &targets, self.cfg.feature_sigma_px);
         let t_points = ms(t);
         let t = Instant::now();

@@ -136,7 +136,7 @@ impl PhotoFitter {
         rgb: &[u8],
         l: &FrameLandmarks,
     ) -> Result<Option<ImageFit>, PhotoError> {
-        let targets = landmark_targets(l);
+        let targets: Vec<LandmarkTarget> = landmark_targets(l).collect();
         Ok(self
             .fitter
             .fit_points(model, rgb, &targets, l.presence, l.eye_distance_px())?)
@@ -144,8 +144,9 @@ impl PhotoFitter {
 }
 
 /// The feature term's targets for points 17-67 found by the front-end: each on its surface
-/// point ([`FRONTEND_POINTS`]), weight 1.
-pub fn landmark_targets(l: &FrameLandmarks) -> Vec<LandmarkTarget> {
+/// point ([`FRONTEND_POINTS`]), weight 1. The tracker, its acquisition and the single-image
+/// fit all take them from here (an iterator: the tracker's refinement allocates nothing).
+pub fn landmark_targets(l: &FrameLandmarks) -> impl Iterator<Item = LandmarkTarget> + '_ {
     debug_assert_eq!(FIRST_POINT, 17);
     FRONTEND_POINTS
         .iter()
@@ -155,5 +156,4 @@ pub fn landmark_targets(l: &FrameLandmarks) -> Vec<LandmarkTarget> {
             px: glam::Vec2::from(*p),
             weight: 1.0,
         })
-        .collect()
 }

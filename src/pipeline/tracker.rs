@@ -32,7 +32,6 @@ pub use crate::fit::confidence::{
 use crate::fit::detect::{Detector, FaceBox};
 use crate::fit::features::FeatureOptions;
 use crate::fit::image::{FitError, confidence, valid_residual};
-use crate::fit::landmarks::LandmarkTarget;
 use crate::fit::params::ParamSet;
 use crate::fit::person::{Keyframe, fit_person};
 use crate::fit::solve::{FitOptions, FitResult, Fitter, Grid};
@@ -1069,11 +1068,7 @@ fn set_features(
     };
     fitter
         .features
-        .set_targets(l.points.iter().enumerate().map(|(i, p)| LandmarkTarget {
-            point: super::frontend_points::FRONTEND_POINTS[i],
-            px: glam::Vec2::from(*p),
-            weight: 1.0,
-        }));
+        .set_targets(super::photo::landmark_targets(l));
     opts.features = FeatureOptions {
         weight: cfg.feature_weight,
         sigma_px: cfg.feature_sigma_px,
