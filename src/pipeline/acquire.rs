@@ -215,16 +215,24 @@ impl Acquirer {
         let (mut residual, mut iterations, mut observed_variance) = (f32::NAN, 0, 0.0);
         // Live, as few steps as the fit from a box takes there: the tracker refines from the
         // next frame on, and every millisecond here is a frame that waits.
-        let [pose_steps, all_steps] = match self.at {
-            Where::Live => self.cfg.live_acquire_iterations,
-            Where::Offline => [self.cfg.settle_iterations / 4, self.cfg.settle_iterations],
+        let ([pose_steps, all_steps], identity, texture) = match self.at {
+            Where::Live => (
+                self.cfg.live_acquire_iterations,
+                self.cfg.live_acquire_identity,
+                self.cfg.live_acquire_texture,
+            ),
+            Where::Offline => (
+                [self.cfg.settle_iterations / 4, self.cfg.settle_iterations],
+                self.cfg.acquire_identity,
+                self.cfg.texture,
+            ),
         };
         let phases = [
             (ParamSet::pose_light(), pose_steps),
             (
                 ParamSet {
-                    identity: self.cfg.acquire_identity,
-                    texture: self.cfg.texture,
+                    identity,
+                    texture,
                     ..ParamSet::tracking()
                 },
                 all_steps,

@@ -174,6 +174,18 @@ pub struct TrackConfig {
     /// Identity modes of the acquisition's single-image fit and settling.
     /// Default: `30`.
     pub acquire_identity: usize,
+    /// Live, realtime and `--fast`: identity modes the acquisition from the landmark stage's
+    /// points settles, beyond the leading ones its 3D-2D fit gives
+    /// ([`crate::fit::landmarks::start_from_points`]). Each costs time that frames wait for
+    /// (with 30 identity and 20 texture modes, the first tracked record of a start came two
+    /// frames later), and the person's keyframes fit identity
+    /// ([`TrackConfig::live_identity`]) and texture soon after.
+    /// Default: `0`.
+    pub live_acquire_identity: usize,
+    /// Live, realtime and `--fast`: texture modes the acquisition from the points settles
+    /// (see [`TrackConfig::live_acquire_identity`]).
+    /// Default: `0`.
+    pub live_acquire_texture: usize,
     /// Live, realtime and `--fast`: the steps at most of the acquisition's single-image fit at
     /// half resolution and then at full resolution, once shape and appearance are free
     /// (offline the single-image fit's own, [`crate::fit::image::ImageFitConfig`]'s
@@ -294,6 +306,8 @@ impl TrackConfig {
             identity: 60,
             live_identity: 60,
             acquire_identity: 30,
+            live_acquire_identity: 0,
+            live_acquire_texture: 0,
             live_acquire_iterations: [4, 6],
             texture: 20,
             acquire_expression_prior: 5.0,
