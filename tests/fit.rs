@@ -1024,12 +1024,12 @@ fn grey_london_fits(test: &str, width: u32) -> Vec<(String, Option<f32>)> {
     out
 }
 
-/// The held-out London photos turned grey and scaled to 150 px and to 1920 px wide are read
-/// and every face is found (how well they fit: the test below).
+/// The held-out London photos turned grey and scaled to 100 px (faces about 45 px wide), 150 px
+/// and 1920 px wide are read and every face is found (how well they fit: the test below).
 #[test]
 #[ignore = "needs ../shared"]
 fn grey_london_photos_small_and_large_are_read_and_their_faces_found() {
-    for width in [150, 1920] {
+    for width in [100, 150, 1920] {
         let missed: Vec<String> = grey_london_fits("found", width)
             .into_iter()
             .filter(|(_, nme)| nme.is_none())

@@ -38,6 +38,11 @@ pub const START_ROLLS: [f32; 3] = [-12.0, 0.0, 12.0];
 /// expressions (`eval synth --step 3`: the expressions' mean error about 13 % lower).
 pub const IMAGE_EXPRESSION_PRIOR: f32 = 3.5;
 
+/// A fit from points starts at the coarsest pyramid level at which the points 17-67 still span
+/// at least this many pixels across (each level halves them): points 40-79 px across in the
+/// full image start at half resolution, fewer at full resolution.
+pub const MIN_LEVEL_FACE_PX: f32 = 20.0;
+
 /// The feature term's weight in a single-image fit from points: the tracker's
 /// ([`crate::pipeline::TrackConfig::feature_weight`]).
 pub const IMAGE_FEATURE_WEIGHT: f32 = 0.05;
@@ -282,7 +287,12 @@ impl ImageFitter {
     /// The phases of a fit from a box: [`ImageFitter::coarse_phase`], then pose and light at
     /// each finer level, then shape and appearance joining level by level.
     pub fn phases(&self) -> Vec<Phase> {
-        let top = self.pyramid.n_levels() - 1;
+        self.phases_from(self.pyramid.n_levels() - 1)
+    }
+
+    /// [`ImageFitter::phases`] from pyramid level `top` (at most the coarsest) down.
+    pub fn phases_from(&self, top: usize) -> Vec<Phase> {
+        let top = top.min(self.pyramid.n_levels() - 1);
         let pose_light = ParamSet::pose_light();
         let all = |id: usize, tex: usize| ParamSet {
             identity: id,
@@ -292,7 +302,10 @@ impl ImageFitter {
             light: true,
             texture: tex,
         };
-        let mut v = vec![self.coarse_phase()];
+        let mut v = vec![Phase {
+            level: top,
+            ..self.coarse_phase()
+        }];
         for level in (0..top).rev() {
             v.push(Phase {
                 level,
@@ -402,7 +415,10 @@ impl ImageFitter {
             features: self.config.features,
             ..self.config.solver.clone()
         };
-        let phases = self.phases();
+        // A small face starts at a finer level: at the coarsest it would be a few pixels wide.
+        let width = points_box(targets, presence).width.max(1.0);
+        let top = (width / MIN_LEVEL_FACE_PX).log2().floor().max(0.0) as usize;
+        let phases = self.phases_from(top);
         let fitted = self.fit_finer(model, &lm.params, &phases, &solver);
         let rms_px = match &fitted {
             Ok(Some(f)) => {
