@@ -544,7 +544,9 @@ fn lookup_stage(
     (rx, offer): (Receiver<Result<Captured, PipelineError>>, Option<Offer>),
     tx: Sender<Result<Job, PipelineError>>,
 ) {
-    let detect_for_acquisition = !live;
+    // Offline, an acquiring frame gets the cascade's box here, unless the landmark stage is on:
+    // then its points (or its "no face") decide.
+    let detect_for_acquisition = !live && cfg.feature_weight <= 0.0;
     let default_face = DetectorConfig::default().min_face_px;
     let mut detector: DetectorSlot = None;
     let mut check_rgb = Vec::new();

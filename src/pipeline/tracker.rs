@@ -522,7 +522,13 @@ impl Tracker {
             } else {
                 self.awaited_points + 1
             };
-            if !hints.acquisition_pending && hints.detection != Some(None) && !await_points {
+            // The landmark stage's "no face" is the answer: no detector runs after it.
+            let no_points = self.front_end_says_no_face(&hints);
+            if !hints.acquisition_pending
+                && hints.detection != Some(None)
+                && !await_points
+                && !no_points
+            {
                 step.acquire = Some(hints.detection.flatten());
                 step.acquire_landmarks = hints
                     .landmarks
@@ -539,6 +545,9 @@ impl Tracker {
             let acquired =
                 acquirer.acquire_from_landmarks(model, hints.seq.unwrap_or(0), rgb, l)?;
             self.take_acquisition(acquired, deadline, step);
+            return Ok(());
+        }
+        if self.front_end_says_no_face(&hints) {
             return Ok(());
         }
         let detection = match hints.detection {
@@ -562,6 +571,13 @@ impl Tracker {
         let acquired = acquirer.acquire(model, hints.seq.unwrap_or(0), rgb, face_box)?;
         self.take_acquisition(acquired, deadline, step);
         Ok(())
+    }
+
+    /// Whether the landmark stage looked at this frame and found no face: with the front-end
+    /// on, its detector is the one that decides whether there is a face (the cascade's box
+    /// starts a fit only with the front-end off, or where the stage has not answered).
+    fn front_end_says_no_face(&self, hints: &Hints) -> bool {
+        self.cfg.feature_weight > 0.0 && hints.landmarks_seen && hints.landmarks.is_none()
     }
 
     /// The step of an acquiring frame from its acquisition: tracking from it if it is adopted.
