@@ -1224,3 +1224,57 @@ fn london_held_out_people_fit_within_the_floors() {
     assert!(median < 0.035, "median NME {median}");
     assert!(smiles >= 18, "{smiles} of 20");
 }
+
+/// Faces small in a large picture: shipped frames shrunk 3 and 4 times (the face about 53
+/// and 40 px wide) and pasted in the middle of a 1920x1080 grey picture, where the short-range
+/// detector sees them at 3-4 px and the full-range one on the whole picture at 4-5: `fit`
+/// finds each on the full-range detector's tiles and puts points 17-67 within 1 px (mean) of
+/// the truth shrunk and moved the same way.
+#[test]
+fn fit_finds_small_faces_in_a_large_picture() {
+    let dir = tmp("small-faces");
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut worse = Vec::new();
+    for (clip, k) in [("pose_s7001", 0), ("easy_s7002", 15), ("hard_s7004", 10)] {
+        let (w, h, rgb, truth) = clip_frame(clip, k);
+        for shrink in [3u32, 4] {
+            let (sw, sh) = (w / shrink, h / shrink);
+            // Centred, so that the picture is a perspective view of the shrunk frame's scene
+            // with 1/shrink of its focal length (the principal points agree within a pixel).
+            let (big_w, big_h) = (1920u32, 1080u32);
+            let (x0, y0) = ((big_w - sw) / 2, (big_h - sh) / 2);
+            let mut big = vec![110u8; (big_w * big_h * 3) as usize];
+            for y in 0..sh {
+                for x in 0..sw {
+                    for c in 0..3 {
+                        let mut sum = 0u32;
+                        for dy in 0..shrink {
+                            for dx in 0..shrink {
+                                let (sx, sy) = (x * shrink + dx, y * shrink + dy);
+                                sum += rgb[((sy * w + sx) * 3 + c) as usize] as u32;
+                            }
+                        }
+                        let v = (sum + shrink * shrink / 2) / (shrink * shrink);
+                        big[(((y0 + y) * big_w + x0 + x) * 3 + c) as usize] = v as u8;
+                    }
+                }
+            }
+            let path = dir.join(format!("{clip}-{k}-{shrink}.png"));
+            image::save_buffer(&path, &big, big_w, big_h, image::ExtendedColorType::Rgb8).unwrap();
+            let focal = format!("{}", truth.camera.fx / shrink as f32);
+            let rec = fit_file(&path, &["--focal-px", &focal]);
+            // A pixel centre at x in the frame is at x0 + (x + 0.5) / shrink - 0.5 here.
+            let mut moved = truth.clone();
+            for p in moved.landmarks68_px.as_mut().unwrap().iter_mut() {
+                p[0] = x0 as f32 + (p[0] + 0.5) / shrink as f32 - 0.5;
+                p[1] = y0 as f32 + (p[1] + 0.5) / shrink as f32 - 0.5;
+            }
+            let e = landmark_error_px(&rec, &moved);
+            println!("{clip} frame {k} shrunk {shrink} times: landmarks {e:.2} px");
+            if e >= 1.0 {
+                worse.push(format!("{clip} {k} /{shrink}: {e:.2} px"));
+            }
+        }
+    }
+    assert!(worse.is_empty(), "{worse:?}");
+}

@@ -341,6 +341,10 @@ pub struct Frontend {
     cfg: FrontendConfig,
     detector: detector::Detector,
     landmarks: landmarks::LandmarkModel,
+    /// The full-range detector of [`Frontend::detect_any_size`], loaded on its first use.
+    full_range: Option<detector::Detector>,
+    /// A tile of the frame, for [`Frontend::detect_any_size`].
+    tile: Frame,
 }
 
 impl std::fmt::Debug for Frontend {
@@ -364,6 +368,8 @@ impl Frontend {
         Ok(Frontend {
             detector: detector::Detector::new(cfg.detector)?,
             landmarks: landmarks::LandmarkModel::new()?,
+            full_range: None,
+            tile: Frame::empty(),
             cfg,
         })
     }
@@ -382,6 +388,121 @@ impl Frontend {
             return Ok(());
         }
         self.detector.detect(frame, &self.cfg, out)
+    }
+
+    /// The faces in `frame` whatever their size in it, best score first (for a single picture,
+    /// where a face may be a small part of a large frame): [`Frontend::detect`]; where that
+    /// finds none, the full-range detector on the whole frame; where that finds none either,
+    /// the full-range detector on overlapping square tiles of [`TILE_FRACTION`] of the frame's
+    /// shorter side (half a tile apart), their faces merged by non-maximum suppression; each
+    /// face found by the full-range detector is then looked at again (`refine`). The
+    /// full-range detector sees its 192x192 input at about 9 px for the smallest face it
+    /// finds, so a whole 1920 px frame holds faces from about 90 px wide, its tiles from about
+    /// 30 px.
+    pub fn detect_any_size(
+        &mut self,
+        frame: &Frame,
+        out: &mut Vec<Detection>,
+    ) -> Result<(), FrontendError> {
+        self.detect(frame, out)?;
+        if !out.is_empty() || frame.width == 0 || frame.height == 0 {
+            return Ok(());
+        }
+        let full = match &mut self.full_range {
+            Some(d) => d,
+            None => self
+                .full_range
+                .insert(detector::Detector::new(DetectorModel::FullRange)?),
+        };
+        full.detect(frame, &self.cfg, out)?;
+        let short_side = frame.width.min(frame.height);
+        let side = (TILE_FRACTION * short_side as f32).round() as u32;
+        if out.is_empty() && side >= MIN_TILE_PX {
+            self.detect_tiles(frame, side, out)?;
+            // A face on two overlapping tiles is found twice: the better of the two is kept.
+            out.sort_by(|a, b| b.score.total_cmp(&a.score));
+            let mut kept: Vec<Detection> = Vec::with_capacity(out.len());
+            for d in out.drain(..) {
+                if kept.iter().all(|k| box_iou(k, &d) <= self.cfg.nms_iou) {
+                    kept.push(d);
+                }
+            }
+            *out = kept;
+        }
+        for d in out.iter_mut() {
+            self.refine(frame, d)?;
+        }
+        Ok(())
+    }
+
+    /// A face found small in the detector's input has keypoints too coarse to turn the landmark
+    /// model's crop by (20-50 degrees off the eyes' line): the short-range detector, run again
+    /// on a square of [`REFINE_CROP`] times the box's larger side around it (where the face
+    /// fills a good part of its input), gives the box and keypoints instead, if it finds a
+    /// face whose centre lies in the first box.
+    fn refine(&mut self, frame: &Frame, d: &mut Detection) -> Result<(), FrontendError> {
+        let short_side = frame.width.min(frame.height);
+        let side = ((REFINE_CROP * d.width.max(d.height)).ceil() as u32).min(short_side);
+        if side < 2 {
+            return Ok(());
+        }
+        let (cx, cy) = d.center();
+        let start = |c: f32, limit: u32| {
+            ((c - 0.5 * side as f32).round().max(0.0) as u32).min(limit - side)
+        };
+        let (x0, y0) = (start(cx, frame.width), start(cy, frame.height));
+        crop(frame, x0, y0, side, &mut self.tile);
+        let mut found = Vec::new();
+        self.detector.detect(&self.tile, &self.cfg, &mut found)?;
+        let (dx, dy) = (x0 as f32, y0 as f32);
+        if let Some(best) = found.into_iter().find(|b| {
+            let (bx, by) = b.center();
+            d.contains(bx + dx, by + dy)
+        }) {
+            *d = Detection {
+                x: best.x + dx,
+                y: best.y + dy,
+                keypoints: best.keypoints.map(|[x, y]| [x + dx, y + dy]),
+                ..best
+            };
+        }
+        Ok(())
+    }
+
+    /// The full-range detector's faces on square tiles of side `side`, half a tile apart,
+    /// appended to `out` in frame pixels.
+    fn detect_tiles(
+        &mut self,
+        frame: &Frame,
+        side: u32,
+        out: &mut Vec<Detection>,
+    ) -> Result<(), FrontendError> {
+        let Some(full) = self.full_range.as_mut() else {
+            return Ok(());
+        };
+        let step = side / 2;
+        let starts = |extent: u32| {
+            let last = extent - side;
+            let n = last.div_ceil(step);
+            (0..=n).map(move |k| (k * step).min(last))
+        };
+        let mut found = Vec::new();
+        for y0 in starts(frame.height) {
+            for x0 in starts(frame.width) {
+                crop(frame, x0, y0, side, &mut self.tile);
+                full.detect(&self.tile, &self.cfg, &mut found)?;
+                for mut d in found.drain(..) {
+                    d.x += x0 as f32;
+                    d.y += y0 as f32;
+                    for k in &mut d.keypoints {
+                        k[0] += x0 as f32;
+                        k[1] += y0 as f32;
+                    }
+                    out.push(d);
+                }
+            }
+        }
+        Ok(())
     }
 
     /// The face mesh in the region `roi` of `frame`.
@@ -406,7 +527,78 @@ impl Frontend {
         let roi = Roi::from_detection(d, self.cfg.crop_scale);
         self.landmarks(frame, &roi)
     }
+
+    /// [`Frontend::landmarks_for`]; where the mesh's own region ([`Roi::from_mesh`]) is
+    /// turned from the detection's by more than [`UNSETTLED_TURN_RAD`], again from each mesh's
+    /// own region until it turns by less than [`SETTLED_TURN_RAD`] (at most
+    /// [`SETTLE_PASSES`] more passes). For a single picture, where no earlier frame's mesh
+    /// places the region: the detector's eye keypoints on a face small in its input can be
+    /// 20-40 degrees off the eyes' line, and the mesh of a crop turned that far is turned with
+    /// it, though less. (A region that agrees is kept: the mesh from the detection's region
+    /// fits the model better than one from the mesh's tighter region.)
+    pub fn landmarks_settled(
+        &mut self,
+        frame: &Frame,
+        d: &Detection,
+    ) -> Result<FaceMesh, FrontendError> {
+        let mut mesh = self.landmarks_for(frame, d)?;
+        let turn = |m: &FaceMesh, r: &Roi| {
+            let t = (r.rotation - m.roi.rotation).rem_euclid(std::f32::consts::TAU);
+            t.min(std::f32::consts::TAU - t)
+        };
+        let mut limit = UNSETTLED_TURN_RAD;
+        for _ in 0..SETTLE_PASSES {
+            let roi = Roi::from_mesh(&mesh, self.cfg.crop_scale);
+            if turn(&mesh, &roi) < limit {
+                break;
+            }
+            mesh = self.landmarks(frame, &roi)?;
+            limit = SETTLED_TURN_RAD;
+        }
+        Ok(mesh)
+    }
 }
+
+/// The side of the square that [`Frontend::detect_any_size`] looks at again around a face
+/// found by the full-range detector, over the face box's larger side.
+pub const REFINE_CROP: f32 = 2.5;
+/// The side of [`Frontend::detect_any_size`]'s tiles, over the frame's shorter side.
+pub const TILE_FRACTION: f32 = 2.0 / 3.0;
+/// Frames whose tiles would be smaller than this (in pixels) are not tiled: the whole frame
+/// already shows its faces to the detector at a size it finds.
+pub const MIN_TILE_PX: u32 = 384;
+
+/// The square `side` x `side` region of `frame` at `(x0, y0)` (inside the frame), into `out`.
+fn crop(frame: &Frame, x0: u32, y0: u32, side: u32, out: &mut Frame) {
+    out.width = side;
+    out.height = side;
+    out.seq = frame.seq;
+    out.rgb.clear();
+    let w = frame.width as usize;
+    for row in y0..y0 + side {
+        let start = 3 * (row as usize * w + x0 as usize);
+        out.rgb
+            .extend_from_slice(&frame.rgb[start..start + 3 * side as usize]);
+    }
+}
+
+/// Intersection over union of two detections' boxes.
+fn box_iou(a: &Detection, b: &Detection) -> f32 {
+    let iw = ((a.x + a.width).min(b.x + b.width) - a.x.max(b.x)).max(0.0);
+    let ih = ((a.y + a.height).min(b.y + b.height) - a.y.max(b.y)).max(0.0);
+    let inter = iw * ih;
+    let union = a.width * a.height + b.width * b.height - inter;
+    if union > 0.0 { inter / union } else { 0.0 }
+}
+
+/// Passes of the landmark model from its own mesh's region after the first, at most, in
+/// [`Frontend::landmarks_settled`].
+pub const SETTLE_PASSES: usize = 4;
+/// The region holds still when it turns by less than this (radians) between passes.
+pub const SETTLED_TURN_RAD: f32 = 0.02;
+/// A mesh whose own region is turned from the detection's by more than this (radians) is
+/// passed again, in [`Frontend::landmarks_settled`].
+pub const UNSETTLED_TURN_RAD: f32 = 0.1;
 
 // A pipeline stage owns a Frontend on its own thread: keep it Send (checked at compile time).
 const _: fn() = || {

@@ -1,7 +1,9 @@
 //! Fitting a single picture: the learned front-end finds the faces and their points, and each
 //! face is fitted from its points ([`ImageFitter::fit_points`]): the same start and feature term
-//! as the tracker's acquisition, with the single-image fit's coarse-to-fine phases. Where the
-//! front-end finds no face, the face detector's box is fitted instead ([`ImageFitter::fit`]).
+//! as the tracker's acquisition, with the single-image fit's coarse-to-fine phases. The
+//! front-end looks for faces of any size ([`Frontend::detect_any_size`]) and settles each
+//! face's region ([`Frontend::landmarks_settled`]); where it finds none, there is none. Without
+//! the front-end (the ablation), the face detector's box is fitted ([`ImageFitter::fit`]).
 
 use super::frontend_points::FRONTEND_POINTS;
 use super::landmarks::{FIRST_POINT, FrameLandmarks};
@@ -83,16 +85,16 @@ impl PhotoFitter {
         let faces = self.faces(rgb)?;
         match faces.into_iter().next() {
             Some(l) => self.fit_landmarks(model, rgb, &l),
-            // The front-end sees no face: the face detector may (a drawing, say).
+            None if self.frontend.is_some() => Ok(None),
             None => Ok(self.fitter.fit(model, rgb)?),
         }
     }
 
     /// Every face the front-end finds in `rgb`, largest first, each fitted on its own (a face
-    /// whose fit fails is left out); where it finds none, the face detector's best box.
+    /// whose fit fails is left out); without the front-end, the face detector's best box.
     pub fn fit_all(&mut self, model: &FaceModel, rgb: &[u8]) -> Result<Vec<ImageFit>, PhotoError> {
         let faces = self.faces(rgb)?;
-        if faces.is_empty() {
+        if self.frontend.is_none() {
             return Ok(self.fitter.fit(model, rgb)?.into_iter().collect());
         }
         let mut out = Vec::new();
@@ -112,12 +114,12 @@ impl PhotoFitter {
         };
         self.frame.rgb.clear();
         self.frame.rgb.extend_from_slice(rgb);
-        frontend.detect(&self.frame, &mut self.detections)?;
+        frontend.detect_any_size(&self.frame, &mut self.detections)?;
         self.detections
             .sort_by(|a, b| (b.width * b.height).total_cmp(&(a.width * a.height)));
         let mut out = Vec::new();
         for d in &self.detections {
-            let mesh = frontend.landmarks_for(&self.frame, d)?;
+            let mesh = frontend.landmarks_settled(&self.frame, d)?;
             if mesh.presence >= MIN_PRESENCE {
                 out.push(FrameLandmarks {
                     seq: 0,
