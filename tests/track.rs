@@ -1216,3 +1216,100 @@ fn tracking_holds_through_a_hand_over_the_mouth() {
     );
     assert!(longest <= 15, "lost for {longest} frames in a row");
 }
+
+/// A face small in a large frame: the shipped easy clip's first 45 frames shrunk 4 times (the
+/// face about 40 px wide) in the middle of 1920x1080 grey frames, so that the short-range
+/// detector sees it at 3 px. The landmark stage's search for small faces finds it, and it is
+/// tracked from the first frames on with its points 17-67 within 2.5 % (median NME) of the
+/// truth shrunk the same way (on the clip itself: 0.6 %).
+#[test]
+fn a_small_face_in_a_large_frame_is_tracked() {
+    let _serial = beside_others();
+    const SHRINK: u32 = 4;
+    const FRAMES: u64 = 45;
+    let clip = common::recording("synth_easy_s7002.mjpeg.avi");
+    let truth = facetrack::eval::read_truth(std::path::Path::new(&common::recording(
+        "synth_easy_s7002.gt.jsonl",
+    )))
+    .unwrap();
+    let mut src = facetrack::capture::open(&clip).unwrap();
+    let (w, h) = (src.info().width, src.info().height);
+    let (big_w, big_h) = (1920u32, 1080u32);
+    let (sw, sh) = (w / SHRINK, h / SHRINK);
+    let (x0, y0) = ((big_w - sw) / 2, (big_h - sh) / 2);
+    let dir = tmp("small-face");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("small.mjpeg.avi");
+    let mut avi = facetrack::output::avi::AviWriter::create(&path, big_w, big_h, 30, 1).unwrap();
+    let mut frame = facetrack::capture::Frame::empty();
+    let (mut big, mut jpeg) = (vec![110u8; (big_w * big_h * 3) as usize], Vec::new());
+    while frame.seq + 1 < FRAMES && src.read(&mut frame).unwrap() {
+        for y in 0..sh {
+            for x in 0..sw {
+                for c in 0..3 {
+                    let mut sum = 0u32;
+                    for dy in 0..SHRINK {
+                        for dx in 0..SHRINK {
+                            let (sx, sy) = (x * SHRINK + dx, y * SHRINK + dy);
+                            sum += frame.rgb[((sy * w + sx) * 3 + c) as usize] as u32;
+                        }
+                    }
+                    let v = (sum + SHRINK * SHRINK / 2) / (SHRINK * SHRINK);
+                    big[(((y0 + y) * big_w + x0 + x) * 3 + c) as usize] = v as u8;
+                }
+            }
+        }
+        facetrack::output::avi::encode_jpeg_rgb8(&big, big_w, big_h, 90, &mut jpeg).unwrap();
+        avi.write_jpeg(&jpeg).unwrap();
+    }
+    avi.finish().unwrap();
+    let cfg = TrackConfig {
+        // The centred picture is a view of the clip's scene with a quarter of its focal length.
+        focal_px: Some(truth[0].camera.fx / SHRINK as f32),
+        ..TrackConfig::from_budget(1000.0)
+    };
+    let records = track_with(path.to_str().unwrap(), &cfg, Feed::Offline);
+    std::fs::remove_dir_all(&dir).ok();
+    assert_eq!(records.len() as u64, FRAMES);
+    let tracked: Vec<&FrameRecord> = records.iter().filter(|r| state(r) == "tracking").collect();
+    let first = records.iter().position(|r| state(r) == "tracking");
+    let nme: Vec<f32> = tracked
+        .iter()
+        .map(|r| {
+            let t = &truth[r.frame as usize];
+            let moved: Vec<[f32; 2]> = t
+                .landmarks68_px
+                .as_ref()
+                .unwrap()
+                .iter()
+                .map(|p| {
+                    [
+                        x0 as f32 + (p[0] + 0.5) / SHRINK as f32 - 0.5,
+                        y0 as f32 + (p[1] + 0.5) / SHRINK as f32 - 0.5,
+                    ]
+                })
+                .collect();
+            let ours = r.landmarks68_px.as_ref().unwrap();
+            let eye = (glam::Vec2::from(moved[36]) - glam::Vec2::from(moved[45])).length();
+            (17..68)
+                .map(|k| (glam::Vec2::from(ours[k]) - glam::Vec2::from(moved[k])).length())
+                .sum::<f32>()
+                / 51.0
+                / eye
+        })
+        .collect();
+    let nme = median(nme);
+    println!(
+        "a {sw}x{sh} picture in 1920x1080: first tracked frame {first:?}, {} of {FRAMES} \
+         tracked, median NME {:.2} %",
+        tracked.len(),
+        100.0 * nme
+    );
+    assert!(first.is_some_and(|f| f <= 2), "first tracked {first:?}");
+    assert!(
+        tracked.len() as u64 >= FRAMES - 3,
+        "{} tracked",
+        tracked.len()
+    );
+    assert!(nme < 0.025, "NME {nme}");
+}

@@ -405,7 +405,22 @@ impl Frontend {
         out: &mut Vec<Detection>,
     ) -> Result<(), FrontendError> {
         self.detect(frame, out)?;
-        if !out.is_empty() || frame.width == 0 || frame.height == 0 {
+        if !out.is_empty() {
+            return Ok(());
+        }
+        self.detect_small(frame, out)
+    }
+
+    /// The second half of [`Frontend::detect_any_size`]: the faces too small in `frame` for
+    /// [`Frontend::detect`] (`out` is cleared first).
+    pub fn detect_small(
+        &mut self,
+        frame: &Frame,
+        out: &mut Vec<Detection>,
+    ) -> Result<(), FrontendError> {
+        out.clear();
+        check_frame(frame)?;
+        if frame.width == 0 || frame.height == 0 {
             return Ok(());
         }
         let full = match &mut self.full_range {

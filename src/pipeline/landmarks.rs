@@ -3,7 +3,8 @@
 //! per-frame time does not grow by the landmark model's.
 //!
 //! Each frame's region comes from the previous frame's mesh while the face is held (as
-//! MediaPipe's face-mesh graph does it), else from the face detector. The points handed on are
+//! MediaPipe's face-mesh graph does it), else from the face detector (now and then also the
+//! search for faces small in the frame, [`SMALL_SEARCH_EVERY`]). The points handed on are
 //! the 68-point scheme's 17-67 (brows, nose, eyes, mouth; not the jaw line, whose points slide
 //! over the surface as the head turns): the refinement's feature term pins the model's fixed
 //! surface points to them ([`crate::fit::features`]).
@@ -74,7 +75,14 @@ pub struct LandmarkFinder {
     detections: Vec<Detection>,
     /// Presence under which the mesh is no face (MediaPipe's own threshold, 0.5).
     min_presence: f32,
+    /// Frames in a row without a face.
+    misses: u64,
 }
+
+/// Without a face, every this many frames (the first included) the finder also looks for
+/// faces too small for the short-range detector ([`Frontend::detect_small`], 15-30 ms at
+/// 640x480 to 1920x1080, tiles included), rather than on every frame.
+pub const SMALL_SEARCH_EVERY: u64 = 5;
 
 impl LandmarkFinder {
     /// Loads the front-end's models.
@@ -84,6 +92,7 @@ impl LandmarkFinder {
             last: None,
             detections: Vec::new(),
             min_presence: 0.5,
+            misses: 0,
         })
     }
 
@@ -100,17 +109,24 @@ impl LandmarkFinder {
             }
         }
         self.frontend.detect(frame, &mut self.detections)?;
-        let Some(d) = self.detections.first() else {
-            return Ok(None);
-        };
-        let mesh = self.frontend.landmarks_for(frame, d)?;
-        if mesh.presence < self.min_presence {
-            return Ok(None);
+        if self.detections.is_empty() && self.misses.is_multiple_of(SMALL_SEARCH_EVERY) {
+            self.frontend.detect_small(frame, &mut self.detections)?;
         }
-        Ok(Some(self.keep(frame.seq, mesh)))
+        let mesh = match self.detections.first() {
+            Some(d) => Some(self.frontend.landmarks_for(frame, d)?),
+            None => None,
+        };
+        match mesh.filter(|m| m.presence >= self.min_presence) {
+            Some(mesh) => Ok(Some(self.keep(frame.seq, mesh))),
+            None => {
+                self.misses += 1;
+                Ok(None)
+            }
+        }
     }
 
     fn keep(&mut self, seq: u64, mesh: FaceMesh) -> FrameLandmarks {
+        self.misses = 0;
         let found = FrameLandmarks {
             seq,
             points: mesh.ibug68_inner(),
