@@ -41,6 +41,7 @@ fn bench(c: &mut Criterion) {
         gaze: true,
         pose: true,
         light: true,
+        colour: true,
         texture: image.texture,
     };
     let opts_all = FitOptions {

@@ -641,11 +641,13 @@ fn the_gaze_search_reads_the_gaze_from_the_eyes() {
 
 /// On real frames (`../shared/recordings/single_face`), where the fitted irises sit in their eyes
 /// against where MediaPipe's refined iris centres (mesh points 468 and 473) sit in MediaPipe's
-/// (a reference, not the truth). A guard that the search does not make real eyes worse: measured,
-/// the height came out a little closer with it (median 1.16 against 1.33 px) and across about the
-/// same (1.64 against 1.60 px: this clip's gaze stays near the camera, where the fit without the
-/// search also stays), but with a worst frame of 5.7 px against 2.4. The test asks for the height
-/// no more than 0.25 px worse and the median across within 2.5 px (a twelfth of the eye).
+/// (a reference, not the truth), through `fit`'s path (the front-end's points, then the
+/// single-image fit). A guard that the search does not make real eyes worse: measured, the
+/// height came out closer with it (median 0.43 against 0.68 px) and across about the same (0.63
+/// against 0.67 px: this clip's gaze stays near the camera, where the fit without the search
+/// also stays). The test asks for the height no more than 0.25 px worse and the median across
+/// within 2.5 px (a twelfth of the eye). (From the cascade's box, the ablation, the height is
+/// 1.34 px with the search against 0.71 without.)
 #[test]
 #[ignore = "needs ../shared"]
 fn the_gaze_search_against_mediapipes_irises_on_a_real_clip() {
@@ -665,7 +667,7 @@ fn the_gaze_search_against_mediapipes_irises_on_a_real_clip() {
     let (w, h) = (src.info().width, src.info().height);
     let cam = Camera::new(w, h, None);
     let fitter = |gaze_search| {
-        ImageFitter::new(
+        PhotoFitter::new(
             &m,
             &cam,
             ImageFitConfig {
@@ -1277,4 +1279,55 @@ fn fit_finds_small_faces_in_a_large_picture() {
         }
     }
     assert!(worse.is_empty(), "{worse:?}");
+}
+
+/// A colour cast is fitted by the camera's colour response: shipped frames with their red
+/// raised by a fifth and their blue lowered by a fifth fit with gains that carry the cast (red
+/// over blue about 1.5 times the plain frame's, within 0.15), and their points 17-67 within 2 px of the
+/// truth.
+#[test]
+fn a_colour_cast_is_fitted_by_the_colour_response() {
+    let m = model::embedded().unwrap();
+    let db = Database::embedded(&m).unwrap();
+    for (clip, k) in [("pose_s7001", 0), ("easy_s7002", 15)] {
+        let (w, h, rgb, truth) = clip_frame(clip, k);
+        let cast: Vec<u8> = rgb
+            .chunks_exact(3)
+            .flat_map(|p| {
+                let f = |v: u8, s: f32| (v as f32 * s).round().min(255.0) as u8;
+                [f(p[0], 1.2), p[1], f(p[2], 0.8)]
+            })
+            .collect();
+        let cam = Camera::new(w, h, Some(truth.camera.fx));
+        let mut f = PhotoFitter::new(&m, &cam, ImageFitConfig::default(), db.clone()).unwrap();
+        let mut ratio = Vec::new();
+        for (name, pixels) in [("plain", &rgb), ("cast", &cast)] {
+            let fit = f.fit(&m, pixels).unwrap().expect("a face");
+            let p = &fit.fit.params;
+            let mut shape = Vec::new();
+            m.shape_of(p, &mut shape);
+            let truth_lm = truth.landmarks68_px.as_ref().unwrap();
+            let vis = truth.landmarks68_visible.as_ref().unwrap();
+            let errs: Vec<f32> = (17..68)
+                .filter(|&i| vis[i])
+                .map(|i| {
+                    let x = cam.project(p.pose.apply(m.surface_point(&m.landmarks[i], &shape)));
+                    (x - Vec2::from(truth_lm[i])).length()
+                })
+                .collect();
+            let e = errs.iter().sum::<f32>() / errs.len() as f32;
+            let g = p.light.gain;
+            println!(
+                "{clip} frame {k} {name}: gains {:.3} {:.3} {:.3}, offsets {:.3} {:.3} {:.3}, landmarks {e:.2} px",
+                g.x, g.y, g.z, p.light.offset.x, p.light.offset.y, p.light.offset.z
+            );
+            assert!(e < 2.0, "{clip} {k} {name}: {e} px");
+            ratio.push(g.x / g.z);
+        }
+        let carried = ratio[1] / ratio[0];
+        assert!(
+            (carried - 1.5).abs() < 0.15,
+            "{clip} {k}: red over blue gain {carried:.3} times the plain frame's"
+        );
+    }
 }

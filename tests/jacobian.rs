@@ -43,6 +43,9 @@ fn analytic_jacobian_matches_finite_differences() {
     );
     p.light.direction_cam = Vec3::new(0.4, -0.4, -0.8).normalize();
     p.light.specular = 0.15;
+    // A colour response off its identity, so that the gains' chain rule is checked too.
+    p.light.gain = Vec3::new(1.1, 0.95, 0.9);
+    p.light.offset = Vec3::new(0.02, -0.01, 0.03);
     if std::env::var("FT_FLAT").is_ok() {
         p.light.diffuse = 0.0;
         p.light.specular = 0.0;
@@ -54,6 +57,7 @@ fn analytic_jacobian_matches_finite_differences() {
         gaze: true,
         pose: true,
         light: true,
+        colour: true,
         texture: 8,
     };
     let layout = Layout::new(&m, &set);
@@ -127,6 +131,11 @@ fn analytic_jacobian_matches_finite_differences() {
                 "specular",
                 "shininess",
             ][c - l.light.start]
+                .to_string()
+        } else if l.colour.contains(&c) {
+            [
+                "gain_r", "gain_g", "gain_b", "offset_r", "offset_g", "offset_b",
+            ][c - l.colour.start]
                 .to_string()
         } else {
             format!("texture{}", c - l.texture.start)

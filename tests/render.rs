@@ -115,6 +115,7 @@ fn ambient_light() -> Light {
         diffuse: 0.0,
         specular: 0.0,
         shininess: 1.0,
+        ..Light::default()
     }
 }
 
@@ -182,6 +183,7 @@ fn one_triangle_by_hand() {
         diffuse: 0.5,
         specular: 0.2,
         shininess: 4.0,
+        ..Light::default()
     };
     let bg = Vec3::new(0.1, 0.2, 0.3);
     let mut r = Renderer::new();
@@ -382,6 +384,7 @@ fn light_direction_decides_the_bright_side() {
         diffuse: 0.7,
         specular: 0.1,
         shininess: 10.0,
+        ..Light::default()
     };
     // Toward the light: camera +x is the image's right.
     let (t, _) = render(&sphere, &cam, &pose, &light(1.0), &flat_texture());
@@ -1010,6 +1013,7 @@ fn window_render_equals_full_render_at_its_pixels() {
         diffuse: 0.6,
         specular: 0.2,
         shininess: 12.0,
+        ..Light::default()
     };
     let (full, _) = render(&sphere, &cam, &pose, &light, &tex);
     let (x0, y0, stride) = (37u32, 21u32, 3u32);
@@ -1047,4 +1051,45 @@ fn window_render_equals_full_render_at_its_pixels() {
         "{off} of {n} pixels differ by more than 1e-3"
     );
     assert!(worst < 0.03, "largest colour difference {worst}");
+}
+
+/// The camera's colour response maps each covered pixel's channel by its gain and offset and
+/// leaves the background alone.
+#[test]
+fn the_colour_response_scales_and_shifts_each_channel_of_covered_pixels() {
+    let cam = Camera::new(64, 48, None);
+    let sphere = Mesh::ellipsoid(Vec3::new(4.0, 5.0, 3.0), 14, 20);
+    let mut tex = Texture::new(16, 16, Vec2::ZERO, Vec2::ONE);
+    let mut rng = Lcg(5);
+    for t in &mut tex.texels {
+        *t = Vec3::new(rng.next(), rng.next(), rng.next());
+    }
+    let pose = Pose {
+        rotation: Mat3::from_rotation_y(0.3),
+        t_cm: Vec3::new(0.0, 0.0, 30.0),
+    };
+    let plain = Light {
+        direction_cam: Vec3::new(0.3, -0.4, -0.87).normalize(),
+        specular: 0.2,
+        ..Light::default()
+    };
+    let graded = Light {
+        gain: Vec3::new(1.3, 1.0, 0.7),
+        offset: Vec3::new(0.05, -0.02, 0.1),
+        ..plain
+    };
+    let (a, _) = render(&sphere, &cam, &pose, &plain, &tex);
+    let (b, _) = render(&sphere, &cam, &pose, &graded, &tex);
+    let mut covered = 0;
+    for i in 0..a.len() {
+        assert_eq!(a.tri_id[i], b.tri_id[i]);
+        let want = if a.tri_id[i] == u32::MAX {
+            a.color[i]
+        } else {
+            covered += 1;
+            graded.gain * a.color[i] + graded.offset
+        };
+        assert!((b.color[i] - want).abs().max_element() < 1e-6, "pixel {i}");
+    }
+    assert!(covered > 200, "{covered} covered pixels");
 }

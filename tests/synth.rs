@@ -50,6 +50,8 @@ fn params_of(m: &model::FaceModel, r: &FrameRecord) -> FaceParams {
             diffuse: l.diffuse,
             specular: l.specular,
             shininess: l.shininess,
+            gain: Vec3::from(l.gain),
+            offset: Vec3::from(l.offset),
         },
         texture: r.texture.clone().unwrap(),
     }

@@ -300,6 +300,7 @@ impl ImageFitter {
             gaze: true,
             pose: true,
             light: true,
+            colour: true,
             texture: tex,
         };
         let mut v = vec![Phase {

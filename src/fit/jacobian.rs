@@ -621,6 +621,23 @@ pub fn pixel_jacobian(
             }
         }
     }
+    // The camera's colour response: every column of channel c scales by its gain; the gain's
+    // column is the colour before it, the offset's 1.
+    let (gain, offset) = (light.gain, light.offset);
+    if gain != Vec3::ONE {
+        for (c, row) in rows.chunks_exact_mut(n).enumerate() {
+            let g = gain[c];
+            row.iter_mut().for_each(|v| *v *= g);
+        }
+    }
+    if !layout.colour.is_empty() {
+        let rendered = f.target.color[pix];
+        let c0 = layout.colour.start;
+        for c in 0..3 {
+            rows[c * n + c0 + c] = (rendered[c] - offset[c]) / gain[c];
+            rows[c * n + c0 + 3 + c] = 1.0;
+        }
+    }
     true
 }
 
@@ -702,6 +719,7 @@ pub fn reference_steps(layout: &Layout) -> Vec<f32> {
     fill(layout.rotation.clone(), 0.001);
     fill(layout.translation.clone(), 0.01);
     fill(layout.light.clone(), 0.005);
+    fill(layout.colour.clone(), 0.005);
     fill(layout.texture.clone(), 0.05);
     if !layout.light.is_empty() {
         step[layout.light.end - 1] = 0.3; // shininess

@@ -4,7 +4,8 @@
 //! gaze in degrees (left yaw, left pitch, right yaw, right pitch), rotation as a left increment
 //! `R <- exp([w]x) R` in radians about camera axes through the face centre
 //! ([`crate::model::FACE_CENTRE`]; turning the head does not shift it), translation in cm, light as azimuth and
-//! elevation (radians; see [`light_direction`]), ambient, diffuse, specular, shininess.
+//! elevation (radians; see [`light_direction`]), ambient, diffuse, specular, shininess; the
+//! camera's colour response as three gains and three offsets (R, G, B).
 
 use crate::model::{FaceModel, FaceParams};
 use glam::{Mat3, Vec3};
@@ -23,6 +24,8 @@ pub struct ParamSet {
     pub pose: bool,
     /// Light direction and the four Phong scalars free.
     pub light: bool,
+    /// The camera's per-channel colour gain and offset free ([`crate::model::Light::gain`]).
+    pub colour: bool,
     /// Number of leading texture modes left free.
     pub texture: usize,
 }
@@ -36,11 +39,13 @@ impl ParamSet {
             gaze: false,
             pose: true,
             light: true,
+            colour: false,
             texture: 0,
         }
     }
 
-    /// The per-frame tracking set: pose, all expressions, gaze and light (identity, texture held).
+    /// The per-frame tracking set: pose, all expressions, gaze and light (identity, texture and
+    /// the camera's colour response held).
     pub fn tracking() -> ParamSet {
         ParamSet {
             identity: 0,
@@ -48,6 +53,7 @@ impl ParamSet {
             gaze: true,
             pose: true,
             light: true,
+            colour: false,
             texture: 0,
         }
     }
@@ -62,6 +68,8 @@ pub struct Layout {
     pub rotation: Range<usize>,
     pub translation: Range<usize>,
     pub light: Range<usize>,
+    /// Three gains, then three offsets.
+    pub colour: Range<usize>,
     pub texture: Range<usize>,
     pub n: usize,
     /// Expression indices of the lid shapes that follow the gaze ([`crate::model::LID_NAMES`]):
@@ -96,6 +104,7 @@ impl Layout {
         let rotation = take(if set.pose { 3 } else { 0 });
         let translation = take(if set.pose { 3 } else { 0 });
         let light = take(if set.light { 6 } else { 0 });
+        let colour = take(if set.colour { 6 } else { 0 });
         let texture = take(set.texture.min(model.texture.modes.len()));
         Layout {
             identity,
@@ -104,6 +113,7 @@ impl Layout {
             rotation,
             translation,
             light,
+            colour,
             texture,
             n: at,
             lids: model.lid_indices(),
@@ -171,10 +181,24 @@ pub fn apply_step(p: &FaceParams, layout: &Layout, delta: &[f32], out: &mut Face
         out.light.shininess =
             (out.light.shininess + delta[l + 5]).clamp(SHININESS_RANGE.0, SHININESS_RANGE.1);
     }
+    if !layout.colour.is_empty() {
+        let c = layout.colour.start;
+        for k in 0..3 {
+            out.light.gain[k] =
+                (out.light.gain[k] + delta[c + k]).clamp(GAIN_RANGE.0, GAIN_RANGE.1);
+            out.light.offset[k] =
+                (out.light.offset[k] + delta[c + 3 + k]).clamp(-OFFSET_LIMIT, OFFSET_LIMIT);
+        }
+    }
     for (k, i) in layout.texture.clone().enumerate() {
         out.texture[k] += delta[i];
     }
 }
+
+/// The colour gains are kept in this range.
+pub const GAIN_RANGE: (f32, f32) = (0.5, 2.0);
+/// The colour offsets are kept within this of 0.
+pub const OFFSET_LIMIT: f32 = 0.3;
 
 /// Nearest rotation by Gram-Schmidt (keeps accumulated increments orthonormal).
 pub fn orthonormal(r: Mat3) -> Mat3 {

@@ -577,6 +577,9 @@ impl Fitter {
                 .map(|a| ((p.gaze_deg[0][a] - p.gaze_deg[1][a]) / VERGENCE_SD_DEG).powi(2))
                 .sum::<f32>();
         }
+        if !layout.colour.is_empty() {
+            e += colour_prior(&p.light);
+        }
         if let Some((q, wt)) = &opts.temporal {
             e += wt * temporal_distance(p, q);
         }
@@ -980,6 +983,14 @@ impl Fitter {
             let sd2 = (GAZE_SD_DEG * GAZE_SD_DEG) as f64;
             add(i, 1.0 / sd2, p.gaze_deg[k / 2][k % 2] as f64);
         }
+        if !layout.colour.is_empty() {
+            let c = layout.colour.start;
+            for k in 0..3 {
+                let (g, o) = (p.light.gain[k] - 1.0, p.light.offset[k]);
+                add(c + k, 1.0 / (GAIN_SD * GAIN_SD) as f64, g as f64);
+                add(c + 3 + k, 1.0 / (OFFSET_SD * OFFSET_SD) as f64, o as f64);
+            }
+        }
         if let Some((q, wt)) = &opts.temporal {
             let wt = *wt as f64;
             for (k, i) in layout.expression.clone().enumerate() {
@@ -1110,6 +1121,19 @@ pub fn rotation_vector(r: glam::Mat3) -> Vec3 {
         angle
     };
     axis * angle
+}
+
+/// Prior scale of the camera's colour gains about 1 ([`crate::model::Light::gain`]).
+pub const GAIN_SD: f32 = 0.15;
+/// Prior scale of its colour offsets about 0, colour units.
+pub const OFFSET_SD: f32 = 0.05;
+
+/// The colour response's prior energy (before the division by the prior's pixels): the gains'
+/// and offsets' squared distances from none, in their prior scales.
+fn colour_prior(l: &crate::model::Light) -> f32 {
+    (0..3)
+        .map(|k| ((l.gain[k] - 1.0) / GAIN_SD).powi(2) + (l.offset[k] / OFFSET_SD).powi(2))
+        .sum()
 }
 
 #[inline]

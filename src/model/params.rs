@@ -113,8 +113,9 @@ pub fn gaze_rotation(yaw_deg: f32, pitch_deg: f32) -> Mat3 {
     Mat3::from_rotation_y(yaw_deg.to_radians()) * Mat3::from_rotation_x(pitch_deg.to_radians())
 }
 
-/// One directional light with the thesis's single-component Phong terms:
-/// `I = albedo * (ambient + diffuse * max(L.N, 0)) + specular * max(R.V, 0)^shininess`.
+/// One directional light with the thesis's single-component Phong terms, seen through a
+/// camera's per-channel colour response (white balance, colour grading):
+/// `I_c = gain_c * (albedo_c * (ambient + diffuse * max(L.N, 0)) + specular * max(R.V, 0)^shininess) + offset_c`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Light {
     /// Unit vector toward the light, camera coordinates.
@@ -123,6 +124,10 @@ pub struct Light {
     pub diffuse: f32,
     pub specular: f32,
     pub shininess: f32,
+    /// Per-channel (R, G, B) gain of the camera's colour response; 1 is none.
+    pub gain: Vec3,
+    /// Per-channel offset added after the gain, colour units in [0, 1]; 0 is none.
+    pub offset: Vec3,
 }
 
 impl Default for Light {
@@ -134,6 +139,8 @@ impl Default for Light {
             diffuse: 0.6,
             specular: 0.06,
             shininess: 12.0,
+            gain: Vec3::ONE,
+            offset: Vec3::ZERO,
         }
     }
 }

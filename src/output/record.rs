@@ -91,6 +91,16 @@ pub struct LightRecord {
     pub diffuse: f32,
     pub specular: f32,
     pub shininess: f32,
+    /// The camera's per-channel colour gain (R, G, B); 1 each where a record has none.
+    #[serde(default = "unit_gain")]
+    pub gain: [f32; 3],
+    /// Its per-channel colour offset, added after the gain; 0 each where a record has none.
+    #[serde(default)]
+    pub offset: [f32; 3],
+}
+
+fn unit_gain() -> [f32; 3] {
+    [1.0; 3]
 }
 
 /// One frame's record. Face fields are `null` when no face is reported.
@@ -202,6 +212,8 @@ impl FrameRecord {
             diffuse: p.light.diffuse,
             specular: p.light.specular,
             shininess: p.light.shininess,
+            gain: p.light.gain.to_array(),
+            offset: p.light.offset.to_array(),
         });
         refill(&mut self.texture, p.texture.iter().copied());
         refill(
@@ -251,6 +263,8 @@ impl FrameRecord {
                 diffuse: light.diffuse,
                 specular: light.specular,
                 shininess: light.shininess,
+                gain: Vec3::from_array(light.gain),
+                offset: Vec3::from_array(light.offset),
             },
             texture: self.texture.clone()?,
         })

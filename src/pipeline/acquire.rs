@@ -153,6 +153,7 @@ impl Acquirer {
             let set = ParamSet {
                 identity: self.cfg.acquire_identity,
                 texture: self.cfg.texture,
+                colour: true,
                 ..ParamSet::tracking()
             };
             let opts = self.settle_options(self.cfg.settle_iterations);
@@ -233,6 +234,9 @@ impl Acquirer {
                 ParamSet {
                     identity,
                     texture,
+                    // Live the colour response, like identity and texture, comes from the
+                    // person's keyframes (six more columns here are a frame's wait).
+                    colour: self.at == Where::Offline,
                     ..ParamSet::tracking()
                 },
                 all_steps,

@@ -668,6 +668,14 @@ impl Tracker {
             ParamSet {
                 identity: self.cfg.identity,
                 texture: self.cfg.texture,
+                colour: true,
+                ..ParamSet::tracking()
+            }
+        } else if self.tracked < self.cfg.person_frames {
+            // Live, the first frames settle the camera's colour response (the acquisition
+            // there leaves it out to save a frame's wait); then it is held.
+            ParamSet {
+                colour: true,
                 ..ParamSet::tracking()
             }
         } else {
@@ -973,6 +981,7 @@ impl Tracker {
                     self.cfg.live_identity
                 },
                 texture: self.cfg.texture,
+                colour: true,
                 ..ParamSet::tracking()
             },
             opts: FitOptions {
@@ -993,7 +1002,8 @@ impl Tracker {
     }
 
     /// Takes back keyframes lent in [`Step::person`], fitted: if they still belong to the
-    /// current person estimate, their identity and texture replace the tracked ones. Returns
+    /// current person estimate, their identity, texture and colour response replace the
+    /// tracked ones. Returns
     /// whether they did.
     pub fn person_done(&mut self, job: PersonJob) -> bool {
         if job.generation != self.generation || self.state != TrackState::Tracking {
@@ -1003,9 +1013,17 @@ impl Tracker {
         let Some(k) = job.keyframes.first() else {
             return false;
         };
+        // The camera's colour response is the newest keyframe's (it is fitted per frame).
+        let colour = job
+            .keyframes
+            .last()
+            .map(|k| (k.params.light.gain, k.params.light.offset));
         for p in [&mut self.prev, &mut self.prev2].into_iter().flatten() {
             p.identity.clone_from(&k.params.identity);
             p.texture.clone_from(&k.params.texture);
+            if let Some((gain, offset)) = colour {
+                (p.light.gain, p.light.offset) = (gain, offset);
+            }
         }
         self.keyframes = job.keyframes;
         true

@@ -18,7 +18,8 @@
 //!   corner angles by [`angle`], the C library's `atan2f` to the bit in vector lanes), `L` is
 //!   `light.direction_cam` (taken as given, expected unit), `V` the unit vector from the surface
 //!   point to the camera centre and `R = 2 (N.L) N - L`. The specular term is grey (added to R, G
-//!   and B alike). The albedo is the texture sampled at the interpolated UV on [`Material::Face`]
+//!   and B alike). The camera's colour response then maps each channel:
+//!   `I_c <- light.gain_c * I_c + light.offset_c` (1 and 0 by default). The albedo is the texture sampled at the interpolated UV on [`Material::Face`]
 //!   triangles and the interpolated per-vertex albedo on the others. Colours are linear RGB and
 //!   are not clamped. The power is [`pow_pos`] (relative error ~1e-6 against `powf`; values
 //!   below 1e-26 become 0), so a caller that wants the renderer's exact numbers (say, a

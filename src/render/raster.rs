@@ -593,9 +593,10 @@ pub(super) fn shade(
             &mut b[..m],
         );
 
-        // Pass 3: scatter.
+        // Pass 3: the camera's colour response, and scatter.
+        let (gain, offset) = (light.gain, light.offset);
         for k in 0..m {
-            c_row[col[k] as usize] = Vec3::new(r[k], g[k], b[k]);
+            c_row[col[k] as usize] = gain * Vec3::new(r[k], g[k], b[k]) + offset;
         }
     }
     covered

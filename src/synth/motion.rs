@@ -141,6 +141,7 @@ impl Script {
             diffuse: rng.range(0.55, 0.65),
             specular: 0.06,
             shininess: 12.0,
+            ..Light::default()
         };
         let mut s = Script {
             n_expr: model.expression.len(),
