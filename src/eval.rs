@@ -1,5 +1,6 @@
-//! Measuring single-image fits: on synthetic frames against their ground truth, and on the
-//! London photos against their template landmarks. `facetrack eval` prints these. Stands
+//! Measuring single-image fits: on synthetic frames against their ground truth, on the
+//! London photos against their template landmarks, and from the truth of the independent
+//! renders (how far the fit's minimum lies from it). `facetrack eval` prints these. Stands
 //! above `fit` and `builder` (it reads the London set through the builder's loader); nothing
 //! in the tracker imports it.
 
@@ -7,7 +8,9 @@ use crate::aaaam::Database;
 use crate::builder::london::{self, FRL_TO_IBUG};
 use crate::builder::texture::{HELD_OUT, PHOTO_FOCAL_WIDTHS};
 use crate::fit::image::ImageFitConfig;
-use crate::model::{FaceModel, rotation_angle_deg};
+use crate::fit::params::ParamSet;
+use crate::fit::pyramid::Phase;
+use crate::model::{FaceModel, FaceParams, rotation_angle_deg};
 use crate::output::record::{FrameRecord, PoseRecord};
 use crate::pipeline::photo::PhotoFitter;
 use crate::render::Camera;
@@ -867,4 +870,141 @@ mod tests {
         assert!(e.contains("line 1: no pose"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
+}
+
+/// One frame of [`eval_drift`]: the rotation between the truth and the fit started there.
+#[derive(Clone, Debug)]
+pub struct DriftFrame {
+    pub frame: u64,
+    /// The true yaw, degrees.
+    pub yaw: f32,
+    /// Every parameter free, with the front-end's points (`None`: it found no face).
+    pub all_with_points_deg: Option<f32>,
+    /// Every parameter free, the photometric term alone.
+    pub all_deg: f32,
+    /// Pose and light alone free, the photometric term alone.
+    pub pose_light_deg: f32,
+}
+
+/// Steps of [`eval_drift`]'s fits (at full resolution).
+pub const DRIFT_STEPS: usize = 30;
+
+/// The state of a ground-truth record: its identity, expressions, pose and light, and its
+/// texture and gaze where it has them (our own renders' truth; the independent renders' has
+/// neither: the mean texture and a gaze of 0, since they do not turn the eyes). `None`
+/// without a pose.
+pub fn truth_params(model: &FaceModel, t: &FrameRecord) -> Option<FaceParams> {
+    let pose = t.pose.as_ref()?;
+    let mut p = FaceParams::neutral(
+        model.identity.len(),
+        model.expression.len(),
+        model.texture.modes.len(),
+        pose.t_cm[2],
+    );
+    p.pose.rotation = pose.rotation();
+    p.pose.t_cm = glam::Vec3::from_array(pose.t_cm);
+    if let Some(id) = &t.identity {
+        for (a, b) in p.identity.iter_mut().zip(id) {
+            *a = *b;
+        }
+    }
+    if let Some(ex) = &t.expression {
+        for (k, name) in model.expression_names.iter().enumerate() {
+            p.expression[k] = ex.get(name).copied().unwrap_or(0.0);
+        }
+    }
+    if let Some(tex) = &t.texture {
+        for (a, b) in p.texture.iter_mut().zip(tex) {
+            *a = *b;
+        }
+    }
+    if let Some(g) = &t.gaze_deg {
+        p.gaze_deg = [g.left, g.right];
+    }
+    if let Some(l) = &t.light {
+        p.light.direction_cam = glam::Vec3::from_array(l.direction_cam).normalize_or_zero();
+        p.light.ambient = l.ambient;
+        p.light.diffuse = l.diffuse;
+        p.light.specular = l.specular;
+        p.light.shininess = l.shininess;
+    }
+    Some(p)
+}
+
+/// Fits started at the truth of every `step`-th frame of `clip` (the independent renders'
+/// `truth`, in our conventions), [`DRIFT_STEPS`] steps at full resolution: with every
+/// parameter free and the front-end's points, with every parameter free and the photometric
+/// term alone, and with pose and light alone. How far each ends from the true rotation says
+/// how far the energy's minimum lies from the truth (the fit never raises the energy).
+pub fn eval_drift(
+    model: &FaceModel,
+    clip: &str,
+    truth: &[FrameRecord],
+    step: usize,
+    fit_cfg: ImageFitConfig,
+    db: Database,
+) -> Result<Vec<DriftFrame>, Box<dyn std::error::Error>> {
+    let mut src = crate::capture::open(clip)?;
+    let (w, h) = (src.info().width, src.info().height);
+    let fx = truth.first().map(|t| t.camera.fx).unwrap_or(w as f32);
+    let cam = Camera::new(w, h, Some(fx));
+    let all = ParamSet {
+        identity: fit_cfg.identity,
+        expression: true,
+        gaze: true,
+        pose: true,
+        light: true,
+        colour: true,
+        texture: fit_cfg.texture,
+    };
+    let phase = |set: ParamSet| {
+        [Phase {
+            level: 0,
+            set,
+            iterations: DRIFT_STEPS,
+        }]
+    };
+    let mut fitter = PhotoFitter::new(model, &cam, fit_cfg, db)?;
+    let mut frame = crate::capture::Frame::empty();
+    let mut out = Vec::new();
+    while src.read(&mut frame)? {
+        let k = frame.seq as usize;
+        let Some(t) = truth.get(k).filter(|_| k.is_multiple_of(step.max(1))) else {
+            continue;
+        };
+        let Some(start) = truth_params(model, t) else {
+            continue;
+        };
+        let faces = fitter.faces(&frame.rgb)?;
+        let targets: Vec<_> = faces
+            .first()
+            .map(|l| crate::pipeline::photo::landmark_targets(l).collect())
+            .unwrap_or_default();
+        let f = fitter.image_fitter_mut();
+        let drift = |r: Option<crate::fit::solve::FitResult>| {
+            r.map(|r| rotation_angle_deg(r.params.pose.rotation, start.pose.rotation))
+        };
+        let with_points = if targets.is_empty() {
+            None
+        } else {
+            drift(f.fit_from_points(model, &frame.rgb, &start, &phase(all.clone()), &targets)?)
+        };
+        let alone =
+            drift(f.fit_from_points(model, &frame.rgb, &start, &phase(all.clone()), &[])?);
+        let pose_light = drift(f.fit_from_points(
+            model,
+            &frame.rgb,
+            &start,
+            &phase(ParamSet::pose_light()),
+            &[],
+        )?);
+        out.push(DriftFrame {
+            frame: frame.seq,
+            yaw: start.pose.euler().yaw,
+            all_with_points_deg: with_points,
+            all_deg: alone.unwrap_or(f32::NAN),
+            pose_light_deg: pose_light.unwrap_or(f32::NAN),
+        });
+    }
+    Ok(out)
 }

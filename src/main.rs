@@ -345,6 +345,22 @@ enum EvalCommand {
         #[command(flatten)]
         solver: SolverArgs,
     },
+    /// Start single-image fits at the ground truth of an independent render's frames (every
+    /// STEP-th) and let them move: how far the energy's minimum lies from the truth, with
+    /// every parameter free (with the front-end's points and without) and with pose and light
+    /// alone.
+    Drift {
+        /// The clip (as for `track`).
+        input: String,
+        /// Its ground truth (the independent renders' schema, JSON lines).
+        #[arg(long)]
+        gt: PathBuf,
+        /// Every this many frames.
+        #[arg(long, default_value_t = 10)]
+        step: usize,
+        #[command(flatten)]
+        solver: SolverArgs,
+    },
     /// Track a recording and compare the records with another tracker's on it (frames with a
     /// face, landmark distance): `../shared/recordings/mediapipe` has MediaPipe's.
     Peer {
@@ -801,6 +817,36 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
                 100.0 * median(s.nme.clone()),
                 100.0 * s.nme.iter().copied().fold(0.0, f32::max),
                 groups.join(", ")
+            );
+        }
+        EvalCommand::Drift {
+            input,
+            gt,
+            step,
+            solver,
+        } => {
+            let truth = facetrack::eval::read_truth(&gt).map_err(|e| Exit(1, e))?;
+            let r = facetrack::eval::eval_drift(&m, &input, &truth, step, solver.config(), db)
+                .map_err(|e| Exit(1, format!("{input}: {e}")))?;
+            let show = |v: Option<f32>| v.map_or("-".into(), |d| format!("{d:.2}"));
+            for f in &r {
+                println!(
+                    "frame {:3} yaw {:6.1}: drift all free with points {}, all free {:.2}, pose and light {:.2} deg",
+                    f.frame,
+                    f.yaw,
+                    show(f.all_with_points_deg),
+                    f.all_deg,
+                    f.pose_light_deg
+                );
+            }
+            let with: Vec<f32> = r.iter().filter_map(|f| f.all_with_points_deg).collect();
+            println!(
+                "{} frames: median drift from the truth, every parameter free with the front-end's points {:.2} deg ({} frames with points), photometric alone {:.2} deg; pose and light alone {:.2} deg",
+                r.len(),
+                median(with.clone()),
+                with.len(),
+                median(r.iter().map(|f| f.all_deg).collect()),
+                median(r.iter().map(|f| f.pose_light_deg).collect())
             );
         }
         EvalCommand::Records { records, gt } => {

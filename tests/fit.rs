@@ -1331,3 +1331,55 @@ fn a_colour_cast_is_fitted_by_the_colour_response() {
         );
     }
 }
+
+/// `eval drift` starts fits at the truth and reports how far they move. On the shipped pose
+/// clip (our own renders, whose truth our model reproduces but for JPEG) pose and light alone
+/// stay at the truth (within 0.05 deg), and with every parameter free the priors move the
+/// rotation less than 2 deg on every frame (measured 0.62-1.37).
+#[test]
+fn eval_drift_from_the_truth_of_the_shipped_pose_clip() {
+    let out = facetrack(&[
+        "eval",
+        "drift",
+        &common::recording("synth_pose_s7001.mjpeg.avi"),
+        "--gt",
+        &common::recording("synth_pose_s7001.gt.jsonl"),
+        "--step",
+        "30",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    println!("{text}");
+    let frames: Vec<(f32, f32, f32)> = text
+        .lines()
+        .filter(|l| l.starts_with("frame"))
+        .map(|l| {
+            let num = |key: &str| -> f32 {
+                let rest = &l[l.find(key).unwrap_or_else(|| panic!("{key} in {l}")) + key.len()..];
+                rest.trim_start()
+                    .split([' ', ','])
+                    .next()
+                    .unwrap()
+                    .parse()
+                    .unwrap()
+            };
+            (
+                num("with points "),
+                num(", all free "),
+                num("pose and light "),
+            )
+        })
+        .collect();
+    assert_eq!(frames.len(), 3, "{text}");
+    for (points, all, pose_light) in frames {
+        assert!(pose_light < 0.05, "pose and light drifted {pose_light} deg");
+        assert!(
+            points < 2.0 && all < 2.0,
+            "every parameter free: {points} / {all} deg"
+        );
+    }
+}

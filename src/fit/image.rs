@@ -366,6 +366,28 @@ impl ImageFitter {
             .fit(model, start, phases, &self.config.solver, 0.25)?)
     }
 
+    /// [`ImageFitter::fit_from`] with the feature term pinning the model to `targets`
+    /// ([`ImageFitConfig::features`]; no targets: the photometric term alone).
+    pub fn fit_from_points(
+        &mut self,
+        model: &FaceModel,
+        rgb: &[u8],
+        start: &FaceParams,
+        phases: &[Phase],
+        targets: &[LandmarkTarget],
+    ) -> Result<Option<FitResult>, FitError> {
+        self.check_size(rgb)?;
+        self.pyramid.set_image(rgb);
+        self.pyramid.set_features(targets);
+        let solver = FitOptions {
+            features: self.config.features,
+            ..self.config.solver.clone()
+        };
+        let fitted = self.pyramid.fit(model, start, phases, &solver, 0.25);
+        self.pyramid.clear_features();
+        Ok(fitted?)
+    }
+
     /// Detects the face in `rgb` and fits the model to it. `Ok(None)`: no face found.
     pub fn fit(&mut self, model: &FaceModel, rgb: &[u8]) -> Result<Option<ImageFit>, FitError> {
         self.check_size(rgb)?;
