@@ -851,6 +851,28 @@ fn landmark_error_px(rec: &FrameRecord, truth: &FrameRecord) -> f32 {
     errs.iter().sum::<f32>() / errs.len() as f32
 }
 
+/// Mean distance of the visible points 17-67 of the model in state `p`, projected through
+/// `cam`, from `truth`'s, px.
+fn fitted_landmark_error_px(
+    m: &model::FaceModel,
+    cam: &Camera,
+    p: &FaceParams,
+    truth: &FrameRecord,
+) -> f32 {
+    let mut shape = Vec::new();
+    m.shape_of(p, &mut shape);
+    let truth_lm = truth.landmarks68_px.as_ref().unwrap();
+    let vis = truth.landmarks68_visible.as_ref().unwrap();
+    let errs: Vec<f32> = (17..68)
+        .filter(|&i| vis[i])
+        .map(|i| {
+            let x = cam.project(p.pose.apply(m.surface_point(&m.landmarks[i], &shape)));
+            (x - Vec2::from(truth_lm[i])).length()
+        })
+        .collect();
+    errs.iter().sum::<f32>() / errs.len() as f32
+}
+
 /// `fit` reads PNM, BMP, TIFF and WebP as well as PNG and JPEG, and grey, 16-bit and alpha
 /// pictures, converting them to RGB8. Made here from frame 0 of the shipped pose clip: a 16-bit
 /// RGB PNG, an RGB BMP, an RGBA TIFF (alpha 50 %, dropped), a lossless WebP and a grey binary
@@ -1085,18 +1107,7 @@ fn a_fit_starts_from_the_front_ends_points_and_without_it_from_the_box() {
             let first = fit.timings_ms[0].0;
             assert_eq!(first, if frontend { "points" } else { "detect" });
             let p = &fit.fit.params;
-            let mut shape = Vec::new();
-            m.shape_of(p, &mut shape);
-            let truth_lm = truth.landmarks68_px.as_ref().unwrap();
-            let vis = truth.landmarks68_visible.as_ref().unwrap();
-            let errs: Vec<f32> = (17..68)
-                .filter(|&i| vis[i])
-                .map(|i| {
-                    let x = cam.project(p.pose.apply(m.surface_point(&m.landmarks[i], &shape)));
-                    (x - Vec2::from(truth_lm[i])).length()
-                })
-                .collect();
-            let e = errs.iter().sum::<f32>() / errs.len() as f32;
+            let e = fitted_landmark_error_px(&m, &cam, p, &truth);
             println!(
                 "{clip} frame {k}, front-end {frontend}: landmarks {e:.2} px, confidence {:.2}",
                 fit.confidence
@@ -1246,21 +1257,7 @@ fn fit_finds_small_faces_in_a_large_picture() {
             let (big_w, big_h) = (1920u32, 1080u32);
             let (x0, y0) = ((big_w - sw) / 2, (big_h - sh) / 2);
             let mut big = vec![110u8; (big_w * big_h * 3) as usize];
-            for y in 0..sh {
-                for x in 0..sw {
-                    for c in 0..3 {
-                        let mut sum = 0u32;
-                        for dy in 0..shrink {
-                            for dx in 0..shrink {
-                                let (sx, sy) = (x * shrink + dx, y * shrink + dy);
-                                sum += rgb[((sy * w + sx) * 3 + c) as usize] as u32;
-                            }
-                        }
-                        let v = (sum + shrink * shrink / 2) / (shrink * shrink);
-                        big[(((y0 + y) * big_w + x0 + x) * 3 + c) as usize] = v as u8;
-                    }
-                }
-            }
+            common::shrink_into(&rgb, w, h, shrink, &mut big, big_w, (x0, y0));
             let path = dir.join(format!("{clip}-{k}-{shrink}.png"));
             image::save_buffer(&path, &big, big_w, big_h, image::ExtendedColorType::Rgb8).unwrap();
             let focal = format!("{}", truth.camera.fx / shrink as f32);
@@ -1304,18 +1301,7 @@ fn a_colour_cast_is_fitted_by_the_colour_response() {
         for (name, pixels) in [("plain", &rgb), ("cast", &cast)] {
             let fit = f.fit(&m, pixels).unwrap().expect("a face");
             let p = &fit.fit.params;
-            let mut shape = Vec::new();
-            m.shape_of(p, &mut shape);
-            let truth_lm = truth.landmarks68_px.as_ref().unwrap();
-            let vis = truth.landmarks68_visible.as_ref().unwrap();
-            let errs: Vec<f32> = (17..68)
-                .filter(|&i| vis[i])
-                .map(|i| {
-                    let x = cam.project(p.pose.apply(m.surface_point(&m.landmarks[i], &shape)));
-                    (x - Vec2::from(truth_lm[i])).length()
-                })
-                .collect();
-            let e = errs.iter().sum::<f32>() / errs.len() as f32;
+            let e = fitted_landmark_error_px(&m, &cam, p, &truth);
             let g = p.light.gain;
             println!(
                 "{clip} frame {k} {name}: gains {:.3} {:.3} {:.3}, offsets {:.3} {:.3} {:.3}, landmarks {e:.2} px",

@@ -1244,21 +1244,7 @@ fn a_small_face_in_a_large_frame_is_tracked() {
     let mut frame = facetrack::capture::Frame::empty();
     let (mut big, mut jpeg) = (vec![110u8; (big_w * big_h * 3) as usize], Vec::new());
     while frame.seq + 1 < FRAMES && src.read(&mut frame).unwrap() {
-        for y in 0..sh {
-            for x in 0..sw {
-                for c in 0..3 {
-                    let mut sum = 0u32;
-                    for dy in 0..SHRINK {
-                        for dx in 0..SHRINK {
-                            let (sx, sy) = (x * SHRINK + dx, y * SHRINK + dy);
-                            sum += frame.rgb[((sy * w + sx) * 3 + c) as usize] as u32;
-                        }
-                    }
-                    let v = (sum + SHRINK * SHRINK / 2) / (SHRINK * SHRINK);
-                    big[(((y0 + y) * big_w + x0 + x) * 3 + c) as usize] = v as u8;
-                }
-            }
-        }
+        common::shrink_into(&frame.rgb, w, h, SHRINK, &mut big, big_w, (x0, y0));
         facetrack::output::avi::encode_jpeg_rgb8(&big, big_w, big_h, 90, &mut jpeg).unwrap();
         avi.write_jpeg(&jpeg).unwrap();
     }

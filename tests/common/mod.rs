@@ -277,3 +277,34 @@ pub fn realtime_config(budget_ms: f32) -> facetrack::pipeline::TrackConfig {
         ..facetrack::pipeline::TrackConfig::from_budget(budget_ms * k)
     }
 }
+
+/// RGB8 `rgb` (`w` x `h`) shrunk `shrink` times by averaging `shrink` x `shrink` blocks
+/// (rounded), written into the RGB8 picture `big` (`big_w` wide) with its top left corner at
+/// `at`; the rest of `big` is left as it is.
+pub fn shrink_into(
+    rgb: &[u8],
+    w: u32,
+    h: u32,
+    shrink: u32,
+    big: &mut [u8],
+    big_w: u32,
+    at: (u32, u32),
+) {
+    let (sw, sh) = (w / shrink, h / shrink);
+    let n = shrink * shrink;
+    for y in 0..sh {
+        for x in 0..sw {
+            for c in 0..3 {
+                let mut sum = 0u32;
+                for dy in 0..shrink {
+                    for dx in 0..shrink {
+                        let (sx, sy) = (x * shrink + dx, y * shrink + dy);
+                        sum += rgb[((sy * w + sx) * 3 + c) as usize] as u32;
+                    }
+                }
+                let i = ((at.1 + y) * big_w + at.0 + x) * 3 + c;
+                big[i as usize] = ((sum + n / 2) / n) as u8;
+            }
+        }
+    }
+}
