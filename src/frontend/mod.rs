@@ -345,6 +345,8 @@ pub struct Frontend {
     full_range: Option<detector::Detector>,
     /// A tile of the frame, for [`Frontend::detect_any_size`].
     tile: Frame,
+    /// Detections of a tile or crop, for [`Frontend::detect_any_size`].
+    found: Vec<Detection>,
 }
 
 impl std::fmt::Debug for Frontend {
@@ -370,6 +372,7 @@ impl Frontend {
             landmarks: landmarks::LandmarkModel::new()?,
             full_range: None,
             tile: Frame::empty(),
+            found: Vec::new(),
             cfg,
         })
     }
@@ -436,13 +439,14 @@ impl Frontend {
             self.detect_tiles(frame, side, out)?;
             // A face on two overlapping tiles is found twice: the better of the two is kept.
             out.sort_by(|a, b| b.score.total_cmp(&a.score));
-            let mut kept: Vec<Detection> = Vec::with_capacity(out.len());
+            let kept = &mut self.found;
+            kept.clear();
             for d in out.drain(..) {
                 if kept.iter().all(|k| box_iou(k, &d) <= self.cfg.nms_iou) {
                     kept.push(d);
                 }
             }
-            *out = kept;
+            std::mem::swap(out, kept);
         }
         for d in out.iter_mut() {
             self.refine(frame, d)?;
@@ -467,10 +471,11 @@ impl Frontend {
         };
         let (x0, y0) = (start(cx, frame.width), start(cy, frame.height));
         crop(frame, x0, y0, side, &mut self.tile);
-        let mut found = Vec::new();
-        self.detector.detect(&self.tile, &self.cfg, &mut found)?;
+        self.found.clear();
+        self.detector
+            .detect(&self.tile, &self.cfg, &mut self.found)?;
         let (dx, dy) = (x0 as f32, y0 as f32);
-        if let Some(best) = found.into_iter().find(|b| {
+        if let Some(best) = self.found.iter().copied().find(|b| {
             let (bx, by) = b.center();
             d.contains(bx + dx, by + dy)
         }) {
@@ -501,12 +506,12 @@ impl Frontend {
             let n = last.div_ceil(step);
             (0..=n).map(move |k| (k * step).min(last))
         };
-        let mut found = Vec::new();
         for y0 in starts(frame.height) {
             for x0 in starts(frame.width) {
                 crop(frame, x0, y0, side, &mut self.tile);
-                full.detect(&self.tile, &self.cfg, &mut found)?;
-                for mut d in found.drain(..) {
+                self.found.clear();
+                full.detect(&self.tile, &self.cfg, &mut self.found)?;
+                for mut d in self.found.drain(..) {
                     d.x += x0 as f32;
                     d.y += y0 as f32;
                     for k in &mut d.keypoints {
