@@ -801,18 +801,15 @@ fn a_live_tracker_lends_its_keyframes_and_takes_the_joint_person_back() {
     );
 }
 
-#[test]
-fn a_detector_miss_loses_a_frontal_face_but_not_a_turned_one() {
-    let _serial = beside_others();
-    // The frontal detector does not see a face turned past DETECTOR_YAW_DEG: its misses there
-    // must not lose the track (pose seed 9105 was lost at 37 degrees and re-acquired onto the
-    // background). Facing the camera again, two misses in a row still lose it. A pose clip
-    // (seed 7206) that turns from 14 to 32 degrees of yaw and back to 10, tracked inline.
-    use facetrack::pipeline::tracker::DETECTOR_YAW_DEG;
-    use facetrack::pipeline::{Hints, TrackState, Tracker};
-    use facetrack::render::Camera;
+/// A pose clip (seed 7206) that turns from 14 to 32 degrees of yaw and back to 10, and an
+/// inline tracker for it (the 1 s budget's settings, no periodic detector check: the checks the
+/// tests hand it are the only ones).
+fn turning_clip_tracker() -> (
+    facetrack::model::FaceModel,
+    Vec<Vec<u8>>,
+    facetrack::pipeline::Tracker,
+) {
     use facetrack::synth::{Preset, SynthConfig};
-    use std::time::{Duration, Instant};
     let m = model::embedded().unwrap();
     let db = Database::embedded(&m).unwrap();
     let clip = SynthConfig {
@@ -826,12 +823,26 @@ fn a_detector_miss_loses_a_frontal_face_but_not_a_turned_one() {
         jpeg_quality: 90,
     };
     let (frames, _) = facetrack::eval::synth_clip(&m, &clip).unwrap();
-    let cam = Camera::new(640, 480, None);
+    let cam = facetrack::render::Camera::new(640, 480, None);
     let cfg = TrackConfig {
-        detect_every: 0, // the misses below are the only checks
+        detect_every: 0,
         ..TrackConfig::from_budget(1000.0)
     };
-    let mut tracker = Tracker::new(&m, &cam, &cfg, Some(db)).unwrap();
+    let tracker = facetrack::pipeline::Tracker::new(&m, &cam, &cfg, Some(db)).unwrap();
+    (m, frames, tracker)
+}
+
+#[test]
+fn a_detector_miss_loses_a_frontal_face_but_not_a_turned_one() {
+    let _serial = beside_others();
+    // The frontal detector does not see a face turned past DETECTOR_YAW_DEG: its misses there
+    // must not lose the track (pose seed 9105 was lost at 37 degrees and re-acquired onto the
+    // background). Facing the camera again, two misses in a row still lose it. A pose clip
+    // (seed 7206) that turns from 14 to 32 degrees of yaw and back to 10, tracked inline.
+    use facetrack::pipeline::tracker::DETECTOR_YAW_DEG;
+    use facetrack::pipeline::{Hints, TrackState};
+    use std::time::{Duration, Instant};
+    let (m, frames, mut tracker) = turning_clip_tracker();
     let (mut turned_misses, mut frontal_misses) = (0, 0);
     let mut lost_at = None;
     for (i, rgb) in frames.iter().enumerate() {
@@ -881,30 +892,10 @@ fn a_detector_miss_loses_a_frontal_face_but_not_a_turned_one() {
 fn the_landmark_stage_finding_no_face_loses_it_at_any_yaw() {
     let _serial = beside_others();
     use facetrack::pipeline::tracker::DETECTOR_YAW_DEG;
-    use facetrack::pipeline::{Hints, TrackState, Tracker};
-    use facetrack::render::Camera;
-    use facetrack::synth::{Preset, SynthConfig};
+    use facetrack::pipeline::{Hints, TrackState};
     use std::time::{Duration, Instant};
-    let m = model::embedded().unwrap();
-    let db = Database::embedded(&m).unwrap();
-    let clip = SynthConfig {
-        preset: Preset::Pose,
-        frames: 90,
-        seed: 7206,
-        width: 640,
-        height: 480,
-        focal_px: 640.0,
-        noise: 0.0,
-        jpeg_quality: 90,
-    };
-    let (frames, _) = facetrack::eval::synth_clip(&m, &clip).unwrap();
-    let cam = Camera::new(640, 480, None);
-    let cfg = TrackConfig {
-        detect_every: 0,
-        ..TrackConfig::from_budget(1000.0)
-    };
-    assert!(cfg.feature_weight > 0.0);
-    let mut tracker = Tracker::new(&m, &cam, &cfg, Some(db)).unwrap();
+    let (m, frames, mut tracker) = turning_clip_tracker();
+    assert!(TrackConfig::from_budget(1000.0).feature_weight > 0.0);
     let mut misses = 0;
     let mut lost_after = None;
     for rgb in &frames {
