@@ -60,17 +60,19 @@ pub fn landmark_error(
 pub fn eval_synth(
     model: &FaceModel,
     cfg: &SynthConfig,
-    step: u32,
-    max_yaw: f32,
+    (step, max_yaw): (u32, f32),
     fit_cfg: ImageFitConfig,
     frontend: bool,
     db: Database,
+    progress: &dyn crate::progress::Progress,
 ) -> Result<Vec<SynthFrame>, Box<dyn std::error::Error>> {
     let cam = Camera::new(cfg.width, cfg.height, Some(cfg.focal_px));
+    progress.set_total(cfg.frames as u64);
     let mut fitter = PhotoFitter::with_frontend(model, &cam, fit_cfg, db, frontend)?;
     let mut out = Vec::new();
     let mut failure: Option<String> = None;
     generate(model, cfg, |rgb, rec| {
+        progress.advance(1);
         let Some(pose) = rec.pose else { return Ok(()) };
         if rec.frame % step.max(1) as u64 != 0
             || pose.euler_deg.yaw.abs() > max_yaw
@@ -137,9 +139,11 @@ pub fn eval_london(
     fit_cfg: ImageFitConfig,
     frontend: bool,
     db: Database,
+    progress: &dyn crate::progress::Progress,
 ) -> Result<Vec<LondonPerson>, Box<dyn std::error::Error>> {
     let people = london::people(faces)?;
     let held = &people[people.len().saturating_sub(HELD_OUT)..];
+    progress.set_total(held.len() as u64);
     let (sl, sr) = (
         model.expression_index("mouthSmile_L"),
         model.expression_index("mouthSmile_R"),
@@ -205,6 +209,7 @@ pub fn eval_london(
             smile_neutral: neutral.as_ref().and_then(|(q, _)| smile(q)),
             smile_smiling: smiling.as_ref().and_then(|(q, _)| smile(q)),
         });
+        progress.advance(1);
     }
     Ok(out)
 }
@@ -943,8 +948,10 @@ pub fn eval_drift(
     step: usize,
     fit_cfg: ImageFitConfig,
     db: Database,
+    progress: &dyn crate::progress::Progress,
 ) -> Result<Vec<DriftFrame>, Box<dyn std::error::Error>> {
     let mut src = crate::capture::open(clip)?;
+    progress.set_total(src.info().frames.unwrap_or(truth.len()) as u64);
     let (w, h) = (src.info().width, src.info().height);
     let fx = truth.first().map(|t| t.camera.fx).unwrap_or(w as f32);
     let cam = Camera::new(w, h, Some(fx));
@@ -968,6 +975,7 @@ pub fn eval_drift(
     let mut frame = crate::capture::Frame::empty();
     let mut out = Vec::new();
     while src.read(&mut frame)? {
+        progress.advance(1);
         let k = frame.seq as usize;
         let Some(t) = truth.get(k).filter(|_| k.is_multiple_of(step.max(1))) else {
             continue;

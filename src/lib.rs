@@ -4,7 +4,7 @@
 //! its file format; a leaf), [`render`] (our software renderer), [`fit`] (fitting the model to
 //! images), [`builder`] (building the model file from the raw data, above render and fit),
 //! [`synth`] (ground-truth video), [`pipeline`] (the threaded tracker), [`output`] (records and
-//! files out).
+//! files out), [`progress`] (how far long work got).
 //!
 //! Conventions: model units are centimetres; the camera is OpenCV-style (x right, y down,
 //! z forward); pixel centres are at integer coordinates; transforms are named `dst_from_src`.
@@ -19,5 +19,6 @@ pub mod eval;
 pub mod fit;
 pub mod frontend;
 pub mod pipeline;
+pub mod progress;
 pub mod render;
 pub mod synth;

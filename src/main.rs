@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand};
 use facetrack::{aaaam, builder, model, output, synth};
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -14,6 +15,10 @@ use std::process::ExitCode;
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// No progress bar (offline `track`, `fit` on a folder and `eval` show one when stderr is
+    /// a terminal).
+    #[arg(long, global = true)]
+    quiet: bool,
 }
 
 #[derive(Subcommand)]
@@ -77,6 +82,26 @@ struct TrackArgs {
     /// frames are read again after tracking.
     #[arg(long)]
     overlay: Option<PathBuf>,
+    /// Also write the records as CSV to this file (columns: docs/interop.md).
+    #[arg(long)]
+    csv: Option<PathBuf>,
+    /// Smooth the reported pose and expressions: one-euro or one-euro:MIN_CUTOFF,BETA
+    /// (default 0.3,30; see docs/interop.md). Off by default.
+    #[arg(long, value_name = "FILTER")]
+    smooth: Option<String>,
+    /// Learn the person's resting expression over the first SECONDS of tracking; records then
+    /// add `expression_calibrated`, which the network outputs send.
+    #[arg(long, value_name = "SECONDS")]
+    calibrate_neutral: Option<f64>,
+    /// Send the VMC protocol (OSC over UDP) to HOST:PORT (port 39539 if left out); repeatable.
+    #[arg(long, value_name = "HOST:PORT")]
+    vmc: Vec<String>,
+    /// Send OpenSeeFace's packets over UDP to HOST:PORT (port 11573 if left out); repeatable.
+    #[arg(long, value_name = "HOST:PORT")]
+    osf: Vec<String>,
+    /// Mirror the VMC output (the avatar turns and winks the other way).
+    #[arg(long)]
+    mirror: bool,
 }
 
 #[derive(clap::Args)]
@@ -111,7 +136,7 @@ struct BenchArgs {
 #[derive(clap::Args)]
 struct FitArgs {
     /// An image (PNG, JPEG, PNM, BMP, TIFF or WebP; grey, 16-bit and alpha are converted to
-    /// RGB8), or an MJPEG AVI (with --frame).
+    /// RGB8), an MJPEG AVI (with --frame), or a folder of images (each fitted, JSON records).
     image: PathBuf,
     /// Print a JSON record (the ground-truth schema plus residual, confidence, iterations,
     /// timings_ms) instead of a summary: one line per face.
@@ -133,6 +158,10 @@ struct FitArgs {
     /// of the largest alone.
     #[arg(long)]
     all_faces: bool,
+    /// Write the JSON records to this file (implies --json); with a folder as IMAGE, one
+    /// record per image (per face with --all-faces), in file-name order.
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
 
 /// Solver knobs for measurements (defaults: the fitter's).
@@ -337,6 +366,10 @@ enum EvalCommand {
         /// The clip's ground truth (JSON lines).
         #[arg(long)]
         gt: PathBuf,
+        /// Score the records smoothed as `track --smooth FILTER` would have (one-euro or
+        /// one-euro:MIN_CUTOFF,BETA): the filter's effect on the same records.
+        #[arg(long, value_name = "FILTER")]
+        smooth: Option<String>,
     },
     /// Fit the London photos held out of the texture model.
     London {
@@ -425,6 +458,42 @@ enum ModelCommand {
     },
 }
 
+/// The progress bar of offline `track`, `fit` on a folder and `eval`: drawn on stderr when it
+/// is a terminal and `--quiet` is not given, hidden otherwise.
+struct Bar(indicatif::ProgressBar);
+
+impl Bar {
+    fn new(quiet: bool, unit: &str) -> Bar {
+        let target = if quiet {
+            indicatif::ProgressDrawTarget::hidden()
+        } else {
+            indicatif::ProgressDrawTarget::stderr()
+        };
+        let bar = indicatif::ProgressBar::with_draw_target(None, target);
+        let style = indicatif::ProgressStyle::with_template(&format!(
+            "{{bar:30}} {{pos}}/{{len}} {unit}s, {{per_sec}}, {{eta}} left"
+        ))
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
+        bar.set_style(style);
+        Bar(bar)
+    }
+}
+
+impl facetrack::progress::Progress for Bar {
+    fn set_total(&self, total: u64) {
+        self.0.set_length(total);
+    }
+    fn advance(&self, n: u64) {
+        self.0.inc(n);
+    }
+}
+
+impl Drop for Bar {
+    fn drop(&mut self) {
+        self.0.finish_and_clear();
+    }
+}
+
 /// An error with the exit code it maps to.
 struct Exit(u8, String);
 
@@ -490,50 +559,79 @@ fn load_picture(path: &std::path::Path, frame: usize) -> Result<(u32, u32, Vec<u
     Ok((p.width, p.height, p.rgb))
 }
 
-fn cmd_fit(a: &FitArgs) -> Result<(), Exit> {
-    use facetrack::fit::image::ImageFitConfig;
-    let (w, h, rgb) = load_picture(&a.image, a.frame)?;
-    if let Some(f) = a.focal_px
-        && !(f.is_finite() && f > 0.0)
-    {
-        return Err(Exit(
-            1,
-            format!("--focal-px {f}: expected a positive focal length in pixels"),
-        ));
+/// `fit`'s fitter, remade when the picture's size changes (a folder's images may differ).
+struct Fitters {
+    m: model::FaceModel,
+    db: aaaam::Database,
+    focal_px: Option<f32>,
+    frontend: bool,
+    current: Option<facetrack::pipeline::photo::PhotoFitter>,
+}
+
+impl Fitters {
+    fn get(
+        &mut self,
+        w: u32,
+        h: u32,
+    ) -> Result<
+        (
+            &model::FaceModel,
+            &mut facetrack::pipeline::photo::PhotoFitter,
+        ),
+        Exit,
+    > {
+        let cam = facetrack::render::Camera::new(w, h, self.focal_px);
+        if self
+            .current
+            .as_ref()
+            .is_none_or(|f| (f.camera().width, f.camera().height) != (w, h))
+        {
+            self.current = Some(facetrack::pipeline::photo::PhotoFitter::with_frontend(
+                &self.m,
+                &cam,
+                facetrack::fit::image::ImageFitConfig::default(),
+                self.db.clone(),
+                self.frontend,
+            )?);
+        }
+        match self.current.as_mut() {
+            Some(f) => Ok((&self.m, f)),
+            None => Err(Exit(1, "no fitter".into())),
+        }
     }
-    let m = model::embedded()?;
-    let db = aaaam::Database::embedded(&m)?;
-    let cam = facetrack::render::Camera::new(w, h, a.focal_px);
-    let mut fitter = facetrack::pipeline::photo::PhotoFitter::with_frontend(
-        &m,
-        &cam,
-        ImageFitConfig::default(),
-        db,
-        !a.no_frontend,
-    )?;
-    let fits = if a.all_faces {
-        fitter.fit_all(&m, &rgb)?
+}
+
+/// Fits one picture: a record per face found (none: an empty list), the faces drawn over a
+/// copy of the picture when `overlay` is asked for.
+fn fit_picture(
+    fitters: &mut Fitters,
+    (w, h, rgb): (u32, u32, &[u8]),
+    frame: u64,
+    all_faces: bool,
+    overlay: Option<&mut Vec<u8>>,
+) -> Result<Vec<(output::record::FrameRecord, facetrack::fit::image::ImageFit)>, Exit> {
+    let (m, fitter) = fitters.get(w, h)?;
+    let fits = if all_faces {
+        fitter.fit_all(m, rgb)?
     } else {
-        fitter.fit(&m, &rgb)?.into_iter().collect()
+        fitter.fit(m, rgb)?.into_iter().collect()
     };
-    if fits.is_empty() {
-        return Err(Exit(2, format!("no face found in {}", a.image.display())));
-    }
-    // The overlay is drawn on a copy: each face's render is blended over the picture.
-    let mut drawn = a.overlay.as_ref().map(|_| rgb.clone());
+    let cam = *fitter.camera();
+    let mut drawn = overlay;
     let mut shape = Vec::new();
-    for fit in &fits {
+    let mut out = Vec::new();
+    for fit in fits {
         let p = &fit.fit.params;
         m.shape_of(p, &mut shape);
         let target = fitter
             .image_fitter_mut()
             .pyramid_mut()
             .finest_mut()
-            .render_full(&m, &cam, p)?;
+            .render_full(m, &cam, p)?;
         let mut lm = vec![glam::Vec2::ZERO; m.landmarks.len()];
         let mut vis = vec![false; m.landmarks.len()];
-        facetrack::render::landmarks(&m, &shape, &p.pose, &cam, target, &mut lm, &mut vis);
-        if let Some(d) = drawn.as_mut() {
+        facetrack::render::landmarks(m, &shape, &p.pose, &cam, target, &mut lm, &mut vis);
+        if let Some(d) = drawn.as_deref_mut() {
             let mut img = output::overlay::RgbImage {
                 width: w,
                 height: h,
@@ -542,8 +640,7 @@ fn cmd_fit(a: &FitArgs) -> Result<(), Exit> {
             img.blend_render(target, 0.5);
             img.landmarks(lm.iter().copied(), &vis);
         }
-        let mut rec =
-            output::record::FrameRecord::from_params(a.frame as u64, 0.0, &cam, &m, p, &lm, &vis);
+        let mut rec = output::record::FrameRecord::from_params(frame, 0.0, &cam, m, p, &lm, &vis);
         rec.fit = Some(output::record::FitFields {
             state: None,
             confidence: fit.confidence,
@@ -556,15 +653,152 @@ fn cmd_fit(a: &FitArgs) -> Result<(), Exit> {
                 .map(|(k, v)| (k.to_string(), *v))
                 .collect(),
         });
-        if a.json {
-            println!("{}", serde_json::to_string(&rec)?);
+        out.push((rec, fit));
+    }
+    Ok(out)
+}
+
+fn cmd_fit(a: &FitArgs, quiet: bool) -> Result<(), Exit> {
+    if let Some(f) = a.focal_px
+        && !(f.is_finite() && f > 0.0)
+    {
+        return Err(Exit(
+            1,
+            format!("--focal-px {f}: expected a positive focal length in pixels"),
+        ));
+    }
+    if a.image.is_dir() {
+        return cmd_fit_folder(a, quiet);
+    }
+    let (w, h, rgb) = load_picture(&a.image, a.frame)?;
+    let m = model::embedded()?;
+    let db = aaaam::Database::embedded(&m)?;
+    let mut fitters = Fitters {
+        m,
+        db,
+        focal_px: a.focal_px,
+        frontend: !a.no_frontend,
+        current: None,
+    };
+    // The overlay is drawn on a copy: each face's render is blended over the picture.
+    let mut drawn = a.overlay.as_ref().map(|_| rgb.clone());
+    let fits = fit_picture(
+        &mut fitters,
+        (w, h, &rgb),
+        a.frame as u64,
+        a.all_faces,
+        drawn.as_mut(),
+    )?;
+    if fits.is_empty() {
+        return Err(Exit(2, format!("no face found in {}", a.image.display())));
+    }
+    let mut out = fit_output(a)?;
+    for (rec, fit) in &fits {
+        if a.json || a.out.is_some() {
+            serde_json::to_writer(&mut out, rec)?;
+            out.write_all(b"\n")?;
         } else {
-            print_fit(&m, &a.image, fit);
+            print_fit(&fitters.m, &a.image, fit);
         }
     }
+    out.flush()?;
     if let (Some(out), Some(d)) = (&a.overlay, &drawn) {
         image::save_buffer(out, d, w, h, image::ExtendedColorType::Rgb8)
             .map_err(|e| Exit(1, format!("{}: cannot write PNG: {e}", out.display())))?;
+    }
+    Ok(())
+}
+
+/// Where `fit` writes its records: `--out`, else stdout.
+fn fit_output(a: &FitArgs) -> Result<Box<dyn std::io::Write>, Exit> {
+    Ok(match &a.out {
+        Some(p) => Box::new(std::io::BufWriter::new(
+            std::fs::File::create(p)
+                .map_err(|e| Exit(1, format!("{}: cannot create: {e}", p.display())))?,
+        )),
+        None => Box::new(std::io::BufWriter::new(std::io::stdout())),
+    })
+}
+
+/// `fit DIR`: every image of the folder in name order, one JSON record per face (a record with
+/// the face fields `null` where none was found), each naming its `image`; an image that cannot
+/// be read gets a record with its `error`, a warning, and the run goes on (exit code 1 at the
+/// end).
+fn cmd_fit_folder(a: &FitArgs, quiet: bool) -> Result<(), Exit> {
+    if a.overlay.is_some() {
+        return Err(Exit(
+            1,
+            format!(
+                "{}: --overlay draws one picture; not with a folder",
+                a.image.display()
+            ),
+        ));
+    }
+    let files = facetrack::capture::folder::image_files(&a.image)?;
+    let m = model::embedded()?;
+    let db = aaaam::Database::embedded(&m)?;
+    let mut fitters = Fitters {
+        m,
+        db,
+        focal_px: a.focal_px,
+        frontend: !a.no_frontend,
+        current: None,
+    };
+    let mut out = fit_output(a)?;
+    let bar = Bar::new(quiet || a.out.is_none(), "image");
+    bar.0.set_length(files.len() as u64);
+    let mut failed = 0;
+    for (k, path) in files.iter().enumerate() {
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let mut recs = Vec::new();
+        match facetrack::capture::picture::read_picture(path) {
+            Ok(p) => {
+                let cam = facetrack::render::Camera::new(p.width, p.height, a.focal_px);
+                let fits = fit_picture(
+                    &mut fitters,
+                    (p.width, p.height, &p.rgb),
+                    k as u64,
+                    a.all_faces,
+                    None,
+                )?;
+                if fits.is_empty() {
+                    recs.push(output::record::FrameRecord::without_face(
+                        k as u64, 0.0, &cam,
+                    ));
+                }
+                recs.extend(fits.into_iter().map(|(r, _)| r));
+            }
+            Err(e) => {
+                tracing::warn!("{e}; going on with the next image");
+                failed += 1;
+                recs.push(output::record::FrameRecord {
+                    frame: k as u64,
+                    error: Some(e.to_string()),
+                    ..Default::default()
+                });
+            }
+        }
+        for mut r in recs {
+            r.image = Some(name.clone());
+            serde_json::to_writer(&mut out, &r)?;
+            out.write_all(b"\n")?;
+        }
+        bar.0.inc(1);
+    }
+    drop(bar);
+    out.flush()?;
+    if failed > 0 {
+        return Err(Exit(
+            1,
+            format!(
+                "{}: {failed} of {} images could not be read (each has a record with its error)",
+                a.image.display(),
+                files.len()
+            ),
+        ));
     }
     Ok(())
 }
@@ -627,7 +861,7 @@ fn eval_clip(
     })?)
 }
 
-fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
+fn cmd_eval(c: EvalCommand, quiet: bool) -> Result<(), Exit> {
     use facetrack::eval::{eval_london, eval_synth, median};
     let m = model::embedded()?;
     let db = aaaam::Database::embedded(&m)?;
@@ -644,11 +878,11 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             let r = eval_synth(
                 &m,
                 &cfg,
-                step,
-                max_yaw,
+                (step, max_yaw),
                 solver.config(),
                 !solver.no_frontend,
                 db,
+                &Bar::new(quiet, "fit"),
             )
             .map_err(|e| Exit(1, e.to_string()))?;
             for f in &r {
@@ -798,10 +1032,13 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
                 facetrack::pipeline::Feed::Offline
             };
             let mut records = Vec::new();
-            run_pipeline(Some(&input), (30.0, 1.0), (None, true), feed, |r| {
+            let bar = Bar::new(quiet, "frame");
+            run_pipeline(Some(&input), (30.0, 1.0), (None, true), feed, &bar, |r| {
+                bar.0.inc(1);
                 records.push(r.clone());
                 Ok(())
             })?;
+            drop(bar);
             let s = score_against_peer(&records, &peer_frames);
             let groups: Vec<String> = s
                 .groups
@@ -826,8 +1063,10 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
             solver,
         } => {
             let truth = facetrack::eval::read_truth(&gt).map_err(|e| Exit(1, e))?;
-            let r = facetrack::eval::eval_drift(&m, &input, &truth, step, solver.config(), db)
-                .map_err(|e| Exit(1, format!("{input}: {e}")))?;
+            let bar = Bar::new(quiet, "drift");
+            let r =
+                facetrack::eval::eval_drift(&m, &input, &truth, step, solver.config(), db, &bar)
+                    .map_err(|e| Exit(1, format!("{input}: {e}")))?;
             let show = |v: Option<f32>| v.map_or("-".into(), |d| format!("{d:.2}"));
             for f in &r {
                 println!(
@@ -849,13 +1088,23 @@ fn cmd_eval(c: EvalCommand) -> Result<(), Exit> {
                 median(r.iter().map(|f| f.pose_light_deg).collect())
             );
         }
-        EvalCommand::Records { records, gt } => {
+        EvalCommand::Records {
+            records,
+            gt,
+            smooth,
+        } => {
             let truth = facetrack::eval::read_truth(&gt).map_err(|e| Exit(1, e))?;
-            let recs = facetrack::eval::read_records(&records).map_err(|e| Exit(1, e))?;
+            let mut recs = facetrack::eval::read_records(&records).map_err(|e| Exit(1, e))?;
+            if let Some(f) = smooth {
+                let mut s =
+                    output::smooth::RecordSmoother::new(output::smooth::OneEuroConfig::parse(&f)?);
+                recs.iter_mut().for_each(|r| s.apply(r));
+            }
             println!("{}", facetrack::eval::records_report(&recs, &truth));
         }
         EvalCommand::London { faces, solver } => {
-            let r = eval_london(&m, &faces, solver.config(), !solver.no_frontend, db)
+            let bar = Bar::new(quiet, "fit");
+            let r = eval_london(&m, &faces, solver.config(), !solver.no_frontend, db, &bar)
                 .map_err(|e| Exit(1, e.to_string()))?;
             for p in &r {
                 println!(
@@ -889,6 +1138,7 @@ fn run_pipeline<S>(
     (budget_ms, playback_rate): (f32, f32),
     (focal_px, fast_placement): (Option<f32>, bool),
     feed: facetrack::pipeline::Feed,
+    bar: &Bar,
     sink: S,
 ) -> Result<facetrack::pipeline::RunSummary, Exit>
 where
@@ -902,6 +1152,13 @@ where
     };
     cfg.validate()?;
     let source = facetrack::capture::open(input.unwrap_or(DEFAULT_CLIP))?;
+    match source.info().frames {
+        Some(n) if !source.info().live => bar.0.set_length(n as u64),
+        // A camera, or a file whose length is not known: no bar.
+        _ => bar
+            .0
+            .set_draw_target(indicatif::ProgressDrawTarget::hidden()),
+    }
     let m = model::embedded()?;
     let db = aaaam::Database::embedded(&m)?;
     Ok(facetrack::pipeline::run(&m, &db, source, &cfg, feed, sink)?)
@@ -955,65 +1212,116 @@ fn write_overlay(
     Ok(n)
 }
 
+/// `track`: the pipeline's records through the requested processing ([`output::post`]) to
+/// every requested output.
+fn cmd_track(a: &TrackArgs, quiet: bool) -> Result<(), Exit> {
+    use std::io::Write;
+    let feed = if a.realtime {
+        facetrack::pipeline::Feed::Realtime
+    } else {
+        facetrack::pipeline::Feed::Offline
+    };
+    let input = a.input.as_deref().unwrap_or(DEFAULT_CLIP);
+    if a.overlay.is_some() && facetrack::capture::is_camera(input) {
+        return Err(Exit(
+            1,
+            format!(
+                "{input}: --overlay needs a recording (its frames are read again after \
+                 tracking), not a camera"
+            ),
+        ));
+    }
+    let post_cfg = output::post::PostConfig {
+        smooth: a
+            .smooth
+            .as_deref()
+            .map(output::smooth::OneEuroConfig::parse)
+            .transpose()?,
+        calibrate_neutral_s: a.calibrate_neutral,
+    };
+    let mut post = output::post::RecordPost::new(&post_cfg)?;
+    let create = |p: &std::path::Path| {
+        std::fs::File::create(p)
+            .map(std::io::BufWriter::new)
+            .map_err(|e| Exit(1, format!("{}: cannot create: {e}", p.display())))
+    };
+    let mut csv = match &a.csv {
+        Some(p) => {
+            let m = model::embedded()?;
+            Some((
+                output::csv::CsvWriter::new(create(p)?, &m.expression_names)
+                    .map_err(|e| format!("{}: {e}", p.display()))?,
+                p,
+            ))
+        }
+        None => None,
+    };
+    if !a.vmc.is_empty() || !a.osf.is_empty() || a.mirror {
+        return Err(Exit(1, "--vmc and --osf: not built yet".into()));
+    }
+    // The records the overlay draws (kept only for it).
+    let mut kept = Vec::new();
+    let mut out: Box<dyn Write + Send> = match &a.out {
+        Some(p) => Box::new(create(p)?),
+        None => Box::new(std::io::BufWriter::new(std::io::stdout())),
+    };
+    // No bar while records go to a terminal's stdout, nor for a camera.
+    let to_terminal = a.out.is_none() && std::io::IsTerminal::is_terminal(&std::io::stdout());
+    let bar = Bar::new(quiet || a.realtime || to_terminal, "frame");
+    let mut csv_error = None;
+    let result = run_pipeline(
+        a.input.as_deref(),
+        (a.budget_ms, a.rate),
+        // Offline and realtime replay are never placed (`fast_placement` is for --fast).
+        (a.focal_px, true),
+        feed,
+        &bar,
+        |r| {
+            bar.0.inc(1);
+            let r = post.process(r);
+            if a.overlay.is_some() {
+                kept.push(r.clone());
+            }
+            if let Some((w, _)) = csv.as_mut()
+                && csv_error.is_none()
+                && let Err(e) = w.write(r)
+            {
+                csv_error = Some(e);
+            }
+            serde_json::to_writer(&mut out, r)?;
+            out.write_all(b"\n")
+        },
+    );
+    drop(bar);
+    // Whatever happened, the records produced so far are written out, and drawn.
+    out.flush().map_err(|e| format!("writing records: {e}"))?;
+    if let Some((w, p)) = csv.as_mut() {
+        if let Some(e) = csv_error {
+            return Err(Exit(1, format!("{}: writing CSV: {e}", p.display())));
+        }
+        w.flush()
+            .map_err(|e| format!("{}: writing CSV: {e}", p.display()))?;
+    }
+    if let Some(path) = &a.overlay {
+        let n = write_overlay(input, &kept, path)?;
+        tracing::info!(frames = n, path = %path.display(), "overlay written");
+    }
+    let s = result?;
+    tracing::info!(
+        records = s.records,
+        tracked = s.tracked,
+        dropped = s.dropped,
+        skipped = s.skipped,
+        over_budget = s.over_budget,
+        seconds = s.wall_s,
+        "track done"
+    );
+    Ok(())
+}
+
 fn run(cli: Cli) -> Result<(), Exit> {
     match cli.command {
-        Command::Track(a) => {
-            use std::io::Write;
-            let feed = if a.realtime {
-                facetrack::pipeline::Feed::Realtime
-            } else {
-                facetrack::pipeline::Feed::Offline
-            };
-            let input = a.input.as_deref().unwrap_or(DEFAULT_CLIP);
-            if a.overlay.is_some() && facetrack::capture::is_camera(input) {
-                return Err(Exit(
-                    1,
-                    format!(
-                        "{input}: --overlay needs a recording (its frames are read again after \
-                         tracking), not a camera"
-                    ),
-                ));
-            }
-            // The records the overlay draws (kept only for it).
-            let mut kept = Vec::new();
-            let mut out: Box<dyn Write + Send> = match &a.out {
-                Some(p) => Box::new(std::io::BufWriter::new(
-                    std::fs::File::create(p)
-                        .map_err(|e| format!("{}: cannot create: {e}", p.display()))?,
-                )),
-                None => Box::new(std::io::BufWriter::new(std::io::stdout())),
-            };
-            let result = run_pipeline(
-                a.input.as_deref(),
-                (a.budget_ms, a.rate),
-                // Offline and realtime replay are never placed (`fast_placement` is for --fast).
-                (a.focal_px, true),
-                feed,
-                |r| {
-                    if a.overlay.is_some() {
-                        kept.push(r.clone());
-                    }
-                    serde_json::to_writer(&mut out, r)?;
-                    out.write_all(b"\n")
-                },
-            );
-            // Whatever happened, the records produced so far are written out, and drawn.
-            out.flush().map_err(|e| format!("writing records: {e}"))?;
-            if let Some(path) = &a.overlay {
-                let n = write_overlay(input, &kept, path)?;
-                tracing::info!(frames = n, path = %path.display(), "overlay written");
-            }
-            let s = result?;
-            tracing::info!(
-                records = s.records,
-                tracked = s.tracked,
-                dropped = s.dropped,
-                skipped = s.skipped,
-                over_budget = s.over_budget,
-                seconds = s.wall_s,
-                "track done"
-            );
-        }
+        Command::Track(a) => cmd_track(&a, cli.quiet)?,
         Command::Bench(a) => {
             let feed = if a.fast {
                 facetrack::pipeline::Feed::Fast
@@ -1025,6 +1333,7 @@ fn run(cli: Cli) -> Result<(), Exit> {
                 (a.budget_ms, a.rate),
                 (a.focal_px, !a.unplaced),
                 feed,
+                &Bar::new(true, "frame"),
                 |_| Ok(()),
             )?;
             let lat = &s.capture_to_result_ms;
@@ -1158,8 +1467,8 @@ fn run(cli: Cli) -> Result<(), Exit> {
             }
         },
         Command::Synth(args) => synth::run(&args)?,
-        Command::Fit(args) => cmd_fit(&args)?,
-        Command::Eval { command } => cmd_eval(command)?,
+        Command::Fit(args) => cmd_fit(&args, cli.quiet)?,
+        Command::Eval { command } => cmd_eval(command, cli.quiet)?,
         Command::Db {
             command: DbCommand::Build { out },
         } => {

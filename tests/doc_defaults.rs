@@ -504,6 +504,22 @@ fn covered() -> Vec<Covered> {
             src!("src/fit/jacobian.rs"),
             scratch_fields,
         ),
+        of(
+            "OneEuroConfig",
+            src!("src/output/smooth.rs"),
+            debug_fields(&format!(
+                "{:?}",
+                facetrack::output::smooth::OneEuroConfig::default()
+            )),
+        ),
+        of(
+            "PostConfig",
+            src!("src/output/post.rs"),
+            debug_fields(&format!(
+                "{:?}",
+                facetrack::output::post::PostConfig::default()
+            )),
+        ),
     ]
 }
 

@@ -1216,6 +1216,7 @@ fn london_held_out_people_fit_within_the_floors() {
         ImageFitConfig::default(),
         true,
         db,
+        &(),
     )
     .unwrap();
     let mut nme: Vec<f32> = people

@@ -23,31 +23,37 @@ pub(super) struct FolderSource {
     buffers: PictureBuffers,
 }
 
+/// The folder's image files (by extension, case-insensitive: [`picture::EXTENSIONS`]),
+/// sorted by file name (byte order); possibly none.
+pub fn image_files(dir: &Path) -> Result<Vec<PathBuf>, CaptureError> {
+    let name = dir.display().to_string();
+    let entries =
+        std::fs::read_dir(dir).map_err(|e| CaptureError::io(&name, "listing the folder", e))?;
+    let mut files: Vec<(OsString, PathBuf)> = Vec::new();
+    for entry in entries {
+        let entry = entry.map_err(|e| CaptureError::io(&name, "listing the folder", e))?;
+        let file_name = entry.file_name();
+        let is_image = Path::new(&file_name)
+            .extension()
+            .and_then(|e| e.to_str())
+            .is_some_and(|e| {
+                picture::EXTENSIONS
+                    .iter()
+                    .any(|x| x.eq_ignore_ascii_case(e))
+            });
+        let path = dir.join(&file_name);
+        // `Path::is_file` follows symbolic links.
+        if is_image && path.is_file() {
+            files.push((file_name, path));
+        }
+    }
+    files.sort_by(|a, b| a.0.cmp(&b.0));
+    Ok(files.into_iter().map(|(_, p)| p).collect())
+}
+
 impl FolderSource {
     pub(super) fn open(name: &str, default_fps: f64) -> Result<FolderSource, CaptureError> {
-        let dir = Path::new(name);
-        let entries =
-            std::fs::read_dir(dir).map_err(|e| CaptureError::io(name, "listing the folder", e))?;
-        let mut files: Vec<(OsString, PathBuf)> = Vec::new();
-        for entry in entries {
-            let entry = entry.map_err(|e| CaptureError::io(name, "listing the folder", e))?;
-            let file_name = entry.file_name();
-            let is_image = Path::new(&file_name)
-                .extension()
-                .and_then(|e| e.to_str())
-                .is_some_and(|e| {
-                    picture::EXTENSIONS
-                        .iter()
-                        .any(|x| x.eq_ignore_ascii_case(e))
-                });
-            let path = dir.join(&file_name);
-            // `Path::is_file` follows symbolic links.
-            if is_image && path.is_file() {
-                files.push((file_name, path));
-            }
-        }
-        files.sort_by(|a, b| a.0.cmp(&b.0));
-        let files: Vec<PathBuf> = files.into_iter().map(|(_, p)| p).collect();
+        let files = image_files(Path::new(name))?;
         if files.is_empty() {
             return Err(CaptureError::invalid(
                 name,

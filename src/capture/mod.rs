@@ -39,7 +39,7 @@
 
 pub mod avi;
 mod ffmpeg;
-mod folder;
+pub mod folder;
 #[cfg(feature = "nokhwa")]
 mod nokhwa;
 pub mod picture;

@@ -1,5 +1,10 @@
 pub mod avi;
+pub mod csv;
+pub mod net;
+pub mod neutral;
 pub mod overlay;
+pub mod post;
 pub mod record;
 pub mod sheet;
+pub mod smooth;
 pub mod track;

@@ -117,6 +117,19 @@ pub struct FrameRecord {
     pub texture: Option<Vec<f32>>,
     pub landmarks68_px: Option<Vec<[f32; 2]>>,
     pub landmarks68_visible: Option<Vec<bool>>,
+    /// `fit` on a folder: the image's file name.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub image: Option<String>,
+    /// `fit` on a folder: why the image could not be fitted (it could not be read).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// `--calibrate-neutral`: the expression weights relative to the person's resting ones
+    /// ([`crate::output::neutral`]); absent before the calibration is complete and without it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub expression_calibrated: Option<BTreeMap<String, f32>>,
+    /// `--calibrate-neutral`: `true` on the frames whose expressions made the resting ones.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub neutral_calibration: bool,
     /// Fitting and tracking fields (absent from ground truth).
     #[serde(flatten, default, skip_serializing_if = "Option::is_none")]
     pub fit: Option<FitFields>,
@@ -156,6 +169,10 @@ impl FrameRecord {
             texture: None,
             landmarks68_px: None,
             landmarks68_visible: None,
+            image: None,
+            error: None,
+            expression_calibrated: None,
+            neutral_calibration: false,
             fit: None,
         }
     }
@@ -233,6 +250,8 @@ impl FrameRecord {
         self.texture = None;
         self.landmarks68_px = None;
         self.landmarks68_visible = None;
+        self.expression_calibrated = None;
+        self.neutral_calibration = false;
     }
 
     /// The parameters a record holds (the inverse of [`FrameRecord::from_params`]): `None` when

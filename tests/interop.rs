@@ -1,0 +1,224 @@
+//! What `track` and `fit` hand to other tools, through the real command: `--smooth`,
+//! `--calibrate-neutral`, `--csv`, `--vmc` and `--osf` on loopback, `fit` on a folder.
+mod common;
+use common::recording;
+use facetrack::eval::{follow, score_track};
+use facetrack::output::record::FrameRecord;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn facetrack(args: &[&str]) -> std::process::Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_facetrack"))
+        .args(args)
+        .output()
+        .expect("run facetrack");
+    assert!(
+        out.status.success(),
+        "facetrack {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("ft-interop-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+fn read_records(path: &Path) -> Vec<FrameRecord> {
+    std::fs::read_to_string(path)
+        .expect("records")
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("a record"))
+        .collect()
+}
+
+fn truth(clip: &str) -> Vec<FrameRecord> {
+    read_records(Path::new(
+        &recording(clip).replace(".mjpeg.avi", ".gt.jsonl"),
+    ))
+}
+
+/// Tracks a shipped clip with `extra` flags, returning its records.
+fn track(clip: &str, tag: &str, extra: &[&str]) -> Vec<FrameRecord> {
+    let out = tmp(&format!("{tag}.jsonl"));
+    let input = recording(clip);
+    let mut args = vec!["track", input.as_str(), "--out", out.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    facetrack(&args);
+    read_records(&out)
+}
+
+/// The floors for `--smooth one-euro` (its defaults) against the ground truth of the
+/// shipped clips: the still clip's jitter at least halved, the pose clip's lag at most one
+/// frame.
+#[test]
+fn smoothing_halves_the_still_jitter_and_keeps_up_with_the_pose_clip() {
+    let still = "synth_still_s7003.mjpeg.avi";
+    let raw = score_track(&track(still, "still-raw", &[]), &truth(still)).jitter_deg;
+    let smoothed = score_track(
+        &track(still, "still-smooth", &["--smooth", "one-euro"]),
+        &truth(still),
+    )
+    .jitter_deg;
+    assert!(
+        smoothed <= 0.5 * raw,
+        "still jitter {raw:.3} -> {smoothed:.3} deg: not halved"
+    );
+    let pose = "synth_pose_s7001.mjpeg.avi";
+    let recs = track(pose, "pose-smooth", &["--smooth", "one-euro"]);
+    let (slope, lag) = follow(&recs, &truth(pose));
+    assert!(lag.abs() <= 1, "lag {lag} frames (slope {slope:.2})");
+    assert!((0.8..=1.2).contains(&slope), "slope {slope:.2}");
+}
+
+#[test]
+fn a_bad_smooth_filter_is_refused_naming_what_is_expected() {
+    let out = Command::new(env!("CARGO_BIN_EXE_facetrack"))
+        .args(["track", "--smooth", "kalman", "--out", "/dev/null"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("one-euro:MIN_CUTOFF,BETA"), "{err}");
+}
+
+/// The calibration frames are the first half second of tracking, flagged; every later tracked
+/// record's `expression_calibrated` is its raw weight rescaled against the median of those
+/// frames' weights; the raw weights stay.
+#[test]
+fn the_neutral_calibration_is_the_median_of_the_first_tracked_frames() {
+    let recs = track(
+        "synth_easy_s7002.mjpeg.avi",
+        "calibrated",
+        &["--calibrate-neutral", "0.5"],
+    );
+    let tracked =
+        |r: &&FrameRecord| r.fit.as_ref().and_then(|f| f.state.as_deref()) == Some("tracking");
+    let first_t = recs.iter().find(tracked).expect("a tracked frame").t;
+    let calib: Vec<&FrameRecord> = recs.iter().filter(|r| r.neutral_calibration).collect();
+    assert!(!calib.is_empty());
+    for r in &recs {
+        let inside = tracked(&r) && r.t - first_t < 0.5;
+        assert_eq!(r.neutral_calibration, inside, "frame {}", r.frame);
+    }
+    let names: Vec<String> = calib[0]
+        .expression
+        .as_ref()
+        .unwrap()
+        .keys()
+        .cloned()
+        .collect();
+    let rest = |name: &str| {
+        let mut v: Vec<f32> = calib
+            .iter()
+            .map(|r| r.expression.as_ref().unwrap()[name])
+            .collect();
+        v.sort_by(f32::total_cmp);
+        v[v.len() / 2]
+    };
+    let later: Vec<&FrameRecord> = recs
+        .iter()
+        .filter(|r| tracked(r) && !r.neutral_calibration)
+        .collect();
+    assert!(later.len() > 30);
+    let mut moved = 0;
+    for r in &later {
+        let cal = r
+            .expression_calibrated
+            .as_ref()
+            .expect("calibrated weights");
+        for n in &names {
+            let (w, c) = (r.expression.as_ref().unwrap()[n], cal[n]);
+            let want = facetrack::output::neutral::calibrated(w, rest(n));
+            assert!(
+                (c - want).abs() < 1e-6,
+                "frame {} {n}: {c} for {want}",
+                r.frame
+            );
+            moved += usize::from((c - w).abs() > 1e-3);
+        }
+    }
+    assert!(moved > 0, "the calibration changed no weight");
+}
+
+/// `--csv`: the documented header, one row per JSON record, the same values.
+#[test]
+fn csv_rows_are_the_json_records() {
+    let csv_path = tmp("records.csv");
+    let recs = track(
+        "synth_pose_s7001.mjpeg.avi",
+        "csv",
+        &["--csv", csv_path.to_str().unwrap()],
+    );
+    let m = facetrack::model::embedded().unwrap();
+    let mut rd = csv::Reader::from_path(&csv_path).unwrap();
+    let header: Vec<String> = rd.headers().unwrap().iter().map(str::to_string).collect();
+    assert_eq!(header, facetrack::output::csv::header(&m.expression_names));
+    assert_eq!(
+        &header[..6],
+        ["frame", "t", "state", "confidence", "residual", "yaw_deg"]
+    );
+    assert!(header.contains(&"jawOpen".to_string()) && header.contains(&"lm67_y".to_string()));
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    let rows: Vec<csv::StringRecord> = rd.records().map(|r| r.unwrap()).collect();
+    assert_eq!(rows.len(), recs.len());
+    let num = |row: &csv::StringRecord, name: &str| row[col(name)].parse::<f64>().ok();
+    for (row, rec) in rows.iter().zip(&recs) {
+        assert_eq!(num(row, "frame"), Some(rec.frame as f64));
+        assert_eq!(
+            num(row, "yaw_deg"),
+            rec.pose.as_ref().map(|p| p.euler_deg.yaw as f64)
+        );
+        assert_eq!(
+            num(row, "jawOpen"),
+            rec.expression.as_ref().map(|e| e["jawOpen"] as f64)
+        );
+        assert_eq!(
+            num(row, "lm30_x"),
+            rec.landmarks68_px.as_ref().map(|l| l[30][0] as f64)
+        );
+        assert_eq!(num(row, "r12"), rec.pose.as_ref().map(|p| p.r[1][2] as f64));
+    }
+}
+
+/// `fit DIR --out`: one record per image in name order, each naming its image; a file that is
+/// not an image gets a record with its error, the others are fitted, and the exit code is 1.
+#[test]
+fn fit_on_a_folder_fits_every_image_and_reports_the_bad_one() {
+    let dir = tmp("folder");
+    std::fs::create_dir_all(&dir).unwrap();
+    let clip = recording("synth_pose_s7001.mjpeg.avi");
+    let mut avi = facetrack::capture::avi::AviReader::open(Path::new(&clip)).unwrap();
+    let (mut jpeg, mut rgb) = (Vec::new(), Vec::new());
+    for (k, name) in [(0, "b_frame0.png"), (45, "a_frame45.jpg")] {
+        avi.read_frame(k, &mut jpeg).unwrap();
+        let (w, h) = facetrack::capture::avi::decode_jpeg_rgb8(&jpeg, &mut rgb).unwrap();
+        image::save_buffer(dir.join(name), &rgb, w, h, image::ExtendedColorType::Rgb8).unwrap();
+    }
+    std::fs::write(dir.join("c_broken.png"), b"not a picture").unwrap();
+    std::fs::write(dir.join("notes.txt"), b"not an image file name").unwrap();
+    let out = tmp("folder.jsonl");
+    let run = Command::new(env!("CARGO_BIN_EXE_facetrack"))
+        .args(["fit", dir.to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(run.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        err.contains("c_broken.png") && err.contains("1 of 3 images"),
+        "{err}"
+    );
+    let recs = read_records(&out);
+    let names: Vec<_> = recs.iter().map(|r| r.image.clone().unwrap()).collect();
+    assert_eq!(names, ["a_frame45.jpg", "b_frame0.png", "c_broken.png"]);
+    let gt = truth("synth_pose_s7001.mjpeg.avi");
+    for (r, k) in recs[..2].iter().zip([45, 0]) {
+        let err = r.pose.unwrap().angle_to(&gt[k].pose.unwrap());
+        assert!(err < 5.0, "{:?}: {err:.1} deg off", r.image);
+        assert!(r.error.is_none());
+    }
+    assert!(recs[2].pose.is_none());
+    assert!(recs[2].error.as_ref().unwrap().contains("c_broken.png"));
+}
