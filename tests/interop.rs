@@ -222,3 +222,31 @@ fn fit_on_a_folder_fits_every_image_and_reports_the_bad_one() {
     assert!(recs[2].pose.is_none());
     assert!(recs[2].error.as_ref().unwrap().contains("c_broken.png"));
 }
+
+/// The progress bar: on a terminal (a pseudo-terminal by `script`), frames done and rate;
+/// with `--quiet`, or with stderr not a terminal, nothing.
+#[test]
+fn the_progress_bar_shows_on_a_terminal_only() {
+    let bin = env!("CARGO_BIN_EXE_facetrack");
+    let clip = recording("synth_still_s7003.mjpeg.avi");
+    let out = tmp("progress.jsonl");
+    let run_in_terminal = |extra: &str| {
+        let cmd = format!("{bin} track {clip} --out {} {extra}", out.display());
+        let o = Command::new("script")
+            .args(["-qec", &cmd, "/dev/null"])
+            .output()
+            .expect("script(1), from util-linux, runs the command on a pseudo-terminal");
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let shown = run_in_terminal("");
+    assert!(shown.contains("30/30 frames"), "{shown}");
+    assert!(shown.contains("/s"), "no rate: {shown}");
+    let quiet = run_in_terminal("--quiet");
+    assert!(!quiet.contains("frames,"), "{quiet}");
+    let piped = Command::new(bin)
+        .args(["track", &clip, "--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!String::from_utf8_lossy(&piped.stderr).contains("frames,"));
+}
