@@ -1,4 +1,5 @@
 pub mod avi;
+pub mod osf;
 pub mod overlay;
 pub mod record;
 pub mod sheet;
