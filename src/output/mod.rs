@@ -2,6 +2,7 @@ pub mod avi;
 pub mod csv;
 pub mod net;
 pub mod neutral;
+pub mod osf;
 pub mod overlay;
 pub mod post;
 pub mod record;
