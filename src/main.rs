@@ -1256,9 +1256,10 @@ fn cmd_track(a: &TrackArgs, quiet: bool) -> Result<(), Exit> {
         }
         None => None,
     };
-    if !a.vmc.is_empty() || !a.osf.is_empty() || a.mirror {
-        return Err(Exit(1, "--vmc and --osf: not built yet".into()));
+    if !a.vmc.is_empty() || a.mirror {
+        return Err(Exit(1, "--vmc: not built yet".into()));
     }
+    let mut net = output::send::NetOutputs::new(&model::embedded()?, &a.osf)?;
     // The records the overlay draws (kept only for it).
     let mut kept = Vec::new();
     let mut out: Box<dyn Write + Send> = match &a.out {
@@ -1282,6 +1283,7 @@ fn cmd_track(a: &TrackArgs, quiet: bool) -> Result<(), Exit> {
             if a.overlay.is_some() {
                 kept.push(r.clone());
             }
+            net.send(r);
             if let Some((w, _)) = csv.as_mut()
                 && csv_error.is_none()
                 && let Err(e) = w.write(r)
@@ -1293,6 +1295,7 @@ fn cmd_track(a: &TrackArgs, quiet: bool) -> Result<(), Exit> {
         },
     );
     drop(bar);
+    net.report();
     // Whatever happened, the records produced so far are written out, and drawn.
     out.flush().map_err(|e| format!("writing records: {e}"))?;
     if let Some((w, p)) = csv.as_mut() {

@@ -6,6 +6,7 @@ pub mod osf;
 pub mod overlay;
 pub mod post;
 pub mod record;
+pub mod send;
 pub mod sheet;
 pub mod smooth;
 pub mod track;
