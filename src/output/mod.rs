@@ -1,3 +1,4 @@
+pub mod arkit;
 pub mod avi;
 pub mod overlay;
 pub mod record;
