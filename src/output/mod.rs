@@ -4,3 +4,4 @@ pub mod overlay;
 pub mod record;
 pub mod sheet;
 pub mod track;
+pub mod vmc;
