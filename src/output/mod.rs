@@ -1,3 +1,4 @@
+pub mod arkit;
 pub mod avi;
 pub mod csv;
 pub mod net;
@@ -10,3 +11,4 @@ pub mod send;
 pub mod sheet;
 pub mod smooth;
 pub mod track;
+pub mod vmc;
