@@ -1256,10 +1256,7 @@ fn cmd_track(a: &TrackArgs, quiet: bool) -> Result<(), Exit> {
         }
         None => None,
     };
-    if !a.vmc.is_empty() || a.mirror {
-        return Err(Exit(1, "--vmc: not built yet".into()));
-    }
-    let mut net = output::send::NetOutputs::new(&model::embedded()?, &a.osf)?;
+    let mut net = output::send::NetOutputs::new(&model::embedded()?, &a.osf, &a.vmc, a.mirror)?;
     // The records the overlay draws (kept only for it).
     let mut kept = Vec::new();
     let mut out: Box<dyn Write + Send> = match &a.out {
@@ -1279,11 +1276,13 @@ fn cmd_track(a: &TrackArgs, quiet: bool) -> Result<(), Exit> {
         &bar,
         |r| {
             bar.0.inc(1);
+            // The neutral position as of the frame before (known once the calibration ends).
+            let neutral_t_cm = post.neutral_t_cm();
             let r = post.process(r);
             if a.overlay.is_some() {
                 kept.push(r.clone());
             }
-            net.send(r);
+            net.send(r, neutral_t_cm);
             if let Some((w, _)) = csv.as_mut()
                 && csv_error.is_none()
                 && let Err(e) = w.write(r)

@@ -1,4 +1,4 @@
-//! The network outputs of `track` (`--osf`, `--vmc`): each record encoded once per protocol and
+//! The network outputs of `track` (`--osf`, [`super::osf`]; `--vmc`, [`super::vmc`]): each record encoded once per protocol and
 //! sent to every address named for it, without blocking ([`super::net`]). They send the
 //! calibrated expression weights (`--calibrate-neutral`) once there are any, the raw ones
 //! before. A record that a protocol cannot encode is skipped for it (the first such with a
@@ -7,6 +7,7 @@
 use super::net::{NetError, UdpFanout};
 use super::osf::{OSF_PACKET_BYTES, OsfEncoder, OsfError};
 use super::record::FrameRecord;
+use super::vmc::{VmcEncoder, VmcError, VmcOptions};
 use crate::model::FaceModel;
 
 /// OpenSeeFace's receivers' default port.
@@ -15,6 +16,7 @@ pub const OSF_DEFAULT_PORT: u16 = 11573;
 /// The network outputs a run asks for.
 pub struct NetOutputs {
     osf: Option<Osf>,
+    vmc: Option<Vmc>,
     /// The record with its calibrated weights in `expression` (reused).
     calibrated: FrameRecord,
 }
@@ -26,6 +28,12 @@ struct Osf {
     failed: u64,
 }
 
+struct Vmc {
+    out: UdpFanout,
+    encoder: VmcEncoder,
+    failed: u64,
+}
+
 /// Why the outputs could not be set up.
 #[derive(Debug, thiserror::Error)]
 pub enum SendError {
@@ -33,11 +41,27 @@ pub enum SendError {
     Net(#[from] NetError),
     #[error("--osf: {0}")]
     Osf(#[from] OsfError),
+    #[error("--vmc: {0}")]
+    Vmc(#[from] VmcError),
 }
 
 impl NetOutputs {
-    /// Outputs to `osf` (each `HOST[:PORT]`); none when the list is empty.
-    pub fn new(model: &FaceModel, osf: &[String]) -> Result<NetOutputs, SendError> {
+    /// Outputs to `osf` and `vmc` (each `HOST[:PORT]`; none for an empty list), the VMC one
+    /// mirrored when `mirror`.
+    pub fn new(
+        model: &FaceModel,
+        osf: &[String],
+        vmc: &[String],
+        mirror: bool,
+    ) -> Result<NetOutputs, SendError> {
+        let vmc = match vmc.is_empty() {
+            true => None,
+            false => Some(Vmc {
+                out: UdpFanout::new("--vmc", vmc, super::vmc::DEFAULT_PORT)?,
+                encoder: VmcEncoder::new(VmcOptions { mirror }),
+                failed: 0,
+            }),
+        };
         let osf = match osf.is_empty() {
             true => None,
             false => Some(Osf {
@@ -49,17 +73,28 @@ impl NetOutputs {
         };
         Ok(NetOutputs {
             osf,
+            vmc,
             calibrated: FrameRecord::default(),
         })
     }
 
     /// Whether any output was asked for.
     pub fn any(&self) -> bool {
-        self.osf.is_some()
+        self.osf.is_some() || self.vmc.is_some()
     }
 
-    /// Encodes `rec` and sends it to every output.
-    pub fn send(&mut self, rec: &FrameRecord) {
+    /// Encodes `rec` and sends it to every output; VMC's head position is the offset from
+    /// `neutral_t_cm` (camera cm), or from the first tracked frame's position without.
+    pub fn send(&mut self, rec: &FrameRecord, neutral_t_cm: Option<[f32; 3]>) {
+        if let Some(v) = &mut self.vmc {
+            match v
+                .encoder
+                .encode(rec, rec.expression_calibrated.as_ref(), neutral_t_cm)
+            {
+                Ok(datagram) => v.out.send(datagram),
+                Err(e) => warn_once("--vmc", rec.frame, &e, &mut v.failed),
+            }
+        }
         let rec = match &rec.expression_calibrated {
             Some(cal) => {
                 self.calibrated.clone_from(rec);
@@ -73,21 +108,19 @@ impl NetOutputs {
                 Ok(true) => o.out.send(&o.packet[..]),
                 // No face: OpenSeeFace sends nothing.
                 Ok(false) => {}
-                Err(e) => {
-                    if o.failed == 0 {
-                        tracing::warn!(
-                            "--osf: frame {}: {e}; such frames are skipped and counted",
-                            rec.frame
-                        );
-                    }
-                    o.failed += 1;
-                }
+                Err(e) => warn_once("--osf", rec.frame, &e, &mut o.failed),
             }
         }
     }
 
     /// Logs what each output sent and failed to.
     pub fn report(&self) {
+        if let Some(v) = &self.vmc {
+            v.out.report();
+            if v.failed > 0 {
+                tracing::warn!(frames = v.failed, "--vmc: frames that could not be encoded");
+            }
+        }
         if let Some(o) = &self.osf {
             o.out.report();
             if o.failed > 0 {
@@ -95,4 +128,12 @@ impl NetOutputs {
             }
         }
     }
+}
+
+/// Counts a frame an output could not encode, with a warning for the first.
+fn warn_once(flag: &str, frame: u64, e: &dyn std::fmt::Display, failed: &mut u64) {
+    if *failed == 0 {
+        tracing::warn!("{flag}: frame {frame}: {e}; such frames are skipped and counted");
+    }
+    *failed += 1;
 }
