@@ -258,6 +258,7 @@ impl crate::capture::Source for MemorySource {
         };
         frame.rgb.clear();
         frame.rgb.extend_from_slice(rgb);
+        frame.jpeg.clear(); // RGB in memory: no JPEG
         frame.seq = self.next as u64;
         frame.stream_time_s = self.next as f64 / self.info.fps.unwrap_or(30.0);
         frame.captured = std::time::Instant::now();

@@ -360,14 +360,20 @@ pub fn decode_jpeg_rgb8(jpeg: &[u8], out: &mut Vec<u8>) -> Result<(u32, u32), Av
     Ok((width, height))
 }
 
+/// Most a frame's `jpeg` buffer is given ahead of its picture: one odd, huge chunk must not
+/// make every pooled frame hold that much.
+const MAX_JPEG_RESERVE: usize = 8 << 20;
+
 /// An [`AviReader`] as a [`Source`](super::Source): the stored pictures in order, decoded to
-/// RGB8; `stream_time_s` is [`AviReader::timestamp`].
+/// RGB8, each also handed out as stored ([`Frame::jpeg`](super::Frame::jpeg));
+/// `stream_time_s` is [`AviReader::timestamp`].
 pub(super) struct AviSource {
     reader: AviReader,
     info: super::SourceInfo,
     next: usize,
-    /// Reused JPEG bytes of the current picture.
-    jpeg: Vec<u8>,
+    /// The largest stored picture in bytes, up to [`MAX_JPEG_RESERVE`]: what a frame's `jpeg`
+    /// buffer is given at once, so that it is not reallocated as the pictures' sizes vary.
+    max_jpeg: usize,
 }
 
 impl AviSource {
@@ -382,11 +388,13 @@ impl AviSource {
             frames: Some(reader.frame_count()),
             live: false,
         };
+        let max_jpeg = reader.frames.iter().map(|f| f.size as usize).max();
+        let max_jpeg = max_jpeg.unwrap_or(0).min(MAX_JPEG_RESERVE);
         Ok(AviSource {
             reader,
             info,
             next: 0,
-            jpeg: Vec::new(),
+            max_jpeg,
         })
     }
 }
@@ -409,15 +417,21 @@ impl super::Source for AviSource {
                 None => Ok(false),
             };
         }
-        self.reader.read_frame(i, &mut self.jpeg)?;
+        // Cleared first: a failed read must not leave an earlier picture's bytes behind.
+        frame.jpeg.clear();
+        frame.jpeg.reserve(self.max_jpeg);
+        self.reader.read_frame(i, &mut frame.jpeg)?;
         // The chunk was read whole: whether or not its picture decodes, the next read goes
         // on with the next one.
         self.next += 1;
         let captured = std::time::Instant::now();
-        let name = &self.info.name;
-        let (w, h) = decode_jpeg_rgb8(&self.jpeg, &mut frame.rgb)
-            .map_err(|e| super::CaptureError::bad_picture(name, i as u64, jpeg_error_reason(&e)))?;
         let (ew, eh) = (self.info.width, self.info.height);
+        // Set before decoding: a picture that fails to decode keeps its bytes and time
+        // (Source::read).
+        frame.set_meta(i as u64, self.reader.timestamp(i), captured, ew, eh);
+        let name = &self.info.name;
+        let (w, h) = decode_jpeg_rgb8(&frame.jpeg, &mut frame.rgb)
+            .map_err(|e| super::CaptureError::bad_picture(name, i as u64, jpeg_error_reason(&e)))?;
         if (w, h) != (ew, eh) {
             return Err(super::CaptureError::bad_picture(
                 name,
@@ -425,7 +439,6 @@ impl super::Source for AviSource {
                 format!("JPEG picture is {w}x{h}, expected {ew}x{eh} as in the AVI header"),
             ));
         }
-        frame.set_meta(i as u64, self.reader.timestamp(i), captured, w, h);
         Ok(true)
     }
 }

@@ -305,6 +305,8 @@ impl Source for FfmpegSource {
     }
 
     fn read(&mut self, frame: &mut Frame) -> Result<bool, CaptureError> {
+        // ffmpeg hands over RGB: no JPEG handed out (Frame::jpeg).
+        frame.jpeg.clear();
         if self.done {
             return Ok(false);
         }

@@ -127,6 +127,8 @@ impl Source for FolderSource {
     }
 
     fn read(&mut self, frame: &mut Frame) -> Result<bool, CaptureError> {
+        // Decoded from image files: no JPEG handed out (Frame::jpeg).
+        frame.jpeg.clear();
         let Some(path) = self.files.get(self.next) else {
             return Ok(false);
         };

@@ -29,6 +29,9 @@
 //! [`CaptureOptions::default_fps`]; live sources, time since the first frame (driver timestamps
 //! where the device gives them).
 //!
+//! A source that receives JPEG pictures (MJPEG cameras, MJPEG AVI) also hands out the bytes as
+//! they came ([`Frame::jpeg`]), for a recorder to store them untouched.
+//!
 //! Frame buffers are reused: once a [`Frame`] and a source have seen the first picture, reading
 //! further pictures of the same size allocates no frame or scratch buffers (the image
 //! decoders' own working memory aside).
@@ -83,6 +86,16 @@ pub struct Frame {
     pub height: u32,
     /// RGB8, row-major, len == 3 * width * height.
     pub rgb: Vec<u8>,
+    /// The picture as the source received it when that was a JPEG (MJPEG cameras through
+    /// V4L2 or nokhwa, MJPEG AVI files): the bytes exactly as they came, so that a recorder
+    /// stores them without decoding and re-encoding. Empty when the
+    /// source decodes from something else (YUYV cameras, Y4M, image folders, ffmpeg): those
+    /// sources clear it on every read (keeping its capacity), so a reused frame never carries
+    /// an earlier picture's bytes; [`Frame::has_jpeg`] tells which. Sources that fill it copy
+    /// into this buffer, reused between reads: the AVI reader and V4L2 size it on first use
+    /// for the largest picture they can deliver (the file's largest, a whole device buffer),
+    /// nokhwa grows it to the largest seen. The other sources never allocate it.
+    pub jpeg: Vec<u8>,
 }
 
 impl Frame {
@@ -95,7 +108,14 @@ impl Frame {
             width: 0,
             height: 0,
             rgb: Vec::new(),
+            jpeg: Vec::new(),
         }
+    }
+
+    /// Whether [`jpeg`](Frame::jpeg) holds this frame's compressed picture (it is non-empty).
+    /// A source that clears it when it has none keeps this true only for its own pictures.
+    pub fn has_jpeg(&self) -> bool {
+        !self.jpeg.is_empty()
     }
 
     /// Sets everything but the pixels.
@@ -135,7 +155,12 @@ pub trait Source: Send {
     ///
     /// [`CaptureError::BadPicture`] (see [`CaptureError::is_bad_picture`]) is one picture that
     /// could not be decoded: the source has passed it, and the next call reads the picture
-    /// after it (`frame`'s pixels are then unspecified). Any other error ends the stream.
+    /// after it (`frame`'s pixels are then unspecified). If the source received that picture
+    /// as a JPEG, `frame.jpeg` holds its bytes as they came and `seq`, `stream_time_s`,
+    /// `captured`, `width` and `height` describe it (the stream's size), so that a recorder
+    /// can keep it; otherwise `frame.jpeg` is empty. Any other error ends the stream.
+    ///
+    /// On `Ok(true)`, `frame.jpeg` is this picture's JPEG or empty ([`Frame::jpeg`]).
     fn read(&mut self, frame: &mut Frame) -> Result<bool, CaptureError>;
 }
 

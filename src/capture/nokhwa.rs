@@ -1,8 +1,9 @@
 //! `camera:N` through nokhwa (cargo feature `nokhwa`; its V4L2 backend only, without its own
 //! decoders). Asks for MJPEG near 640x480 at 30 fps, else YUYV near 640x480, else any MJPEG or
-//! YUYV mode; MJPEG is decoded with [`decode_jpeg_rgb8`], YUYV with
-//! our BT.601 limited-range converter. nokhwa gives no buffer timestamps: `captured` is the
-//! instant the frame came back and `stream_time_s` is measured from the first frame's. Pictures
+//! YUYV mode; MJPEG is decoded with [`decode_jpeg_rgb8`] (and handed out as it came:
+//! [`Frame::jpeg`]), YUYV with our BT.601 limited-range converter. nokhwa gives no buffer
+//! timestamps: `captured` is the instant the frame came back and `stream_time_s` is measured
+//! from the first frame's. Pictures
 //! that fail to decode are [`CaptureError::BadPicture`]s (skipped with a warning and counted by
 //! the pipeline; still counted in `seq`); 30 in a row are an error that ends the stream.
 
@@ -123,6 +124,21 @@ impl Source for NokhwaSource {
         let captured = Instant::now();
         let seq = self.seq;
         self.seq += 1;
+        // Timed before decoding, so that a picture that fails to decode still has its time
+        // (a recorder keeps its bytes: Source::read).
+        let t0 = *self.origin.get_or_insert(captured);
+        frame.set_meta(
+            seq,
+            captured.duration_since(t0).as_secs_f64(),
+            captured,
+            w,
+            h,
+        );
+        frame.jpeg.clear();
+        if self.format == FrameFormat::MJPEG {
+            // The camera's bytes as they came, for `record` (Frame::jpeg).
+            frame.jpeg.extend_from_slice(&data);
+        }
         let result = match self.format {
             FrameFormat::MJPEG => match decode_jpeg_rgb8(&data, &mut frame.rgb) {
                 Ok(size) if size == (w, h) => Ok(()),
@@ -149,14 +165,6 @@ impl Source for NokhwaSource {
         match result {
             Ok(()) => {
                 self.bad_in_row = 0;
-                let t0 = *self.origin.get_or_insert(captured);
-                frame.set_meta(
-                    seq,
-                    captured.duration_since(t0).as_secs_f64(),
-                    captured,
-                    w,
-                    h,
-                );
                 Ok(true)
             }
             // Skipped, with a warning, by the pipeline (unless too many come in a row).

@@ -3,9 +3,10 @@
 //! Asks for 640x480 in MJPG if the device offers MJPG, else YUYV (the driver may pick the
 //! nearest size it has; frames have the size it reports), streams through 4 mmap buffers, and
 //! decodes MJPG with [`decode_jpeg_rgb8`] and YUYV with our BT.601
-//! limited-range converter. [`Frame::captured`] is the instant of dequeue; `stream_time_s` is the
-//! driver's buffer timestamp relative to the first frame's (dequeue instants when the driver
-//! gives none). Buffers the driver flags as corrupt, and pictures that fail to decode, are
+//! limited-range converter; MJPG pictures are also handed out as they came ([`Frame::jpeg`]).
+//! [`Frame::captured`] is the instant of dequeue; `stream_time_s` is the driver's buffer
+//! timestamp relative to the first buffer's (dequeue instants when the driver gives none).
+//! Buffers the driver flags as corrupt, and pictures that fail to decode, are
 //! [`CaptureError::BadPicture`]s (skipped with a warning and counted by the pipeline) but still
 //! counted in `seq`, so a gap in `seq` is a lost frame; a run of
 //! [`super::MAX_BAD_CAMERA_PICTURES`] of them in a row is an error that ends the stream.
@@ -49,7 +50,7 @@ pub(super) struct V4l2Source {
     seq: u64,
     /// Unusable pictures since the last good one.
     bad_in_row: u32,
-    /// First frame's dequeue instant and driver timestamp (seconds, if the driver sets it).
+    /// First buffer's dequeue instant and driver timestamp (seconds, if the driver sets it).
     origin: Option<(Instant, Option<f64>)>,
 }
 
@@ -226,6 +227,24 @@ impl Source for V4l2Source {
         self.seq += 1;
         let used = (meta.bytesused as usize).min(buf.len());
         let data = &buf[..used];
+        // Timed before decoding, so that a picture that fails to decode still has its time
+        // (a recorder keeps its bytes: Source::read).
+        let ts = meta.timestamp;
+        let driver_s =
+            (ts.sec != 0 || ts.usec != 0).then_some(ts.sec as f64 + ts.usec as f64 * 1e-6);
+        let (t0, d0) = *self.origin.get_or_insert((captured, driver_s));
+        let time = match (driver_s, d0) {
+            (Some(d), Some(d0)) => d - d0,
+            _ => captured.duration_since(t0).as_secs_f64(),
+        };
+        frame.set_meta(seq, time, captured, w, h);
+        frame.jpeg.clear();
+        if self.pixels == Pixels::Mjpg {
+            // The camera's bytes as they came, for `record` (Frame::jpeg); room for a whole
+            // buffer at once, so that the frame's copy is not reallocated as sizes vary.
+            frame.jpeg.reserve(buf.len());
+            frame.jpeg.extend_from_slice(data);
+        }
         let result = if meta.flags.contains(BufferFlags::ERROR) || used == 0 {
             Err("the driver flagged the buffer as corrupt or empty".to_string())
         } else {
@@ -254,15 +273,6 @@ impl Source for V4l2Source {
         match result {
             Ok(()) => {
                 self.bad_in_row = 0;
-                let ts = meta.timestamp;
-                let driver_s =
-                    (ts.sec != 0 || ts.usec != 0).then_some(ts.sec as f64 + ts.usec as f64 * 1e-6);
-                let (t0, d0) = *self.origin.get_or_insert((captured, driver_s));
-                let time = match (driver_s, d0) {
-                    (Some(d), Some(d0)) => d - d0,
-                    _ => captured.duration_since(t0).as_secs_f64(),
-                };
-                frame.set_meta(seq, time, captured, w, h);
                 Ok(true)
             }
             // Skipped, with a warning, by the pipeline (unless too many come in a row).

@@ -139,6 +139,8 @@ impl Source for Y4mSource {
     }
 
     fn read(&mut self, frame: &mut Frame) -> Result<bool, CaptureError> {
+        // Decoded from YUV: no JPEG handed out (Frame::jpeg).
+        frame.jpeg.clear();
         if self.done {
             return Ok(false);
         }
