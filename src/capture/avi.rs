@@ -78,6 +78,17 @@ pub enum AviError {
     /// A JPEG picture could not be encoded.
     #[error("JPEG encoding failed: {0}")]
     Encode(#[source] image::ImageError),
+    /// A line of an AVI's timestamp sidecar (`facetrack record`'s `*.ts.jsonl`, see
+    /// [`super::record`]) is malformed.
+    #[error("{}: line {line}: {reason}", path.display())]
+    Timestamps {
+        /// The sidecar file.
+        path: PathBuf,
+        /// The line, counting from 1.
+        line: usize,
+        /// What was wrong and what was expected.
+        reason: String,
+    },
 }
 
 /// Largest `hdrl` list we read into memory.
@@ -365,21 +376,48 @@ pub fn decode_jpeg_rgb8(jpeg: &[u8], out: &mut Vec<u8>) -> Result<(u32, u32), Av
 const MAX_JPEG_RESERVE: usize = 8 << 20;
 
 /// An [`AviReader`] as a [`Source`](super::Source): the stored pictures in order, decoded to
-/// RGB8, each also handed out as stored ([`Frame::jpeg`](super::Frame::jpeg));
-/// `stream_time_s` is [`AviReader::timestamp`].
+/// RGB8, each also handed out as stored ([`Frame::jpeg`](super::Frame::jpeg)).
+/// `stream_time_s` is [`AviReader::timestamp`], unless a timestamp sidecar lies beside the file
+/// ([`super::record::sidecar_path`]): then it is the sidecar's time of the picture, so that a
+/// realtime replay of a recording keeps its original timing. A sidecar that disagrees with the
+/// file on the number of pictures is warned about and used where it matches: pictures past its
+/// last line are timed from its last time on at the file's frame rate, and lines past the
+/// file's pictures are ignored (a recording whose sidecar lost its end still replays).
 pub(super) struct AviSource {
     reader: AviReader,
     info: super::SourceInfo,
     next: usize,
+    /// The sidecar's times, by stored picture (at most one per picture); `None` without one.
+    times: Option<Vec<f64>>,
     /// The largest stored picture in bytes, up to [`MAX_JPEG_RESERVE`]: what a frame's `jpeg`
     /// buffer is given at once, so that it is not reallocated as the pictures' sizes vary.
     max_jpeg: usize,
 }
 
 impl AviSource {
-    /// Opens `name`; [`AviError::Unsupported`] means the file is an AVI but not MJPEG.
+    /// Opens `name` and its timestamp sidecar, if any; [`AviError::Unsupported`] means the file
+    /// is an AVI but not MJPEG, [`AviError::Timestamps`] a malformed sidecar.
     pub(super) fn open(name: &str) -> Result<AviSource, AviError> {
         let reader = AviReader::open(Path::new(name))?;
+        let sidecar = super::record::sidecar_path(Path::new(name));
+        let mut times = super::record::read_timestamps_if_present(&sidecar)?;
+        if let Some(t) = times.as_mut() {
+            let count = reader.frame_count();
+            if t.len() != count {
+                tracing::warn!(
+                    "{}: {} timestamps for the {count} pictures of {name}; {}",
+                    sidecar.display(),
+                    t.len(),
+                    if t.len() > count {
+                        "the lines past its pictures are ignored"
+                    } else {
+                        "the pictures past its last line are timed at the file's frame rate"
+                    }
+                );
+                t.truncate(count);
+            }
+            tracing::debug!("{name}: timing from {}", sidecar.display());
+        }
         let info = super::SourceInfo {
             name: name.to_string(),
             width: reader.width(),
@@ -394,8 +432,22 @@ impl AviSource {
             reader,
             info,
             next: 0,
+            times,
             max_jpeg,
         })
+    }
+
+    /// The stream time of stored picture `i`: the sidecar's, else the file's.
+    fn time(&self, i: usize) -> f64 {
+        match self.times.as_deref() {
+            Some(t) if i < t.len() => t[i],
+            // Past the sidecar's end: its last time, then the file's time slots.
+            Some(t) if !t.is_empty() => {
+                let k = t.len() - 1;
+                t[k] + self.reader.timestamp(i) - self.reader.timestamp(k)
+            }
+            _ => self.reader.timestamp(i),
+        }
     }
 }
 
@@ -428,7 +480,7 @@ impl super::Source for AviSource {
         let (ew, eh) = (self.info.width, self.info.height);
         // Set before decoding: a picture that fails to decode keeps its bytes and time
         // (Source::read).
-        frame.set_meta(i as u64, self.reader.timestamp(i), captured, ew, eh);
+        frame.set_meta(i as u64, self.time(i), captured, ew, eh);
         let name = &self.info.name;
         let (w, h) = decode_jpeg_rgb8(&frame.jpeg, &mut frame.rgb)
             .map_err(|e| super::CaptureError::bad_picture(name, i as u64, jpeg_error_reason(&e)))?;

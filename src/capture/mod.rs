@@ -22,7 +22,8 @@
 //! pipeline skips it with a warning and counts it. Errors that leave the rest of the input
 //! unreadable (bad headers, a file cut short, a vanished device) end the stream.
 //!
-//! Timing ([`Frame::stream_time_s`]): AVI, the picture's time slot over the frame rate; ffmpeg,
+//! Timing ([`Frame::stream_time_s`]): AVI, the picture's time slot over the frame rate, or the
+//! time its timestamp sidecar gives (below); ffmpeg,
 //! the decoded picture's presentation time (from ffmpeg's `showinfo` filter, so variable-rate
 //! files keep their real timing; index over the frame rate only if that log is unavailable);
 //! Y4M, index over the header's `F` rate; image folders (and Y4M with `F0:0`), index over
@@ -30,7 +31,10 @@
 //! where the device gives them).
 //!
 //! A source that receives JPEG pictures (MJPEG cameras, MJPEG AVI) also hands out the bytes as
-//! they came ([`Frame::jpeg`]), for a recorder to store them untouched.
+//! they came ([`Frame::jpeg`]), which [`record::record`] stores untouched. An MJPEG AVI with a
+//! timestamp sidecar beside it (written by `facetrack record`: [`record::sidecar_path`]) takes
+//! its `stream_time_s` from the sidecar, so that a realtime replay (paced by `stream_time_s`)
+//! keeps the recording's timing.
 //!
 //! Frame buffers are reused: once a [`Frame`] and a source have seen the first picture, reading
 //! further pictures of the same size allocates no frame or scratch buffers (the image
@@ -46,6 +50,7 @@ mod folder;
 #[cfg(feature = "nokhwa")]
 mod nokhwa;
 pub mod picture;
+pub mod record;
 mod v4l2;
 mod y4m;
 mod yuv;
@@ -87,8 +92,8 @@ pub struct Frame {
     /// RGB8, row-major, len == 3 * width * height.
     pub rgb: Vec<u8>,
     /// The picture as the source received it when that was a JPEG (MJPEG cameras through
-    /// V4L2 or nokhwa, MJPEG AVI files): the bytes exactly as they came, so that a recorder
-    /// stores them without decoding and re-encoding. Empty when the
+    /// V4L2 or nokhwa, MJPEG AVI files): the bytes exactly as they came, so that
+    /// [`record`](record::record) stores them without decoding and re-encoding. Empty when the
     /// source decodes from something else (YUYV cameras, Y4M, image folders, ffmpeg): those
     /// sources clear it on every read (keeping its capacity), so a reused frame never carries
     /// an earlier picture's bytes; [`Frame::has_jpeg`] tells which. Sources that fill it copy
