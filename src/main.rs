@@ -41,6 +41,70 @@ enum Command {
     Track(TrackArgs),
     /// Measure the tracker's latency (paced like a camera) or throughput (--fast).
     Bench(BenchArgs),
+    /// Record a camera (or any input) to an MJPEG AVI with the capture times beside it, to
+    /// replay with `track --realtime` at the original timing.
+    Record(RecordArgs),
+}
+
+#[derive(clap::Args)]
+struct RecordArgs {
+    /// /dev/videoN, camera:N (feature nokhwa), or any input `track` reads.
+    input: String,
+    /// The MJPEG AVI to write (named *.avi, e.g. session.mjpeg.avi); the capture times go
+    /// beside it (session.ts.jsonl: the name less .avi and .mjpeg, plus .ts.jsonl).
+    out: PathBuf,
+    /// Stop after this many pictures.
+    #[arg(long)]
+    frames: Option<u64>,
+    /// Stop after this many seconds of capture time.
+    #[arg(long)]
+    seconds: Option<f64>,
+    /// Read a file at its own timing, as a camera delivers it (how to record a replay).
+    #[arg(long)]
+    realtime: bool,
+}
+
+/// `record`: until the input ends, a limit, or Ctrl-C (SIGINT, SIGTERM, SIGHUP), which
+/// finishes the file and exits 0; a second one exits at once, leaving the AVI unfinished.
+fn cmd_record(a: &RecordArgs) -> Result<(), Exit> {
+    use facetrack::capture::record;
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = Arc::clone(&stop);
+    let out = a.out.clone();
+    ctrlc::set_handler(move || {
+        if flag.swap(true, Ordering::Relaxed) {
+            eprintln!(
+                "facetrack: interrupted again: {} left unfinished",
+                out.display()
+            );
+            std::process::exit(130);
+        }
+        tracing::info!("interrupted: finishing {}", out.display());
+    })
+    .map_err(|e| format!("cannot catch Ctrl-C: {e}"))?;
+    let mut source = facetrack::capture::open(&a.input)?;
+    let options = record::RecordOptions {
+        max_frames: a.frames,
+        max_seconds: a.seconds,
+        realtime: a.realtime,
+        ..record::RecordOptions::default()
+    };
+    let s = record::record(source.as_mut(), &a.out, &stop, &options)?;
+    tracing::info!(
+        frames = s.frames,
+        as_received = s.as_received,
+        encoded = s.encoded,
+        bad_stored = s.bad_stored,
+        bad_skipped = s.bad_skipped,
+        seconds = s.duration_s,
+        end = ?s.end,
+        timestamps = %s.timestamps.display(),
+        "recorded {}",
+        s.avi.display()
+    );
+    Ok(())
 }
 
 /// The clip `track` and `bench` replay when no INPUT is given.
@@ -1159,6 +1223,7 @@ fn run(cli: Cli) -> Result<(), Exit> {
         },
         Command::Synth(args) => synth::run(&args)?,
         Command::Fit(args) => cmd_fit(&args)?,
+        Command::Record(args) => cmd_record(&args)?,
         Command::Eval { command } => cmd_eval(command)?,
         Command::Db {
             command: DbCommand::Build { out },
