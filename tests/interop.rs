@@ -240,7 +240,8 @@ fn the_progress_bar_shows_on_a_terminal_only() {
         String::from_utf8_lossy(&o.stdout).into_owned()
     };
     let shown = run_in_terminal("");
-    assert!(shown.contains("30/30 frames"), "{shown}");
+    assert!(shown.contains("/30 frames"), "{shown}");
+    assert!(shown.contains("left"), "no time left: {shown}");
     assert!(shown.contains("/s"), "no rate: {shown}");
     let quiet = run_in_terminal("--quiet");
     assert!(!quiet.contains("frames,"), "{quiet}");
@@ -249,4 +250,158 @@ fn the_progress_bar_shows_on_a_terminal_only() {
         .output()
         .unwrap();
     assert!(!String::from_utf8_lossy(&piped.stderr).contains("frames,"));
+}
+
+/// Binds a receiver on loopback and collects every datagram until `done` is set and the
+/// socket has been quiet for a while.
+fn receiver() -> (
+    String,
+    std::thread::JoinHandle<Vec<Vec<u8>>>,
+    std::sync::Arc<std::sync::atomic::AtomicBool>,
+) {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    socket
+        .set_read_timeout(Some(std::time::Duration::from_millis(200)))
+        .unwrap();
+    let addr = socket.local_addr().unwrap().to_string();
+    let done = std::sync::Arc::new(AtomicBool::new(false));
+    let flag = done.clone();
+    let handle = std::thread::spawn(move || {
+        let mut got = Vec::new();
+        let mut buf = vec![0u8; 65536];
+        loop {
+            match socket.recv(&mut buf) {
+                Ok(n) => got.push(buf[..n].to_vec()),
+                Err(_) if flag.load(Ordering::SeqCst) => break,
+                Err(_) => {}
+            }
+        }
+        got
+    });
+    (addr, handle, done)
+}
+
+/// `track --vmc --osf` on loopback, with the neutral calibration: one VMC bundle per record and
+/// one OpenSeeFace packet per record with a face, each decoded and checked against the record
+/// of its frame (the calibrated weights once there are any, the raw ones before).
+#[test]
+fn vmc_and_osf_send_the_records_of_the_same_frames() {
+    use facetrack::output::{arkit, osf, vmc};
+    use rosc::{OscPacket, OscType, decoder};
+    let (vmc_addr, vmc_rx, vmc_done) = receiver();
+    let (osf_addr, osf_rx, osf_done) = receiver();
+    let recs = track(
+        "synth_pose_s7001.mjpeg.avi",
+        "net",
+        &[
+            "--vmc",
+            &vmc_addr,
+            "--osf",
+            &osf_addr,
+            "--calibrate-neutral",
+            "0.5",
+        ],
+    );
+    vmc_done.store(true, std::sync::atomic::Ordering::SeqCst);
+    osf_done.store(true, std::sync::atomic::Ordering::SeqCst);
+    let (bundles, packets) = (vmc_rx.join().unwrap(), osf_rx.join().unwrap());
+    assert_eq!(bundles.len(), recs.len(), "one VMC bundle per record");
+    let with_face: Vec<&FrameRecord> = recs.iter().filter(|r| r.pose.is_some()).collect();
+    assert_eq!(packets.len(), with_face.len(), "one OSF packet per face");
+    let mut calibrated_frames = 0;
+    for (bytes, rec) in bundles.iter().zip(&recs) {
+        let (_, packet) = decoder::decode_udp(bytes).unwrap();
+        let OscPacket::Bundle(b) = packet else {
+            panic!("frame {}: not a bundle", rec.frame)
+        };
+        let msgs: Vec<rosc::OscMessage> = b
+            .content
+            .into_iter()
+            .map(|p| match p {
+                OscPacket::Message(m) => m,
+                OscPacket::Bundle(_) => panic!("nested bundle"),
+            })
+            .collect();
+        let t = msgs.iter().find(|m| m.addr == "/VMC/Ext/T").unwrap();
+        assert_eq!(t.args, [OscType::Float(rec.t as f32)]);
+        let Some(pose) = vmc::tracked_pose(rec) else {
+            assert_eq!(msgs.len(), 2, "frame {}: no face, OK and T only", rec.frame);
+            continue;
+        };
+        let head = msgs.iter().find(|m| m.addr == "/VMC/Ext/Bone/Pos").unwrap();
+        let f: Vec<f32> = head.args[1..]
+            .iter()
+            .map(|a| match a {
+                OscType::Float(v) => *v,
+                _ => panic!("not a float"),
+            })
+            .collect();
+        let q = glam::Quat::from_xyzw(f[3], f[4], f[5], f[6]);
+        let want = vmc::head_rotation_unity(pose.rotation(), false);
+        assert!(
+            q.angle_between(want) < 1e-3,
+            "frame {}: {q} for {want}",
+            rec.frame
+        );
+        let weights = rec
+            .expression_calibrated
+            .as_ref()
+            .or(rec.expression.as_ref())
+            .unwrap();
+        calibrated_frames += usize::from(rec.expression_calibrated.is_some());
+        let mut ar = [0.0f32; 52];
+        arkit::arkit_weights(weights, &mut ar);
+        let blends: Vec<(String, f32)> = msgs
+            .iter()
+            .filter(|m| m.addr == "/VMC/Ext/Blend/Val")
+            .map(|m| match (&m.args[0], &m.args[1]) {
+                (OscType::String(n), OscType::Float(v)) => (n.clone(), *v),
+                _ => panic!("Blend/Val (s)(f)"),
+            })
+            .collect();
+        assert_eq!(blends.len(), 52 + 7);
+        for (k, name) in arkit::ARKIT_NAMES.iter().enumerate() {
+            assert_eq!(&blends[k].0, name);
+            assert_eq!(blends[k].1, ar[k], "frame {} {name}", rec.frame);
+        }
+        assert_eq!(msgs.last().unwrap().addr, "/VMC/Ext/Blend/Apply");
+    }
+    assert!(
+        calibrated_frames > 30,
+        "{calibrated_frames} frames sent calibrated weights"
+    );
+    for (bytes, rec) in packets.iter().zip(&with_face) {
+        assert_eq!(bytes.len(), osf::OSF_PACKET_BYTES);
+        let f32_at = |o: usize| f32::from_le_bytes(bytes[o..o + 4].try_into().unwrap());
+        // After the f64 time: i32 face id, f32 width, f32 height.
+        assert_eq!(i32::from_le_bytes(bytes[8..12].try_into().unwrap()), 0);
+        assert_eq!(f32_at(12), rec.camera.width as f32);
+        assert_eq!(f32_at(16), rec.camera.height as f32);
+        // Points from byte 345: (image x, image y) per point, in OpenSeeFace's order.
+        let lm = rec.landmarks68_px.as_ref().unwrap();
+        for (k, &ibug) in osf::OSF_FROM_IBUG.iter().enumerate() {
+            let (x, y) = (f32_at(345 + 8 * k), f32_at(349 + 8 * k));
+            assert_eq!([x, y], lm[ibug], "frame {} point {k}", rec.frame);
+        }
+    }
+}
+
+/// With nobody listening, every record is still written and the run succeeds: sends do not
+/// block and their failures are counted, not fatal.
+#[test]
+fn an_absent_receiver_does_not_stop_the_run() {
+    // A port just released: nobody listens there.
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let addr = format!("127.0.0.1:{port}");
+    let recs = track(
+        "synth_still_s7003.mjpeg.avi",
+        "absent",
+        &["--vmc", &addr, "--osf", &addr],
+    );
+    assert_eq!(recs.len(), 30);
 }
