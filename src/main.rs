@@ -592,6 +592,13 @@ fn init_logging() {
 }
 
 fn main() -> ExitCode {
+    // Output into a closed pipe (`facetrack eval ... | head`) ends the process quietly, as it
+    // does other command-line tools, rather than as a panic of `println!`.
+    #[cfg(target_os = "linux")]
+    // SAFETY: `signal` with `SIG_DFL` only restores the default action, before any thread runs.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     init_logging();
     let cli = Cli::parse();
     match run(cli) {
@@ -1047,6 +1054,8 @@ fn cmd_eval(c: EvalCommand, quiet: bool) -> Result<(), Exit> {
             tc.playback_rate = rate;
             tc.validate()?;
             let records = std::sync::Mutex::new(Vec::new());
+            let bar = Bar::new(quiet, "frame");
+            bar.0.set_length(cfg.frames as u64);
             let summary = facetrack::pipeline::run(
                 &m,
                 &db,
@@ -1060,6 +1069,7 @@ fn cmd_eval(c: EvalCommand, quiet: bool) -> Result<(), Exit> {
                     facetrack::pipeline::Feed::Offline
                 },
                 |r| {
+                    bar.0.inc(1);
                     records
                         .lock()
                         .unwrap_or_else(|e| e.into_inner())
@@ -1067,6 +1077,7 @@ fn cmd_eval(c: EvalCommand, quiet: bool) -> Result<(), Exit> {
                     Ok(())
                 },
             )?;
+            drop(bar);
             let records = records.into_inner().unwrap_or_else(|e| e.into_inner());
             let s = facetrack::eval::score_track(&records, &truth);
             let lat = &summary.capture_to_result_ms;
