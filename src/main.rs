@@ -640,6 +640,19 @@ struct Fitters {
 }
 
 impl Fitters {
+    /// The model and AAAAMs for `fit`'s settings; the fitter comes with the first picture.
+    fn new(a: &FitArgs) -> Result<Fitters, Exit> {
+        let m = model::embedded()?;
+        let db = aaaam::Database::embedded(&m)?;
+        Ok(Fitters {
+            m,
+            db,
+            focal_px: a.focal_px,
+            frontend: !a.no_frontend,
+            current: None,
+        })
+    }
+
     fn get(
         &mut self,
         w: u32,
@@ -742,15 +755,7 @@ fn cmd_fit(a: &FitArgs, quiet: bool) -> Result<(), Exit> {
         return cmd_fit_folder(a, quiet);
     }
     let (w, h, rgb) = load_picture(&a.image, a.frame)?;
-    let m = model::embedded()?;
-    let db = aaaam::Database::embedded(&m)?;
-    let mut fitters = Fitters {
-        m,
-        db,
-        focal_px: a.focal_px,
-        frontend: !a.no_frontend,
-        current: None,
-    };
+    let mut fitters = Fitters::new(a)?;
     // The overlay is drawn on a copy: each face's render is blended over the picture.
     let mut drawn = a.overlay.as_ref().map(|_| rgb.clone());
     let fits = fit_picture(
@@ -806,15 +811,7 @@ fn cmd_fit_folder(a: &FitArgs, quiet: bool) -> Result<(), Exit> {
         ));
     }
     let files = facetrack::capture::folder::image_files(&a.image)?;
-    let m = model::embedded()?;
-    let db = aaaam::Database::embedded(&m)?;
-    let mut fitters = Fitters {
-        m,
-        db,
-        focal_px: a.focal_px,
-        frontend: !a.no_frontend,
-        current: None,
-    };
+    let mut fitters = Fitters::new(a)?;
     let mut out = fit_output(a)?;
     let bar = Bar::new(quiet || a.out.is_none(), "image");
     bar.0.set_length(files.len() as u64);

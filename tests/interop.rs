@@ -27,11 +27,7 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 fn read_records(path: &Path) -> Vec<FrameRecord> {
-    std::fs::read_to_string(path)
-        .expect("records")
-        .lines()
-        .map(|l| serde_json::from_str(l).expect("a record"))
-        .collect()
+    facetrack::eval::read_records(path).expect("records")
 }
 
 fn truth(clip: &str) -> Vec<FrameRecord> {
