@@ -95,13 +95,13 @@ impl NetOutputs {
                 Err(e) => warn_once("--vmc", rec.frame, &e, &mut v.failed),
             }
         }
-        let rec = match &rec.expression_calibrated {
-            Some(cal) => {
-                self.calibrated.clone_from(rec);
-                self.calibrated.expression.clone_from(&Some(cal.clone()));
-                &self.calibrated
-            }
-            None => rec,
+        let rec = if rec.expression_calibrated.is_some() {
+            let c = &mut self.calibrated;
+            c.clone_from(rec);
+            c.expression.clone_from(&c.expression_calibrated);
+            &self.calibrated
+        } else {
+            rec
         };
         if let Some(o) = &mut self.osf {
             match o.encoder.encode(rec, 0, &mut o.packet) {
