@@ -352,11 +352,14 @@ class Converter:
             assert layout == "nchw"
             alpha = self.const(ins[1]).astype(np.float32)
             alpha = alpha.reshape([1] * (4 - alpha.ndim) + list(alpha.shape))
-            alpha = alpha.transpose(0, 3, 1, 2)[0]  # [C, 1, 1] (or broadcastable)
+            alpha = alpha.transpose(0, 3, 1, 2)  # [1, C, 1, 1] (or broadcastable)
             # relu(x) + alpha * min(x, 0): PRelu's value exactly, in ops that tract runs as
             # vectorised kernels (its PRelu is a compare and a select, 2-3 times slower here).
+            # The constants have x's rank: tract gives a constant that it has to broadcast up a
+            # rank strides that it then takes for a strided view, and evaluates the product
+            # element by element (the network took 1.5 times as long).
             pos = self.node("Relu", [x], base + "_pos")
-            neg = self.node("Min", [x, self.init(base + "_zero", np.zeros((1, 1, 1), np.float32))],
+            neg = self.node("Min", [x, self.init(base + "_zero", np.zeros((1, 1, 1, 1), np.float32))],
                             base + "_neg")
             scaled = self.node("Mul", [neg, self.init(base + "_alpha", alpha)], base + "_scaled")
             y = self.node("Add", [pos, scaled], base)
