@@ -135,9 +135,15 @@ pub fn light_angles(d: Vec3) -> (f32, f32) {
 
 /// Shininess is kept in this range.
 pub const SHININESS_RANGE: (f32, f32) = (1.0, 200.0);
+/// The specular weight is kept at most this: a highlight as bright as white. Covered pixels'
+/// costs are capped ([`crate::fit::solve::FitOptions::cap_outliers`]), so without a bound the
+/// few pixels of a sharp highlight cost no more when it grows far past white, and a step can
+/// take it there (the residual of a tracked real face quadrupled in one frame).
+pub const SPECULAR_MAX: f32 = 1.0;
 
 /// `p` moved by `delta` (laid out by `layout`), with the bounds applied: expressions in [0, 1],
-/// light scalars non-negative, shininess in [`SHININESS_RANGE`].
+/// light scalars non-negative, the specular weight at most [`SPECULAR_MAX`], shininess in
+/// [`SHININESS_RANGE`].
 pub fn apply_step(p: &FaceParams, layout: &Layout, delta: &[f32], out: &mut FaceParams) {
     out.clone_from(p);
     for (k, i) in layout.identity.clone().enumerate() {
@@ -177,7 +183,7 @@ pub fn apply_step(p: &FaceParams, layout: &Layout, delta: &[f32], out: &mut Face
             light_direction(az + delta[l], (el + delta[l + 1]).clamp(-1.4, 1.4));
         out.light.ambient = (out.light.ambient + delta[l + 2]).max(0.0);
         out.light.diffuse = (out.light.diffuse + delta[l + 3]).max(0.0);
-        out.light.specular = (out.light.specular + delta[l + 4]).max(0.0);
+        out.light.specular = (out.light.specular + delta[l + 4]).clamp(0.0, SPECULAR_MAX);
         out.light.shininess =
             (out.light.shininess + delta[l + 5]).clamp(SHININESS_RANGE.0, SHININESS_RANGE.1);
     }
