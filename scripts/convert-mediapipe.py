@@ -4,7 +4,8 @@
 What it does, in order:
 1. gets the `mediapipe==0.10.21` wheel (manylinux_2_28_x86_64, CPython 3.11) with
    `pip download` (or takes the one named by --wheel) and checks its sha256;
-2. extracts the three TFLite models below and checks their sha256;
+2. extracts the three TFLite models below (two face detectors, the face mesh with attention)
+   and checks their sha256;
 3. writes each one as an ONNX graph (opset 13, NCHW) directly with `onnx.helper`, from the
    flatbuffer as parsed by the `tflite` package: the fp16 weights behind DEQUANTIZE ops are
    expanded to f32, the sparse weights behind DENSIFY ops (full-range detector) are expanded
@@ -12,9 +13,12 @@ What it does, in order:
    DEPTHWISE_CONV_2D, ADD, RELU, PRELU, MAX_POOL_2D, PAD, RESHAPE, CONCATENATION,
    RESIZE_BILINEAR and DEPTH_TO_SPACE); PRELU becomes Relu(x) + alpha * Min(x, 0), its exact
    value in ops that tract runs faster than its PRelu;
+   the face mesh is written as two graphs around its three MediaPipe custom ops (see
+   ATTENTION), whose settings go to a JSON file beside them for src/frontend/refine.rs;
 4. unless --no-verify, runs the TFLite reference (ai-edge-litert) and the ONNX file
    (onnxruntime) on fixed random inputs and fails if they differ by more than 1e-4 (absolute,
-   on every output); prints the largest difference;
+   on every output); prints the largest difference (the detectors: the reference interpreter
+   has no MediaPipe custom ops, so it cannot run the face mesh);
 5. prints the sha256 of every file read and written.
 
 The ONNX graphs take an NCHW float input ([1, 3, H, W], RGB) where the TFLite ones take NHWC;
@@ -28,6 +32,7 @@ Needs the packages pinned in scripts/requirements-convert.txt.
 
 import argparse
 import hashlib
+import json
 import os
 import subprocess
 import sys
@@ -56,12 +61,27 @@ MODELS = [
         "2c3728e6da56f21e21a320433396fb06d40d9088f2247c05e5635a688d45dfe1",
         "face_detection_full_range.onnx",
     ),
-    (
-        "mediapipe/modules/face_landmark/face_landmark.tflite",
-        "1055cb9d4a9ca8b8c688902a3a5194311138ba256bcc94e336d8373a5f30c814",
-        "face_landmark.onnx",
-    ),
 ]
+
+# The face-landmark model with attention (refined lips and eyes), in two parts around its
+# three MediaPipe custom ops (Landmarks2TransformMatrix, TransformTensorBilinear,
+# TransformLandmarks), which src/frontend computes itself: the backbone (crop -> mesh, face
+# flag and the 48x48 feature map the refinement crops from), and the refinement (the three
+# 16x16 feature crops -> lips, eye and iris points in crop units). TFLite tensor names:
+# (path, sha256, [(ONNX file, graph inputs or None for the model's own, graph outputs)]).
+ATTENTION = (
+    "mediapipe/modules/face_landmark/face_landmark_with_attention.tflite",
+    "e06a804e0144f9929eda782122916b35d60c697c3c9344013ca2bbe76a6ce2b4",
+    [
+        ("face_landmark_attention_mesh.onnx", None,
+         ["output_mesh", "conv_faceflag", "p_re_lu_3"]),
+        ("face_landmark_attention_refine.onnx",
+         ["transform_tensor_bilinear_v2", "transform_tensor_bilinear_v2_1",
+          "transform_tensor_bilinear_v2_2"],
+         ["conv_lips", "conv_left_eye", "conv_left_iris", "conv_right_eye",
+          "conv_right_iris"]),
+    ],
+)
 
 OPSET = 13
 TOLERANCE = 1e-4
@@ -162,8 +182,73 @@ def sparse_index_vector(kind, table):
     return [int(x) for x in v.ValuesAsNumpy()]
 
 
+# The custom ops' settings, read from the attention model, for src/frontend.
+ATTENTION_PARAMS = "face_landmark_attention.json"
+
+
+def attention_params(buf, crops):
+    """For each feature crop the refinement takes (`crops`, in its input order): the settings
+    of the Landmarks2TransformMatrix op that places it, and the factor the mesh is scaled by
+    before it (mesh pixels to feature-map pixels)."""
+    from flatbuffers import flexbuffers
+
+    model = tflite.Model.GetRootAsModel(buf, 0)
+    g = model.Subgraphs(0)
+    producer = {}
+    for k in range(g.OperatorsLength()):
+        op = g.Operators(k)
+        for j in range(op.OutputsLength()):
+            producer[op.Outputs(j)] = op
+    by_name = {g.Tensors(i).Name().decode(): i for i in range(g.TensorsLength())}
+
+    def const_value(i):
+        t = g.Tensors(i)
+        b = model.Buffers(t.Buffer())
+        if b is not None and b.DataLength() > 0:
+            return np.frombuffer(b.DataAsNumpy().tobytes(), dtype=NP_TYPES[t.Type()])
+        return const_value(producer[i].Inputs(0))  # behind a DEQUANTIZE
+
+    def custom(op):
+        oc = model.OperatorCodes(op.OpcodeIndex())
+        return oc.CustomCode().decode() if oc.CustomCode() else None
+
+    out = []
+    for name in crops:
+        bilinear = producer[by_name[name]]
+        assert custom(bilinear) == "TransformTensorBilinear"
+        size = flexbuffers.Loads(bytes(bilinear.CustomOptionsAsNumpy()))
+        matrix = producer[bilinear.Inputs(1)]
+        assert custom(matrix) == "Landmarks2TransformMatrix"
+        o = flexbuffers.Loads(bytes(matrix.CustomOptionsAsNumpy()))
+        mul = producer[matrix.Inputs(0)]
+        assert OP_NAMES[max(model.OperatorCodes(mul.OpcodeIndex()).BuiltinCode(),
+                            model.OperatorCodes(mul.OpcodeIndex()).DeprecatedBuiltinCode())] == "MUL"
+        factor = float(const_value(mul.Inputs(1)).astype(np.float32)[0])
+        out.append({
+            "crop": name,
+            "mesh_scale": factor,
+            "left_rotation_idx": o["left_rotation_idx"],
+            "right_rotation_idx": o["right_rotation_idx"],
+            "target_rotation_radians": o["target_rotation_radians"],
+            "subset_idxs": o["subset_idxs"],
+            "output_width": o["output_width"],
+            "output_height": o["output_height"],
+            "scale_x": o["scale_x"],
+            "scale_y": o["scale_y"],
+            "crop_width": size["output_width"],
+            "crop_height": size["output_height"],
+        })
+    return out
+
+
 class Converter:
-    def __init__(self, buf):
+    """`inputs` / `outputs`: TFLite tensor names to take as the graph's inputs (4-D, NCHW) and
+    outputs instead of the model's own; ops that do not depend on the inputs alone (and the
+    custom ops) are then left out."""
+
+    def __init__(self, buf, inputs=None, outputs=None):
+        self.cut_inputs = inputs
+        self.cut_outputs = outputs
         self.model = tflite.Model.GetRootAsModel(buf, 0)
         if self.model.SubgraphsLength() != 1:
             raise ValueError("expected one subgraph")
@@ -258,19 +343,53 @@ class Converter:
             end.append(total - total // 2)
         return begin + end
 
+    def tensor_index(self, name):
+        for i in range(self.g.TensorsLength()):
+            if self.tname(i) == name:
+                return i
+        raise ValueError(f"no tensor {name}")
+
+    def available(self, op):
+        """Whether every input of `op` is computed or constant (for a cut graph)."""
+        for j in range(op.InputsLength()):
+            i = op.Inputs(j)
+            if i >= 0 and i not in self.values and not self.is_const(i):
+                return False
+        oc = self.model.OperatorCodes(op.OpcodeIndex())
+        return max(oc.BuiltinCode(), oc.DeprecatedBuiltinCode()) != BuiltinOperator.CUSTOM
+
     def convert(self):
         g = self.g
         inputs, outputs = [], []
-        for k in range(g.InputsLength()):
-            i = g.Inputs(k)
+        if self.cut_inputs is None:
+            in_ids = [g.Inputs(k) for k in range(g.InputsLength())]
+        else:
+            in_ids = [self.tensor_index(n) for n in self.cut_inputs]
+        for i in in_ids:
             n, h, w, c = self.shape(i)
             name = self.tname(i)
             inputs.append(helper.make_tensor_value_info(name, TensorProto.FLOAT, [n, c, h, w]))
             self.values[i] = ("act", name, "nchw")
+        if self.cut_outputs is None:
+            out_ids = [g.Outputs(k) for k in range(g.OutputsLength())]
+        else:
+            out_ids = [self.tensor_index(n) for n in self.cut_outputs]
+        # A cut graph keeps the ops its outputs depend on, and only those.
+        needed = set(out_ids)
+        keep = [True] * g.OperatorsLength()
+        if self.cut_outputs is not None:
+            for k in reversed(range(g.OperatorsLength())):
+                op = g.Operators(k)
+                outs = {op.Outputs(j) for j in range(op.OutputsLength())}
+                keep[k] = bool(outs & needed)
+                if keep[k]:
+                    needed |= {op.Inputs(j) for j in range(op.InputsLength())}
         for k in range(g.OperatorsLength()):
-            self.op(g.Operators(k))
-        for k in range(g.OutputsLength()):
-            i = g.Outputs(k)
+            op = g.Operators(k)
+            cut = self.cut_inputs is not None or self.cut_outputs is not None
+            if keep[k] and (not cut or self.available(op)):
+                self.op(op)
+        for i in out_ids:
             x, layout = self.act(i)
             want = self.tname(i)
             if layout == "nchw":
@@ -516,6 +635,25 @@ def main():
                     print(f"  {name}: max |onnx - tflite| = {d:.3g} (max |tflite| = {scale:.3g})")
                     if not d <= TOLERANCE * max(1.0, scale):
                         failed = True
+        member, want_sha, parts = ATTENTION
+        buf = z.read(member)
+        digest = hashlib.sha256(buf).hexdigest()
+        if digest != want_sha:
+            sys.exit(f"{member}: sha256 {digest}, expected {want_sha}")
+        print(f"{member}\n  tflite sha256 {digest} ({len(buf)} bytes)")
+        for onnx_name, ins, outs in parts:
+            model = Converter(buf, ins, outs).convert()
+            path = os.path.join(args.out, onnx_name)
+            with open(path, "wb") as f:
+                f.write(model.SerializeToString())
+            print(f"  -> {onnx_name} sha256 {sha256(path)} ({os.path.getsize(path)} bytes)")
+        path = os.path.join(args.out, ATTENTION_PARAMS)
+        with open(path, "w") as f:
+            json.dump(attention_params(buf, parts[1][1]), f, indent=1, sort_keys=True)
+            f.write("\n")
+        print(f"  -> {ATTENTION_PARAMS} sha256 {sha256(path)}")
+        # The TFLite reference interpreter has no MediaPipe custom ops, so these parts are not
+        # compared with it here; src/frontend's tests compare the whole with MediaPipe's points.
     if failed:
         sys.exit("the ONNX outputs differ from the TFLite reference beyond the tolerance")
 

@@ -327,11 +327,99 @@ fn landmarks_on_the_independent_renders() {
     );
 }
 
+/// Our port of the face mesh with attention against MediaPipe's own pipeline (its legacy face
+/// mesh, `refine_landmarks` on, tracking mode, run on the original of the clip) on the real
+/// `single_face` clip: the 468 points, and the lips' and eyes' refined points alone, within
+/// about a pixel; the eyes as open as MediaPipe has them. The region is ours (from the last
+/// mesh), the frames our MJPEG copy's: some of the difference is those.
+#[test]
+#[ignore = "needs ../shared"]
+fn the_face_mesh_follows_mediapipe_on_a_real_clip() {
+    let peer: Vec<serde_json::Value> = std::fs::read_to_string(common::shared_file(
+        "recordings/mediapipe/single_face.mediapipe.jsonl",
+    ))
+    .unwrap()
+    .lines()
+    .map(|l| serde_json::from_str(l).unwrap())
+    .collect();
+    let video = common::shared_file("recordings/single_face.mjpeg.avi");
+    let mut src = capture::open(video.to_str().unwrap()).unwrap();
+    let (mut fe, mut dets, mut f) = (Frontend::new().unwrap(), Vec::new(), Frame::empty());
+    let mut prev: Option<FaceMesh> = None;
+    // Mesh points of the lips' and the eyes' contours (MediaPipe's 33-133 and 362-263 eye
+    // corners, 61-291 mouth corners and the lids and lips between them).
+    let refined = [
+        33, 7, 163, 144, 145, 153, 154, 155, 133, 246, 161, 160, 159, 158, 157, 173, 362, 382, 381,
+        380, 374, 373, 390, 249, 263, 466, 388, 387, 386, 385, 384, 398, 61, 146, 91, 181, 84, 17,
+        314, 405, 321, 375, 291, 185, 40, 39, 37, 0, 267, 269, 270, 409, 78, 95, 88, 178, 87, 14,
+        317, 402, 318, 324, 308, 191, 80, 81, 82, 13, 312, 311, 310, 415,
+    ];
+    let (mut all, mut parts, mut gap_ours, mut gap_peer) = (vec![], vec![], vec![], vec![]);
+    while src.read(&mut f).unwrap() {
+        let p = &peer[f.seq as usize];
+        let pts: Vec<[f32; 2]> =
+            serde_json::from_value::<Vec<[f32; 3]>>(p["landmarks478_px"].clone())
+                .unwrap()
+                .iter()
+                .map(|q| [q[0], q[1]])
+                .collect();
+        let roi = match prev.as_ref().filter(|m| m.presence >= 0.5) {
+            Some(m) => Roi::from_mesh(m, 1.5),
+            None => {
+                fe.detect(&f, &mut dets).unwrap();
+                Roi::from_detection(&dets[0], 1.5)
+            }
+        };
+        let mesh = fe.landmarks(&f, &roi).unwrap();
+        let at = |k: usize| [mesh.points[k][0], mesh.points[k][1]];
+        let eyes = dist(pts[33], pts[263]);
+        let mean = |ks: &mut dyn Iterator<Item = usize>| {
+            let v: Vec<f32> = ks.map(|k| dist(at(k), pts[k])).collect();
+            v.iter().sum::<f32>() / v.len() as f32 / eyes
+        };
+        all.push(mean(&mut (0..MESH_POINTS)));
+        parts.push(mean(&mut refined.iter().copied()));
+        // The right eye's opening (upper lid 159 to lower lid 145) over its width (33-133).
+        let gap = |a: [f32; 2], b: [f32; 2], c: [f32; 2], d: [f32; 2]| dist(a, b) / dist(c, d);
+        gap_ours.push(gap(at(159), at(145), at(33), at(133)));
+        gap_peer.push(gap(pts[159], pts[145], pts[33], pts[133]));
+        prev = Some(mesh);
+    }
+    let (all_med, _, all_p90, _) = spread(&all);
+    let (parts_med, _, parts_p90, _) = spread(&parts);
+    let (ours, ..) = spread(&gap_ours);
+    let (theirs, ..) = spread(&gap_peer);
+    println!(
+        "single_face, {} frames: 468 points from MediaPipe's, over its eye-corner distance: \
+         median {:.2} % (p90 {:.2}); lips and eyes {:.2} % (p90 {:.2}); right eye's opening \
+         over its width, median: ours {ours:.3}, MediaPipe's {theirs:.3}",
+        all.len(),
+        all_med * 100.0,
+        all_p90 * 100.0,
+        parts_med * 100.0,
+        parts_p90 * 100.0
+    );
+    assert_eq!(all.len(), peer.len());
+    assert!(
+        all_med < 0.015 && parts_med < 0.015,
+        "{all_med} {parts_med}"
+    );
+    assert!(
+        (ours - theirs).abs() < 0.03,
+        "eye opening {ours} against {theirs}"
+    );
+}
+
 /// Fixed pseudo-random inputs in [-1, 1] for a network.
-fn inputs(net: &Net, seed: u64) -> Vec<f32> {
-    let n: usize = net.input_shape().iter().product();
+fn inputs(net: &Net, seed: u64) -> Vec<Vec<f32>> {
     let mut rng = common::Rng(seed);
-    (0..n).map(|_| 2.0 * rng.uniform() - 1.0).collect()
+    net.input_shapes()
+        .iter()
+        .map(|shape| {
+            let n: usize = shape.iter().product();
+            (0..n).map(|_| 2.0 * rng.uniform() - 1.0).collect()
+        })
+        .collect()
 }
 
 /// Reruns `scripts/convert-mediapipe.py` into a temporary folder and checks that the new ONNX
@@ -357,12 +445,13 @@ fn conversion_reproduces_the_committed_models() {
         let bytes = std::fs::read(out.join(m.file_name())).expect("a converted file");
         let mut new = Net::load(m.file_name(), &bytes).unwrap();
         let mut old = Net::embedded(m).unwrap();
-        assert_eq!(new.input_shape(), old.input_shape());
+        assert_eq!(new.input_shapes(), old.input_shapes());
         let mut worst = 0f32;
         for seed in 1..=3 {
             let x = inputs(&old, seed);
-            let a = old.run(&x).unwrap().to_vec();
-            let b = new.run(&x).unwrap();
+            let x: Vec<&[f32]> = x.iter().map(Vec::as_slice).collect();
+            let a = old.run_inputs(&x).unwrap().to_vec();
+            let b = new.run_inputs(&x).unwrap();
             assert_eq!(a.len(), b.len());
             for (ya, yb) in a.iter().zip(b) {
                 assert_eq!(ya.len(), yb.len());
@@ -378,5 +467,15 @@ fn conversion_reproduces_the_committed_models() {
             m.file_name()
         );
     }
+    // The refinement's settings, read from the same model, are written again unchanged.
+    let json = "face_landmark_attention.json";
+    let committed = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("models/frontend")
+        .join(json);
+    assert_eq!(
+        std::fs::read(out.join(json)).expect("the settings written"),
+        std::fs::read(committed).unwrap(),
+        "{json} differs"
+    );
     std::fs::remove_dir_all(&out).ok();
 }

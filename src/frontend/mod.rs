@@ -1,5 +1,6 @@
 //! The learned 2D front-end: MediaPipe's BlazeFace face detector and its 468-point face-mesh
-//! landmark model, run on the CPU by `tract` (pure Rust) from ONNX files embedded in the binary.
+//! landmark model (the variant with attention, which refines the lips and eyes), run on the CPU
+//! by `tract` (pure Rust) from ONNX files embedded in the binary.
 //!
 //! The models come from the `mediapipe` 0.10.21 wheel, converted to ONNX by
 //! `scripts/convert-mediapipe.py` (fp16 weights expanded to f32); `models/frontend/README.md`
@@ -28,6 +29,7 @@
 mod detector;
 mod landmarks;
 mod net;
+mod refine;
 mod sample;
 
 pub use net::{ModelFile, Net};

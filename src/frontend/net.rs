@@ -11,20 +11,28 @@ pub enum ModelFile {
     ShortRange,
     /// `face_detection_full_range.onnx`: input `[1, 3, 192, 192]`.
     FullRange,
-    /// `face_landmark.onnx`: input `[1, 3, 192, 192]`.
-    Landmarks,
+    /// `face_landmark_attention_mesh.onnx`, the face-mesh model's backbone: input
+    /// `[1, 3, 192, 192]`; out the mesh, the face flag and the 48x48x32 feature map.
+    AttentionMesh,
+    /// `face_landmark_attention_refine.onnx`, its refinement: inputs three `[1, 32, 16, 16]`
+    /// crops of the feature map (lips, left eye, right eye).
+    AttentionRefine,
 }
 
 static SHORT_RANGE: &[u8] = include_bytes!("../../models/frontend/face_detection_short_range.onnx");
 static FULL_RANGE: &[u8] = include_bytes!("../../models/frontend/face_detection_full_range.onnx");
-static LANDMARKS: &[u8] = include_bytes!("../../models/frontend/face_landmark.onnx");
+static ATTENTION_MESH: &[u8] =
+    include_bytes!("../../models/frontend/face_landmark_attention_mesh.onnx");
+static ATTENTION_REFINE: &[u8] =
+    include_bytes!("../../models/frontend/face_landmark_attention_refine.onnx");
 
 impl ModelFile {
     /// Every model file.
-    pub const ALL: [ModelFile; 3] = [
+    pub const ALL: [ModelFile; 4] = [
         ModelFile::ShortRange,
         ModelFile::FullRange,
-        ModelFile::Landmarks,
+        ModelFile::AttentionMesh,
+        ModelFile::AttentionRefine,
     ];
 
     /// The file's name in `models/frontend/`.
@@ -32,7 +40,8 @@ impl ModelFile {
         match self {
             ModelFile::ShortRange => "face_detection_short_range.onnx",
             ModelFile::FullRange => "face_detection_full_range.onnx",
-            ModelFile::Landmarks => "face_landmark.onnx",
+            ModelFile::AttentionMesh => "face_landmark_attention_mesh.onnx",
+            ModelFile::AttentionRefine => "face_landmark_attention_refine.onnx",
         }
     }
 
@@ -41,16 +50,17 @@ impl ModelFile {
         match self {
             ModelFile::ShortRange => SHORT_RANGE,
             ModelFile::FullRange => FULL_RANGE,
-            ModelFile::Landmarks => LANDMARKS,
+            ModelFile::AttentionMesh => ATTENTION_MESH,
+            ModelFile::AttentionRefine => ATTENTION_REFINE,
         }
     }
 }
 
-/// A network with one NCHW f32 input of fixed shape and f32 outputs.
+/// A network with NCHW f32 inputs of fixed shapes and f32 outputs.
 pub struct Net {
     name: String,
     state: TypedSimpleState,
-    input_shape: Vec<usize>,
+    input_shapes: Vec<Vec<usize>>,
     outputs: Vec<Vec<f32>>,
 }
 
@@ -58,7 +68,7 @@ impl std::fmt::Debug for Net {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Net")
             .field("name", &self.name)
-            .field("input_shape", &self.input_shape)
+            .field("input_shapes", &self.input_shapes)
             .finish_non_exhaustive()
     }
 }
@@ -69,7 +79,7 @@ impl Net {
         Net::load(m.file_name(), m.embedded())
     }
 
-    /// Reads an ONNX model (`name` is for messages), fixes its input shape from the file and
+    /// Reads an ONNX model (`name` is for messages), fixes its input shapes from the file and
     /// optimises it for running.
     pub fn load(name: &str, onnx: &[u8]) -> Result<Net, FrontendError> {
         let fail = |e: TractError| FrontendError::Load {
@@ -80,16 +90,18 @@ impl Net {
             .model_for_read(&mut &onnx[..])
             .and_then(|m| m.into_typed())
             .map_err(fail)?;
-        let input_shape = typed
-            .input_fact(0)
-            .map_err(fail)?
-            .shape
-            .as_concrete()
-            .ok_or_else(|| FrontendError::Load {
-                model: name.to_string(),
-                reason: "the input has no fixed shape".to_string(),
-            })?
-            .to_vec();
+        let input_shapes = (0..typed.inputs.len())
+            .map(|k| {
+                typed.input_fact(k).map_err(fail).and_then(|f| {
+                    f.shape.as_concrete().map(<[usize]>::to_vec).ok_or_else(|| {
+                        FrontendError::Load {
+                            model: name.to_string(),
+                            reason: format!("input {k} has no fixed shape"),
+                        }
+                    })
+                })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
         let plan = typed
             .into_optimized()
             .and_then(|m| m.into_runnable())
@@ -99,25 +111,50 @@ impl Net {
         Ok(Net {
             name: name.to_string(),
             state,
-            input_shape,
+            input_shapes,
             outputs: vec![Vec::new(); n_out],
         })
     }
 
-    /// The input's shape, `[1, channels, height, width]`.
+    /// The first input's shape, `[1, channels, height, width]`.
     pub fn input_shape(&self) -> &[usize] {
-        &self.input_shape
+        &self.input_shapes[0]
+    }
+
+    /// Every input's shape, in the file's order.
+    pub fn input_shapes(&self) -> &[Vec<usize>] {
+        &self.input_shapes
     }
 
     /// Runs the network on `input` (row-major, of the input's shape); returns the outputs,
     /// flattened row-major, in the file's order.
     pub fn run(&mut self, input: &[f32]) -> Result<&[Vec<f32>], FrontendError> {
+        self.run_inputs(&[input])
+    }
+
+    /// [`Net::run`] for a network of several inputs, in the file's order.
+    pub fn run_inputs(&mut self, inputs: &[&[f32]]) -> Result<&[Vec<f32>], FrontendError> {
         let fail = |e: TractError| FrontendError::Run {
             model: self.name.clone(),
             reason: format!("{e:#}"),
         };
-        let tensor = Tensor::from_shape(&self.input_shape, input).map_err(fail)?;
-        let result = self.state.run(tvec!(tensor.into_tvalue())).map_err(fail)?;
+        if inputs.len() != self.input_shapes.len() {
+            return Err(FrontendError::Run {
+                model: self.name.clone(),
+                reason: format!(
+                    "{} inputs given, expected {}",
+                    inputs.len(),
+                    self.input_shapes.len()
+                ),
+            });
+        }
+        let tensors = inputs
+            .iter()
+            .zip(&self.input_shapes)
+            .map(|(x, shape)| Tensor::from_shape(shape, x).map(|t| t.into_tvalue()))
+            .collect::<TractResult<TVec<_>>>()
+            .map_err(fail)?;
+        let result = self.state.run(tensors).map_err(fail)?;
         for (dst, value) in self.outputs.iter_mut().zip(result.iter()) {
             let view = value.try_as_plain_ram().map_err(fail)?;
             let src = view.as_slice::<f32>().map_err(fail)?;
@@ -133,7 +170,16 @@ impl Net {
         input: &[f32],
         sizes: &[usize],
     ) -> Result<&[Vec<f32>], FrontendError> {
-        self.run(input)?;
+        self.run_inputs_sized(&[input], sizes)
+    }
+
+    /// [`Net::run_inputs`], checking that the outputs hold `sizes` values each.
+    pub(crate) fn run_inputs_sized(
+        &mut self,
+        inputs: &[&[f32]],
+        sizes: &[usize],
+    ) -> Result<&[Vec<f32>], FrontendError> {
+        self.run_inputs(inputs)?;
         let got: Vec<usize> = self.outputs.iter().map(Vec::len).collect();
         if got != sizes {
             return Err(FrontendError::Run {

@@ -11,259 +11,259 @@ pub const MESH_TRIANGLES: usize = 1326;
 
 /// Element `i` is point `17 + i`.
 pub const FRONTEND_POINTS: [SurfacePoint; 51] = [
-    // 17 (mesh 70): 154 samples, spread 0.34 cm
+    // 17 (mesh 70): 149 samples, spread 0.34 cm
     SurfacePoint {
         triangle: 44,
-        bary: [0.020052906, 0.9384852, 0.04146189],
+        bary: [0.045900643, 0.9114222, 0.042677164],
     },
-    // 18 (mesh 63): 174 samples, spread 0.35 cm
+    // 18 (mesh 63): 174 samples, spread 0.31 cm
     SurfacePoint {
         triangle: 294,
-        bary: [0.2193597, 0.6691227, 0.1115176],
+        bary: [0.14628354, 0.7445419, 0.10917457],
     },
-    // 19 (mesh 105): 200 samples, spread 0.24 cm
+    // 19 (mesh 105): 200 samples, spread 0.18 cm
     SurfacePoint {
         triangle: 43,
-        bary: [0.15459423, 0.67708284, 0.16832294],
+        bary: [0.16363466, 0.37104237, 0.46532297],
     },
-    // 20 (mesh 66): 200 samples, spread 0.18 cm
+    // 20 (mesh 66): 200 samples, spread 0.14 cm
     SurfacePoint {
-        triangle: 41,
-        bary: [0.61747086, 0.3157127, 0.066816434],
+        triangle: 370,
+        bary: [0.32530338, 0.65257794, 0.022118695],
     },
-    // 21 (mesh 107): 200 samples, spread 0.17 cm
+    // 21 (mesh 107): 200 samples, spread 0.12 cm
     SurfacePoint {
-        triangle: 353,
-        bary: [0.2880417, 0.005907944, 0.70605034],
+        triangle: 356,
+        bary: [0.27056295, 0.6873022, 0.042134874],
     },
-    // 22 (mesh 336): 200 samples, spread 0.16 cm
+    // 22 (mesh 336): 200 samples, spread 0.12 cm
     SurfacePoint {
         triangle: 750,
-        bary: [0.7467206, 0.25165352, 0.0016258643],
+        bary: [0.7562265, 0.18863313, 0.055140372],
     },
-    // 23 (mesh 296): 200 samples, spread 0.20 cm
+    // 23 (mesh 296): 200 samples, spread 0.14 cm
     SurfacePoint {
-        triangle: 736,
-        bary: [0.3365002, 0.63467115, 0.028828654],
+        triangle: 685,
+        bary: [0.01445353, 0.7211839, 0.26436257],
     },
-    // 24 (mesh 334): 199 samples, spread 0.23 cm
+    // 24 (mesh 334): 199 samples, spread 0.19 cm
     SurfacePoint {
         triangle: 741,
-        bary: [0.63824314, 0.3155951, 0.046161752],
+        bary: [0.78131855, 0.13661417, 0.082067266],
     },
-    // 25 (mesh 293): 180 samples, spread 0.30 cm
+    // 25 (mesh 293): 183 samples, spread 0.23 cm
     SurfacePoint {
         triangle: 504,
-        bary: [0.27282894, 0.14615525, 0.5810158],
+        bary: [0.07882464, 0.0966755, 0.82449985],
     },
-    // 26 (mesh 300): 167 samples, spread 0.38 cm
+    // 26 (mesh 300): 167 samples, spread 0.29 cm
     SurfacePoint {
-        triangle: 686,
-        bary: [0.45118657, 0.1478836, 0.40092984],
+        triangle: 699,
+        bary: [0.15362942, 0.049054854, 0.7973157],
     },
-    // 27 (mesh 168): 200 samples, spread 0.15 cm
+    // 27 (mesh 168): 200 samples, spread 0.16 cm
     SurfacePoint {
         triangle: 194,
-        bary: [0.5451559, 0.08789689, 0.36694723],
+        bary: [0.39513037, 0.10562611, 0.49924353],
     },
-    // 28 (mesh 197): 200 samples, spread 0.22 cm
+    // 28 (mesh 197): 200 samples, spread 0.21 cm
     SurfacePoint {
-        triangle: 800,
-        bary: [0.08988269, 0.86437994, 0.04573737],
+        triangle: 987,
+        bary: [0.008884475, 0.85733765, 0.13377787],
     },
-    // 29 (mesh 195): 200 samples, spread 0.21 cm
+    // 29 (mesh 195): 200 samples, spread 0.20 cm
     SurfacePoint {
         triangle: 879,
-        bary: [0.5706352, 0.33708596, 0.09227882],
+        bary: [0.46193847, 0.2620245, 0.276037],
     },
-    // 30 (mesh 4): 200 samples, spread 0.17 cm
+    // 30 (mesh 4): 200 samples, spread 0.19 cm
     SurfacePoint {
         triangle: 862,
-        bary: [0.74148715, 0.1762237, 0.08228915],
+        bary: [0.82077885, 0.12872218, 0.050498944],
     },
-    // 31 (mesh 240): 200 samples, spread 0.20 cm
+    // 31 (mesh 240): 200 samples, spread 0.21 cm
     SurfacePoint {
         triangle: 807,
-        bary: [0.51389015, 0.19131026, 0.29479954],
+        bary: [0.46533743, 0.21255195, 0.32211062],
     },
-    // 32 (mesh 97): 200 samples, spread 0.16 cm
+    // 32 (mesh 97): 200 samples, spread 0.20 cm
     SurfacePoint {
-        triangle: 11,
-        bary: [0.31070697, 0.14616525, 0.5431278],
+        triangle: 811,
+        bary: [0.3017448, 0.6442637, 0.053991534],
     },
-    // 33 (mesh 2): 200 samples, spread 0.25 cm
+    // 33 (mesh 2): 200 samples, spread 0.29 cm
     SurfacePoint {
         triangle: 815,
-        bary: [0.09785311, 0.7529932, 0.14915366],
+        bary: [0.09384692, 0.7116486, 0.1945045],
     },
-    // 34 (mesh 326): 200 samples, spread 0.15 cm
+    // 34 (mesh 326): 200 samples, spread 0.17 cm
     SurfacePoint {
-        triangle: 893,
-        bary: [0.0404827, 0.5604535, 0.39906383],
+        triangle: 410,
+        bary: [0.00698328, 0.49768564, 0.49533105],
     },
-    // 35 (mesh 460): 200 samples, spread 0.17 cm
+    // 35 (mesh 460): 200 samples, spread 0.22 cm
     SurfacePoint {
         triangle: 906,
-        bary: [0.21371514, 0.205657, 0.58062786],
+        bary: [0.21877337, 0.25552374, 0.5257029],
     },
-    // 36 (mesh 7): 200 samples, spread 0.17 cm
+    // 36 (mesh 7): 200 samples, spread 0.15 cm
     SurfacePoint {
-        triangle: 126,
-        bary: [0.5447028, 0.34993032, 0.10536691],
+        triangle: 130,
+        bary: [0.82218146, 0.1302479, 0.047570627],
     },
-    // 37 (mesh 160): 198 samples, spread 0.22 cm
+    // 37 (mesh 160): 200 samples, spread 0.12 cm
     SurfacePoint {
         triangle: 148,
-        bary: [0.12067205, 0.439652, 0.439676],
+        bary: [0.10547784, 0.4211437, 0.47337845],
     },
-    // 38 (mesh 158): 200 samples, spread 0.21 cm
+    // 38 (mesh 158): 200 samples, spread 0.12 cm
     SurfacePoint {
         triangle: 134,
-        bary: [0.30812258, 0.5419506, 0.14992683],
+        bary: [0.45371932, 0.5167877, 0.029492963],
     },
-    // 39 (mesh 155): 193 samples, spread 0.17 cm
+    // 39 (mesh 155): 186 samples, spread 0.17 cm
     SurfacePoint {
-        triangle: 133,
-        bary: [0.4386031, 0.12717412, 0.43422276],
+        triangle: 239,
+        bary: [0.44956028, 0.45362324, 0.09681649],
     },
-    // 40 (mesh 153): 200 samples, spread 0.16 cm
+    // 40 (mesh 153): 200 samples, spread 0.11 cm
     SurfacePoint {
         triangle: 1308,
-        bary: [0.7488229, 0.036052737, 0.21512432],
+        bary: [0.77749276, 0.11653711, 0.10597014],
     },
-    // 41 (mesh 144): 182 samples, spread 0.21 cm
+    // 41 (mesh 144): 198 samples, spread 0.14 cm
     SurfacePoint {
         triangle: 1299,
-        bary: [0.79958045, 0.13906337, 0.061356198],
+        bary: [0.831271, 0.044558674, 0.12417038],
     },
-    // 42 (mesh 362): 200 samples, spread 0.12 cm
+    // 42 (mesh 362): 199 samples, spread 0.13 cm
     SurfacePoint {
         triangle: 531,
-        bary: [0.37285, 0.43004346, 0.19710654],
+        bary: [0.23528263, 0.6821317, 0.08258567],
     },
-    // 43 (mesh 385): 198 samples, spread 0.21 cm
+    // 43 (mesh 385): 200 samples, spread 0.14 cm
     SurfacePoint {
         triangle: 525,
-        bary: [0.17105573, 0.5556997, 0.27324456],
+        bary: [0.22180381, 0.55515426, 0.22304192],
     },
-    // 44 (mesh 387): 200 samples, spread 0.22 cm
+    // 44 (mesh 387): 200 samples, spread 0.13 cm
     SurfacePoint {
         triangle: 536,
-        bary: [0.21662717, 0.5615241, 0.22184874],
+        bary: [0.22225957, 0.6492759, 0.12846453],
     },
-    // 45 (mesh 466): 199 samples, spread 0.21 cm
+    // 45 (mesh 466): 199 samples, spread 0.12 cm
     SurfacePoint {
-        triangle: 542,
-        bary: [0.43754888, 0.06123491, 0.50121623],
+        triangle: 524,
+        bary: [0.21739334, 0.101827525, 0.68077916],
     },
-    // 46 (mesh 373): 200 samples, spread 0.18 cm
+    // 46 (mesh 373): 200 samples, spread 0.13 cm
     SurfacePoint {
-        triangle: 1264,
-        bary: [0.78525865, 0.057583462, 0.15715787],
+        triangle: 1263,
+        bary: [0.04840213, 0.08720404, 0.86439383],
     },
-    // 47 (mesh 380): 200 samples, spread 0.16 cm
+    // 47 (mesh 380): 200 samples, spread 0.13 cm
     SurfacePoint {
         triangle: 1276,
-        bary: [0.6134088, 0.110112615, 0.27647862],
+        bary: [0.57146263, 0.13431635, 0.294221],
     },
-    // 48 (mesh 61): 200 samples, spread 0.16 cm
+    // 48 (mesh 61): 200 samples, spread 0.13 cm
     SurfacePoint {
-        triangle: 120,
-        bary: [0.107803464, 0.03168844, 0.8605081],
+        triangle: 1056,
+        bary: [0.48972872, 0.07048327, 0.439788],
     },
-    // 49 (mesh 39): 200 samples, spread 0.13 cm
+    // 49 (mesh 39): 200 samples, spread 0.14 cm
     SurfacePoint {
         triangle: 58,
-        bary: [0.68736386, 0.20414719, 0.10848893],
+        bary: [0.6695434, 0.23748726, 0.09296933],
     },
-    // 50 (mesh 37): 200 samples, spread 0.14 cm
+    // 50 (mesh 37): 200 samples, spread 0.12 cm
     SurfacePoint {
         triangle: 21,
-        bary: [0.18842635, 0.65538037, 0.15619329],
+        bary: [0.1568463, 0.66333205, 0.17982166],
     },
-    // 51 (mesh 0): 200 samples, spread 0.13 cm
+    // 51 (mesh 0): 200 samples, spread 0.11 cm
     SurfacePoint {
         triangle: 360,
-        bary: [0.070999205, 0.08494206, 0.84405875],
+        bary: [0.055734217, 0.030891143, 0.91337466],
     },
-    // 52 (mesh 267): 200 samples, spread 0.13 cm
+    // 52 (mesh 267): 200 samples, spread 0.10 cm
     SurfacePoint {
         triangle: 753,
-        bary: [0.69579864, 0.22840232, 0.07579903],
+        bary: [0.748779, 0.23574233, 0.015478685],
     },
-    // 53 (mesh 269): 200 samples, spread 0.13 cm
+    // 53 (mesh 269): 200 samples, spread 0.11 cm
     SurfacePoint {
         triangle: 415,
-        bary: [0.5665237, 0.048830163, 0.3846462],
+        bary: [0.59444463, 0.06792768, 0.3376277],
     },
-    // 54 (mesh 291): 200 samples, spread 0.18 cm
+    // 54 (mesh 291): 200 samples, spread 0.14 cm
     SurfacePoint {
-        triangle: 1072,
-        bary: [0.18164442, 0.74149877, 0.07685681],
+        triangle: 1081,
+        bary: [0.2861802, 0.16623339, 0.5475864],
     },
-    // 55 (mesh 405): 200 samples, spread 0.16 cm
+    // 55 (mesh 405): 200 samples, spread 0.12 cm
     SurfacePoint {
         triangle: 1109,
-        bary: [0.1957779, 0.43077585, 0.37344623],
+        bary: [0.13202128, 0.4674877, 0.40049103],
     },
-    // 56 (mesh 314): 200 samples, spread 0.18 cm
+    // 56 (mesh 314): 200 samples, spread 0.13 cm
     SurfacePoint {
         triangle: 1112,
-        bary: [0.43697512, 0.3140159, 0.24900901],
+        bary: [0.367598, 0.38237453, 0.25002748],
     },
-    // 57 (mesh 18): 200 samples, spread 0.15 cm
+    // 57 (mesh 18): 200 samples, spread 0.18 cm
     SurfacePoint {
         triangle: 1045,
-        bary: [0.25075147, 0.37730348, 0.37194505],
+        bary: [0.31129628, 0.45622155, 0.23248215],
     },
-    // 58 (mesh 84): 200 samples, spread 0.16 cm
+    // 58 (mesh 84): 200 samples, spread 0.12 cm
     SurfacePoint {
         triangle: 1032,
-        bary: [0.3431615, 0.5510197, 0.10581878],
+        bary: [0.27744353, 0.613956, 0.10860048],
     },
-    // 59 (mesh 181): 200 samples, spread 0.16 cm
+    // 59 (mesh 181): 200 samples, spread 0.13 cm
     SurfacePoint {
         triangle: 1029,
-        bary: [0.18175837, 0.55020237, 0.26803926],
+        bary: [0.103007376, 0.5380367, 0.35895592],
     },
-    // 60 (mesh 62): 200 samples, spread 0.21 cm
+    // 60 (mesh 62): 200 samples, spread 0.14 cm
     SurfacePoint {
-        triangle: 988,
-        bary: [0.24338585, 0.20807432, 0.5485398],
+        triangle: 991,
+        bary: [0.39378446, 0.061550636, 0.5446649],
     },
-    // 61 (mesh 81): 200 samples, spread 0.20 cm
+    // 61 (mesh 81): 200 samples, spread 0.14 cm
     SurfacePoint {
         triangle: 1044,
-        bary: [0.18962532, 0.53957057, 0.2708041],
+        bary: [0.37752786, 0.53861463, 0.083857514],
     },
-    // 62 (mesh 13): 200 samples, spread 0.18 cm
+    // 62 (mesh 13): 200 samples, spread 0.15 cm
     SurfacePoint {
         triangle: 1012,
-        bary: [0.20853452, 0.5549432, 0.23652227],
+        bary: [0.3392402, 0.5014372, 0.1593226],
     },
-    // 63 (mesh 271): 200 samples, spread 0.17 cm
+    // 63 (mesh 271): 200 samples, spread 0.13 cm
     SurfacePoint {
-        triangle: 1086,
-        bary: [0.19817948, 0.27298582, 0.5288347],
+        triangle: 1124,
+        bary: [0.4015065, 0.098897405, 0.4995961],
     },
-    // 64 (mesh 292): 200 samples, spread 0.24 cm
+    // 64 (mesh 292): 200 samples, spread 0.17 cm
     SurfacePoint {
         triangle: 1072,
-        bary: [0.05252987, 0.25301212, 0.694458],
+        bary: [0.5105405, 0.20014024, 0.2893193],
     },
-    // 65 (mesh 403): 200 samples, spread 0.15 cm
+    // 65 (mesh 403): 200 samples, spread 0.12 cm
     SurfacePoint {
         triangle: 1107,
-        bary: [0.5953664, 0.2851825, 0.11945112],
+        bary: [0.3679289, 0.44920766, 0.18286344],
     },
-    // 66 (mesh 14): 200 samples, spread 0.24 cm
+    // 66 (mesh 14): 200 samples, spread 0.27 cm
     SurfacePoint {
-        triangle: 1014,
-        bary: [0.8187792, 0.118786015, 0.062434804],
+        triangle: 1012,
+        bary: [0.7913746, 0.026450584, 0.1821748],
     },
-    // 67 (mesh 178): 200 samples, spread 0.21 cm
+    // 67 (mesh 178): 200 samples, spread 0.22 cm
     SurfacePoint {
         triangle: 992,
-        bary: [0.6830158, 0.21664266, 0.10034147],
+        bary: [0.7548028, 0.15560172, 0.08959541],
     },
 ];

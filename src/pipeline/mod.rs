@@ -171,8 +171,12 @@ pub struct TrackConfig {
     /// lowered priority the slower fits barely touch the refinement's latency.
     /// Default: `60`.
     pub live_identity: usize,
-    /// Identity modes of the acquisition's single-image fit and settling.
-    /// Default: `30`.
+    /// Identity modes of the acquisition's single-image fit and settling (live and realtime
+    /// the acquisition from the landmark stage's points takes
+    /// [`TrackConfig::live_acquire_identity`] instead): as many as the first tracked frames
+    /// refine ([`TrackConfig::identity`]), so that those frames start from a settled face
+    /// rather than walk (pitch against depth) while the rest settle.
+    /// Default: `60`.
     pub acquire_identity: usize,
     /// Live, realtime and `--fast`: identity modes the acquisition from the landmark stage's
     /// points settles, beyond the leading ones its 3D-2D fit gives
@@ -305,7 +309,7 @@ impl TrackConfig {
             fast_placement: true,
             identity: 60,
             live_identity: 60,
-            acquire_identity: 30,
+            acquire_identity: 60,
             live_acquire_identity: 0,
             live_acquire_texture: 0,
             live_acquire_iterations: [4, 6],
