@@ -14,7 +14,7 @@
 //!    function of the logit.
 
 use super::net::{ModelFile, Net};
-use super::refine::{Region, regions};
+use super::refine::{Placement, Region, regions};
 use super::sample::{Scratch, crop};
 use super::{FaceMesh, FrontendError, MESH_POINTS, Roi, sigmoid};
 use crate::capture::Frame;
@@ -85,16 +85,15 @@ impl LandmarkModel {
             .mesh_net
             .run_inputs_sized(&[&self.input], &[MESH_POINTS * 3, 1, h * w * c])?;
         let logit = outputs[1][0];
-        let mut mesh: Vec<[f32; 3]> = outputs[0]
+        // Crop pixels until the end, where they go to the frame.
+        let mut points: Vec<[f32; 3]> = outputs[0]
             .chunks_exact(3)
             .map(|p| [p[0], p[1], p[2]])
             .collect();
         let features = &outputs[2];
-        let mut places = Vec::with_capacity(self.regions.len());
-        for (region, out) in self.regions.iter().zip(self.crops.iter_mut()) {
-            let at = region.place(&mesh);
-            region.crop(&at, features, FEATURES, out);
-            places.push(at);
+        let places: [Placement; 3] = std::array::from_fn(|i| self.regions[i].place(&points));
+        for ((region, at), out) in self.regions.iter().zip(&places).zip(self.crops.iter_mut()) {
+            region.crop(at, features, FEATURES, out);
         }
         let [lips, left, right] = &self.crops;
         // Lips, left eye, left iris, right eye, right iris.
@@ -111,17 +110,14 @@ impl LandmarkModel {
                 .iter()
                 .zip(places.iter().zip([&refined[0], &refined[1], &refined[3]]))
         {
-            region.write_back(at, raw, &mut mesh);
+            region.write_back(at, raw, &mut points);
         }
         let n = INPUT as f32;
         let z_scale = roi.size / n;
-        let points = mesh
-            .iter()
-            .map(|p| {
-                let [x, y] = roi.frame_point(p[0] / n - 0.5, p[1] / n - 0.5);
-                [x, y, p[2] * z_scale]
-            })
-            .collect();
+        for p in &mut points {
+            let [x, y] = roi.frame_point(p[0] / n - 0.5, p[1] / n - 0.5);
+            *p = [x, y, p[2] * z_scale];
+        }
         Ok(FaceMesh {
             points,
             presence: sigmoid(logit),
