@@ -27,7 +27,7 @@ const FEATURES: (usize, usize, usize) = (48, 48, 32);
 pub(super) struct LandmarkModel {
     mesh_net: Net,
     refine_net: Net,
-    regions: Vec<Region>,
+    regions: [Region; 3],
     input: Vec<f32>,
     crops: [Vec<f32>; 3],
     scratch: Scratch,
@@ -91,7 +91,7 @@ impl LandmarkModel {
             .map(|p| [p[0], p[1], p[2]])
             .collect();
         let features = &outputs[2];
-        let places: [Placement; 3] = std::array::from_fn(|i| self.regions[i].place(&points));
+        let places: [Placement; 3] = self.regions.each_ref().map(|r| r.place(&points));
         for ((region, at), out) in self.regions.iter().zip(&places).zip(self.crops.iter_mut()) {
             region.crop(at, features, FEATURES, out);
         }

@@ -52,7 +52,7 @@ pub(super) struct Placement {
 }
 
 /// The three regions, in the refinement network's input order.
-pub(super) fn regions() -> Result<Vec<Region>, FrontendError> {
+pub(super) fn regions() -> Result<[Region; 3], FrontendError> {
     let regions: Vec<Region> = serde_json::from_str(PARAMS).map_err(|e| FrontendError::Load {
         model: "face_landmark_attention.json".to_string(),
         reason: e.to_string(),
@@ -61,9 +61,10 @@ pub(super) fn regions() -> Result<Vec<Region>, FrontendError> {
         model: "face_landmark_attention.json".to_string(),
         reason,
     };
-    if regions.len() != 3 {
-        return Err(bad(format!("{} regions, expected 3", regions.len())));
-    }
+    let n = regions.len();
+    let regions: [Region; 3] = regions
+        .try_into()
+        .map_err(|_| bad(format!("{n} regions, expected 3")))?;
     for r in &regions {
         let idx = [r.left_rotation_idx, r.right_rotation_idx];
         if idx
