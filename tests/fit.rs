@@ -102,9 +102,9 @@ fn fit_says_no_face_with_exit_code_2_and_names_unreadable_files() {
     std::fs::remove_file(&bad).ok();
 }
 
-/// The same set of pose offsets (18 degrees about a random axis, up to 2 % of the depth across
-/// and 5 % along): the 3D refinement alone (pose and light, coarse to fine) against the AAAAM
-/// start followed by the same refinement. Success: rotation error under 2.5 degrees (the mean
+/// The same set of 60 pose offsets (two on every other frame of a 60-frame clip; 18 degrees about
+/// a random axis, up to 2 % of the depth across and 5 % along): the 3D refinement alone (pose and
+/// light, coarse to fine) against the AAAAM start followed by the same refinement. Success: rotation error under 2.5 degrees (the mean
 /// identity is fitted to a random person here, which limits the accuracy of a pose-only fit).
 #[test]
 fn aaaam_start_converges_where_refinement_alone_does_not() {
@@ -152,7 +152,7 @@ fn aaaam_start_converges_where_refinement_alone_does_not() {
     let mag = mag_deg.to_radians();
     let (mut ok_refine, mut ok_aaaam, mut n) = (0, 0, 0);
     generate(&m, &cfg, |rgb, rec| {
-        if rec.frame % 5 != 0 {
+        if rec.frame % 2 != 0 {
             return Ok(());
         }
         let pose = rec.pose.unwrap();
