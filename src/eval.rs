@@ -661,11 +661,14 @@ pub fn median_of(v: &[f32]) -> f32 {
 /// confidence of at least 0.7).
 pub fn records_report(records: &[FrameRecord], truth: &[FrameRecord]) -> String {
     let s = score_track(records, truth);
+    // The truth's frames from the records' first on (`track --start-frame` starts later).
+    let first = records.first().map_or(0, |r| r.frame);
+    let due = truth.iter().filter(|t| t.frame >= first).count();
     let mut out = format!(
         "tracked {}/{} ({:.1} %); rotation error median {:.2} deg, p90 {:.2}; NME 17-67 median {:.2} %; jitter {:.3} deg",
         s.tracked,
-        truth.len(),
-        100.0 * s.tracked as f32 / truth.len().max(1) as f32,
+        due,
+        100.0 * s.tracked as f32 / due.max(1) as f32,
         median_of(&s.rotation_err_deg),
         quantile(&s.rotation_err_deg, 0.9),
         100.0 * median_of(&s.nme),

@@ -166,6 +166,10 @@ struct TrackArgs {
     /// Mirror the VMC output (the avatar turns and winks the other way).
     #[arg(long)]
     mirror: bool,
+    /// Start at this frame of a recording: the frames before it are read and passed over, and
+    /// the records keep the recording's frame numbers. Recordings only.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    start_frame: u64,
 }
 
 #[derive(clap::Args)]
@@ -1105,11 +1109,18 @@ fn cmd_eval(c: EvalCommand, quiet: bool) -> Result<(), Exit> {
             };
             let mut records = Vec::new();
             let bar = Bar::new(quiet, "frame");
-            run_pipeline(Some(&input), (30.0, 1.0), (None, true), feed, &bar, |r| {
-                bar.0.inc(1);
-                records.push(r.clone());
-                Ok(())
-            })?;
+            run_pipeline(
+                (Some(&input), 0),
+                (30.0, 1.0),
+                (None, true),
+                feed,
+                &bar,
+                |r| {
+                    bar.0.inc(1);
+                    records.push(r.clone());
+                    Ok(())
+                },
+            )?;
             drop(bar);
             let s = score_against_peer(&records, &peer_frames);
             let groups: Vec<String> = s
@@ -1204,9 +1215,10 @@ fn cmd_eval(c: EvalCommand, quiet: bool) -> Result<(), Exit> {
     Ok(())
 }
 
-/// Opens the input and runs the pipeline, handing each record to `sink`.
+/// Opens the input (from its `start_frame`-th picture) and runs the pipeline, handing each
+/// record to `sink`.
 fn run_pipeline<S>(
-    input: Option<&str>,
+    (input, start_frame): (Option<&str>, u64),
     (budget_ms, playback_rate): (f32, f32),
     (focal_px, fast_placement): (Option<f32>, bool),
     feed: facetrack::pipeline::Feed,
@@ -1223,7 +1235,10 @@ where
         ..facetrack::pipeline::TrackConfig::from_budget(budget_ms)
     };
     cfg.validate()?;
-    let source = facetrack::capture::open(input.unwrap_or(DEFAULT_CLIP))?;
+    let mut source = facetrack::capture::open(input.unwrap_or(DEFAULT_CLIP))?;
+    if start_frame > 0 {
+        source = Box::new(facetrack::capture::Skip::new(source, start_frame)?);
+    }
     match source.info().frames {
         Some(n) if !source.info().live => bar.0.set_length(n as u64),
         // A camera, or a file whose length is not known: no bar.
@@ -1340,7 +1355,7 @@ fn cmd_track(a: &TrackArgs, quiet: bool) -> Result<(), Exit> {
     let bar = Bar::new(quiet || a.realtime || to_terminal, "frame");
     let mut csv_error = None;
     let result = run_pipeline(
-        a.input.as_deref(),
+        (a.input.as_deref(), a.start_frame),
         (a.budget_ms, a.rate),
         // Offline and realtime replay are never placed (`fast_placement` is for --fast).
         (a.focal_px, true),
@@ -1403,7 +1418,7 @@ fn run(cli: Cli) -> Result<(), Exit> {
                 facetrack::pipeline::Feed::Realtime
             };
             let s = run_pipeline(
-                a.input.as_deref(),
+                (a.input.as_deref(), 0),
                 (a.budget_ms, a.rate),
                 (a.focal_px, !a.unplaced),
                 feed,

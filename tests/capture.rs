@@ -741,3 +741,25 @@ fn sources_are_send() {
     let src = capture::open(s(&recordings().join("synth_still_s7003.mjpeg.avi"))).unwrap();
     send(&src);
 }
+
+#[test]
+fn a_recording_read_from_a_later_frame_keeps_its_frame_numbers() {
+    let clip = recordings().join("synth_easy_s7002.mjpeg.avi");
+    let all = read_all(&mut *capture::open(s(&clip)).unwrap());
+    let mut later = capture::Skip::new(capture::open(s(&clip)).unwrap(), 30).unwrap();
+    assert_eq!(later.info().frames, Some(all.len() - 30));
+    let mut frame = Frame::empty();
+    let mut seqs = Vec::new();
+    while later.read(&mut frame).unwrap() {
+        assert_eq!(
+            frame.rgb, all[frame.seq as usize].rgb,
+            "frame {}",
+            frame.seq
+        );
+        seqs.push(frame.seq);
+    }
+    assert_eq!(seqs, (30..all.len() as u64).collect::<Vec<_>>());
+    // Past the end: nothing, and no error.
+    let mut past = capture::Skip::new(capture::open(s(&clip)).unwrap(), 1000).unwrap();
+    assert!(!past.read(&mut frame).unwrap());
+}

@@ -405,6 +405,39 @@ fn with_damaged_pictures(frames: &[usize]) -> Vec<u8> {
 }
 
 #[test]
+fn track_starts_at_a_later_frame_of_a_recording() {
+    // Frame 3 is damaged: passed over with the others before the start, no warning.
+    let _serial = beside_others();
+    let input = tmp("later.avi");
+    std::fs::write(&input, with_damaged_pictures(&[3])).unwrap();
+    let out_path = tmp("later.jsonl");
+    let out = facetrack(&[
+        "track",
+        input.to_str().unwrap(),
+        "--start-frame",
+        "40",
+        "--out",
+        out_path.to_str().unwrap(),
+    ]);
+    let stderr = without_colours(&String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{stderr}");
+    assert!(!stderr.contains("WARN"), "{stderr}");
+    let records = read_records(&out_path);
+    let frames: Vec<u64> = records.iter().map(|r| r.frame).collect();
+    assert_eq!(frames, (40..90).collect::<Vec<_>>());
+    // Scored against the whole clip's truth: 50 frames due, not 90.
+    let report = facetrack(&[
+        "eval",
+        "records",
+        out_path.to_str().unwrap(),
+        "--gt",
+        &recording("synth_easy_s7002.gt.jsonl"),
+    ]);
+    let text = String::from_utf8_lossy(&report.stdout);
+    assert!(report.status.success() && text.contains("/50 ("), "{text}");
+}
+
+#[test]
 fn a_damaged_picture_mid_stream_is_skipped_and_the_run_goes_on() {
     let _serial = beside_others();
     let input = tmp("damaged.avi");

@@ -169,6 +169,54 @@ pub trait Source: Send {
     fn read(&mut self, frame: &mut Frame) -> Result<bool, CaptureError>;
 }
 
+/// A recording read from its `start`-th stored picture on: the pictures before it are read and
+/// passed over (damaged ones count as passed), and the rest keep their numbers (`seq`), so that
+/// records made from it still match the recording's frames.
+pub struct Skip {
+    inner: Box<dyn Source>,
+    left: u64,
+    info: SourceInfo,
+}
+
+impl Skip {
+    /// `source` from its `start`-th picture on. A camera has no stored pictures to pass over:
+    /// [`CaptureError::Invalid`] for a live source and a `start` over 0.
+    pub fn new(source: Box<dyn Source>, start: u64) -> Result<Skip, CaptureError> {
+        let mut info = source.info().clone();
+        if info.live && start > 0 {
+            return Err(CaptureError::invalid(
+                &info.name,
+                "a camera cannot start at a later frame; expected a recording",
+            ));
+        }
+        info.frames = info.frames.map(|n| n.saturating_sub(start as usize));
+        Ok(Skip {
+            inner: source,
+            left: start,
+            info,
+        })
+    }
+}
+
+impl Source for Skip {
+    fn info(&self) -> &SourceInfo {
+        &self.info
+    }
+
+    fn read(&mut self, frame: &mut Frame) -> Result<bool, CaptureError> {
+        while self.left > 0 {
+            match self.inner.read(frame) {
+                Ok(true) => {}
+                Ok(false) => return Ok(false),
+                Err(e) if e.is_bad_picture() => {}
+                Err(e) => return Err(e),
+            }
+            self.left -= 1;
+        }
+        self.inner.read(frame)
+    }
+}
+
 /// Errors of the frame sources. Every message starts with the input (file, image or device) it
 /// concerns and says what was wrong and what was expected.
 #[derive(Debug, thiserror::Error)]
@@ -495,5 +543,36 @@ mod tests {
         assert_eq!(o.ffprobe, PathBuf::from("ffprobe"));
         let o = CaptureOptions::from_lookup(|_| None);
         assert_eq!((o.ffmpeg.to_str(), o.default_fps), (Some("ffmpeg"), 30.0));
+    }
+
+    struct Live(SourceInfo);
+
+    impl Source for Live {
+        fn info(&self) -> &SourceInfo {
+            &self.0
+        }
+        fn read(&mut self, _: &mut Frame) -> Result<bool, CaptureError> {
+            Ok(false)
+        }
+    }
+
+    #[test]
+    fn a_camera_does_not_start_at_a_later_frame() {
+        let live = || {
+            Box::new(Live(SourceInfo {
+                name: "/dev/video7".into(),
+                width: 640,
+                height: 480,
+                fps: Some(30.0),
+                frames: None,
+                live: true,
+            }))
+        };
+        let e = Skip::new(live(), 5).err().expect("refused").to_string();
+        assert!(
+            e.starts_with("/dev/video7") && e.contains("expected a recording"),
+            "{e}"
+        );
+        assert!(Skip::new(live(), 0).is_ok());
     }
 }
