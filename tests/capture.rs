@@ -759,7 +759,13 @@ fn a_recording_read_from_a_later_frame_keeps_its_frame_numbers() {
         seqs.push(frame.seq);
     }
     assert_eq!(seqs, (30..all.len() as u64).collect::<Vec<_>>());
-    // Past the end: nothing, and no error.
-    let mut past = capture::Skip::new(capture::open(s(&clip)).unwrap(), 1000).unwrap();
-    assert!(!past.read(&mut frame).unwrap());
+    // At or past the end: refused, naming the file and its length.
+    let e = capture::Skip::new(capture::open(s(&clip)).unwrap(), 90)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(
+        e.starts_with(s(&clip)) && e.contains("has 90 frames"),
+        "{e}"
+    );
 }

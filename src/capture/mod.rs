@@ -179,14 +179,21 @@ pub struct Skip {
 }
 
 impl Skip {
-    /// `source` from its `start`-th picture on. A camera has no stored pictures to pass over:
-    /// [`CaptureError::Invalid`] for a live source and a `start` over 0.
+    /// `source` from its `start`-th picture on. [`CaptureError::Invalid`] for a live source and a
+    /// `start` over 0 (a camera has no stored pictures to pass over), and for a `start` at or
+    /// past a known end.
     pub fn new(source: Box<dyn Source>, start: u64) -> Result<Skip, CaptureError> {
         let mut info = source.info().clone();
         if info.live && start > 0 {
             return Err(CaptureError::invalid(
                 &info.name,
                 "a camera cannot start at a later frame; expected a recording",
+            ));
+        }
+        if let Some(n) = info.frames.filter(|&n| start > 0 && start as usize >= n) {
+            return Err(CaptureError::invalid(
+                &info.name,
+                format!("has {n} frames: starting at frame {start} leaves none"),
             ));
         }
         info.frames = info.frames.map(|n| n.saturating_sub(start as usize));
