@@ -170,6 +170,10 @@ struct TrackArgs {
     /// the records keep the recording's frame numbers. Recordings only.
     #[arg(long, value_name = "N", default_value_t = 0)]
     start_frame: u64,
+    /// Switch the photometric term off: every fit is the front-end's points and the priors
+    /// alone (an ablation; the light, texture and gaze are not fitted).
+    #[arg(long)]
+    no_photometric: bool,
 }
 
 #[derive(clap::Args)]
@@ -222,6 +226,10 @@ struct FitArgs {
     /// Fit from the face detector's box alone, without the learned front-end's points.
     #[arg(long)]
     no_frontend: bool,
+    /// Switch the photometric term off: the fit is the front-end's points and the priors
+    /// alone (an ablation; the light, texture and gaze are not fitted).
+    #[arg(long)]
+    no_photometric: bool,
     /// Fit every face the front-end finds, largest first (one record or summary each), instead
     /// of the largest alone.
     #[arg(long)]
@@ -275,6 +283,10 @@ struct SolverArgs {
     /// Weight of the feature term in a fit from the front-end's points.
     #[arg(long)]
     feature_weight: Option<f32>,
+    /// Switch the photometric term off: every fit is the front-end's points and the priors
+    /// alone (an ablation; the light, texture and gaze are not fitted).
+    #[arg(long)]
+    no_photometric: bool,
 }
 
 impl SolverArgs {
@@ -313,6 +325,7 @@ impl SolverArgs {
         if let Some(v) = self.feature_weight {
             c.features.weight = v;
         }
+        c.solver.photometric = !self.no_photometric;
         if self.no_shape_normals {
             c.solver.expression_normals = false;
             c.solver.identity_normals = false;
@@ -400,6 +413,9 @@ enum EvalCommand {
         /// Override the AAAAMs rebuilt for the person once known (live, realtime, fast; 0: none).
         #[arg(long)]
         person_aaaams: Option<usize>,
+        /// Switch the photometric term off (an ablation: the points and the priors alone).
+        #[arg(long)]
+        no_photometric: bool,
         /// Override the identity modes of the acquisition's fit and settling.
         #[arg(long)]
         acquire_identity: Option<usize>,
@@ -473,6 +489,10 @@ enum EvalCommand {
         /// Feed the recording at its frame rate, as a camera would.
         #[arg(long)]
         realtime: bool,
+        /// Switch the photometric term off: every fit is the front-end's points and the priors
+        /// alone (an ablation; the light, texture and gaze are not fitted).
+        #[arg(long)]
+        no_photometric: bool,
     },
 }
 
@@ -640,6 +660,7 @@ struct Fitters {
     db: aaaam::Database,
     focal_px: Option<f32>,
     frontend: bool,
+    photometric: bool,
     current: Option<facetrack::pipeline::photo::PhotoFitter>,
 }
 
@@ -653,6 +674,7 @@ impl Fitters {
             db,
             focal_px: a.focal_px,
             frontend: !a.no_frontend,
+            photometric: !a.no_photometric,
             current: None,
         })
     }
@@ -674,10 +696,12 @@ impl Fitters {
             .as_ref()
             .is_none_or(|f| (f.camera().width, f.camera().height) != (w, h))
         {
+            let mut config = facetrack::fit::image::ImageFitConfig::default();
+            config.solver.photometric = self.photometric;
             self.current = Some(facetrack::pipeline::photo::PhotoFitter::with_frontend(
                 &self.m,
                 &cam,
-                facetrack::fit::image::ImageFitConfig::default(),
+                config,
                 self.db.clone(),
                 self.frontend,
             )?);
@@ -1018,6 +1042,7 @@ fn cmd_eval(c: EvalCommand, quiet: bool) -> Result<(), Exit> {
             jaw_prior_scale,
             keyframe_prior_scale,
             person_aaaams,
+            no_photometric,
             reacquire_every,
             realtime,
             rate,
@@ -1050,6 +1075,7 @@ fn cmd_eval(c: EvalCommand, quiet: bool) -> Result<(), Exit> {
             tc.jaw_prior_scale = jaw_prior_scale.unwrap_or(tc.jaw_prior_scale);
             tc.keyframe_prior_scale = keyframe_prior_scale.unwrap_or(tc.keyframe_prior_scale);
             tc.person_aaaams = person_aaaams.unwrap_or(tc.person_aaaams);
+            tc.photometric = !no_photometric;
             tc.reacquire_every = reacquire_every.unwrap_or(tc.reacquire_every);
             tc.texture = texture.unwrap_or(tc.texture);
             tc.playback_rate = rate;
@@ -1099,6 +1125,7 @@ fn cmd_eval(c: EvalCommand, quiet: bool) -> Result<(), Exit> {
             input,
             peer,
             realtime,
+            no_photometric,
         } => {
             use facetrack::eval::{read_peer, score_against_peer};
             let peer_frames = read_peer(&peer).map_err(|e| Exit(1, e))?;
@@ -1112,7 +1139,7 @@ fn cmd_eval(c: EvalCommand, quiet: bool) -> Result<(), Exit> {
             run_pipeline(
                 (Some(&input), 0),
                 (30.0, 1.0),
-                (None, true),
+                (None, true, !no_photometric),
                 feed,
                 &bar,
                 |r| {
@@ -1220,7 +1247,7 @@ fn cmd_eval(c: EvalCommand, quiet: bool) -> Result<(), Exit> {
 fn run_pipeline<S>(
     (input, start_frame): (Option<&str>, u64),
     (budget_ms, playback_rate): (f32, f32),
-    (focal_px, fast_placement): (Option<f32>, bool),
+    (focal_px, fast_placement, photometric): (Option<f32>, bool, bool),
     feed: facetrack::pipeline::Feed,
     bar: &Bar,
     sink: S,
@@ -1232,6 +1259,7 @@ where
         focal_px,
         playback_rate,
         fast_placement,
+        photometric,
         ..facetrack::pipeline::TrackConfig::from_budget(budget_ms)
     };
     cfg.validate()?;
@@ -1358,7 +1386,7 @@ fn cmd_track(a: &TrackArgs, quiet: bool) -> Result<(), Exit> {
         (a.input.as_deref(), a.start_frame),
         (a.budget_ms, a.rate),
         // Offline and realtime replay are never placed (`fast_placement` is for --fast).
-        (a.focal_px, true),
+        (a.focal_px, true, !a.no_photometric),
         feed,
         &bar,
         |r| {
@@ -1420,7 +1448,7 @@ fn run(cli: Cli) -> Result<(), Exit> {
             let s = run_pipeline(
                 (a.input.as_deref(), 0),
                 (a.budget_ms, a.rate),
-                (a.focal_px, !a.unplaced),
+                (a.focal_px, !a.unplaced, true),
                 feed,
                 &Bar::new(true, "frame"),
                 |_| Ok(()),

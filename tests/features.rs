@@ -231,3 +231,92 @@ fn the_correspondence_table_is_what_model_correspond_makes() {
         "src/pipeline/frontend_points.rs is stale: regenerate it with `cargo run --release -- model correspond`"
     );
 }
+
+/// With the photometric term off (`FitOptions::photometric`) a fit is the points and the priors
+/// alone: it ends on the points' pose whatever the image shows, where with the term on the image
+/// changes where it ends.
+#[test]
+fn without_the_photometric_term_a_fit_follows_the_points_alone() {
+    use facetrack::fit::solve::{FitOptions, Fitter};
+    use facetrack::model::Texture;
+    use facetrack::render::{Renderer, Target, composite_rgb8};
+    let model = facetrack::model::embedded().unwrap();
+    let cam = Camera::new(640, 480, Some(600.0));
+    // The lids as the gaze sets them (a fit's steps set them so).
+    let raw = state(&model);
+    let layout = Layout::new(&model, &ParamSet::tracking());
+    let mut truth = raw.clone();
+    apply_step(&raw, &layout, &vec![0.0; layout.n], &mut truth);
+    // The face itself, and a flat grey picture.
+    let mut tex = Texture::new(2, 2, Vec2::ZERO, Vec2::ONE);
+    model.texture.instance(&truth.texture, &mut tex);
+    let mut target = Target::new(cam.width, cam.height);
+    Renderer::new()
+        .render_face(
+            &model,
+            &truth,
+            &mut Vec::new(),
+            &tex,
+            &cam,
+            Vec3::ZERO,
+            &mut target,
+        )
+        .unwrap();
+    let grey = vec![110u8; (cam.width * cam.height * 3) as usize];
+    let mut face = Vec::new();
+    composite_rgb8(&target, &grey, &mut face);
+    // Started 4 degrees and 1 cm off, with the points where the truth projects them.
+    let mut start = truth.clone();
+    start.pose.rotation = rotation_from_euler(Euler {
+        yaw: 21.0,
+        pitch: -6.0,
+        roll: 5.0,
+    });
+    start.pose.t_cm += Vec3::new(0.6, -0.5, 0.6);
+    let mut fitter = Fitter::new(&model, &cam);
+    fitter
+        .features
+        .set_targets(targets(&model, &cam, &truth, 0.0));
+    let grid = fitter
+        .grid_for(&model, &cam, &start, 1500, 0.15)
+        .unwrap()
+        .unwrap();
+    let mut fit = |image: &[u8], photometric: bool| {
+        let opts = FitOptions {
+            features: FeatureOptions {
+                weight: 0.05,
+                ..FeatureOptions::default()
+            },
+            photometric,
+            ..FitOptions::default()
+        };
+        fitter
+            .fit(
+                &model,
+                &cam,
+                image,
+                &start,
+                &ParamSet::pose_light(),
+                &grid,
+                &opts,
+            )
+            .unwrap()
+    };
+    let (on_face, on_grey) = (fit(&face, false), fit(&grey, false));
+    assert_eq!(on_face.params.pose, on_grey.params.pose);
+    assert_eq!(on_face.energy, on_grey.energy);
+    let off_deg = facetrack::model::params::rotation_angle_deg(
+        on_face.params.pose.rotation,
+        truth.pose.rotation,
+    );
+    let off_cm = (on_face.params.pose.t_cm - truth.pose.t_cm).length();
+    assert!(off_deg < 0.1 && off_cm < 0.1, "{off_deg} deg, {off_cm} cm");
+    // The control: with the term on, the picture moves the fit.
+    let (with_face, with_grey) = (fit(&face, true), fit(&grey, true));
+    assert!(
+        with_face.energy != with_grey.energy && with_face.params.pose != with_grey.params.pose,
+        "{} {}",
+        with_face.energy,
+        with_grey.energy
+    );
+}

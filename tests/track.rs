@@ -1323,3 +1323,50 @@ fn a_small_face_in_a_large_frame_is_tracked() {
     );
     assert!(nme < 0.025, "NME {nme}");
 }
+
+/// `track --no-photometric` (the ablation of the feature term: every fit the
+/// front-end's points and the priors alone) tracks the shipped pose clip from the points, and
+/// the photometric term is what takes it from a few degrees off to under one.
+#[test]
+fn without_the_photometric_term_the_points_alone_track_less_accurately() {
+    let _serial = beside_others();
+    let clip = recording("synth_pose_s7001.mjpeg.avi");
+    let truth = read_records(Path::new(&recording("synth_pose_s7001.gt.jsonl")));
+    let mut scores = Vec::new();
+    for (name, flags) in [
+        ("points alone", &["--no-photometric"][..]),
+        ("both", &[][..]),
+    ] {
+        let out_path = tmp(&format!("photometric-{}.jsonl", flags.len()));
+        let mut args = vec!["track", &clip, "--out", out_path.to_str().unwrap()];
+        args.extend_from_slice(flags);
+        let out = facetrack(&args);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let s = score_track(&read_records(&out_path), &truth);
+        let _ = std::fs::remove_file(&out_path);
+        report(name, &s);
+        assert_eq!(s.tracked, s.frames, "{name}");
+        scores.push((median(s.rotation_err_deg), median(s.nme)));
+    }
+    let [(alone_deg, alone_nme), (both_deg, both_nme)] = scores[..] else {
+        unreachable!()
+    };
+    // Measured: 3.1 against 0.7 degrees, NME 1.9 against 0.7 %.
+    assert!(
+        alone_deg < 6.0,
+        "the points alone lose the head: {alone_deg} deg"
+    );
+    assert!(
+        both_deg + 1.0 < alone_deg && both_nme < alone_nme,
+        "rotation {both_deg} against {alone_deg} deg, NME {both_nme} against {alone_nme}"
+    );
+    // Nothing to fit without the front-end either.
+    let out = facetrack(&["fit", &clip, "--no-frontend", "--no-photometric"]);
+    assert_eq!(out.status.code(), Some(1));
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains("nothing to fit"), "{e}");
+}

@@ -16,8 +16,9 @@ pub struct Confidence {
     /// The fit's residual over the observed colours' variance on the pixels it covers: the
     /// share of the face's colour variation the model leaves unexplained (a baseline on the
     /// same frame, so that footage with more texture or noise than the model's renders is not
-    /// judged by an absolute level).
-    pub unexplained: f32,
+    /// judged by an absolute level). `None` when the photometric term was off
+    /// ([`Confidence::points_only`]).
+    pub unexplained: Option<f32>,
 }
 
 impl Confidence {
@@ -34,11 +35,21 @@ impl Confidence {
         Confidence {
             presence,
             disagreement: rms_px / eye_distance_px.max(1.0),
-            unexplained: residual / observed_variance.max(1e-6),
+            unexplained: Some(residual / observed_variance.max(1e-6)),
         }
     }
 
-    /// In [0, 1]: the product of three ramps, each 1 on its good side and 0 on its bad side.
+    /// The same without the residual's part: for a fit with the photometric term off
+    /// ([`super::solve::FitOptions::photometric`]), whose residual was never fitted.
+    pub fn points_only(self) -> Confidence {
+        Confidence {
+            unexplained: None,
+            ..self
+        }
+    }
+
+    /// In [0, 1]: the product of three ramps (two without the residual's), each 1 on its good
+    /// side and 0 on its bad side.
     pub fn value(&self) -> f32 {
         let ramp = |x: f32, good: f32, bad: f32| ((bad - x) / (bad - good)).clamp(0.0, 1.0);
         ramp(self.presence, 0.9, 0.5)
@@ -47,11 +58,9 @@ impl Confidence {
                 CONFIDENT_DISAGREEMENT,
                 NO_DISAGREEMENT_CONFIDENCE,
             )
-            * ramp(
-                self.unexplained,
-                CONFIDENT_UNEXPLAINED,
-                NO_UNEXPLAINED_CONFIDENCE,
-            )
+            * self.unexplained.map_or(1.0, |u| {
+                ramp(u, CONFIDENT_UNEXPLAINED, NO_UNEXPLAINED_CONFIDENCE)
+            })
     }
 }
 
@@ -60,3 +69,21 @@ pub const CONFIDENT_DISAGREEMENT: f32 = 0.05;
 pub const NO_DISAGREEMENT_CONFIDENCE: f32 = 0.15;
 pub const CONFIDENT_UNEXPLAINED: f32 = 0.5;
 pub const NO_UNEXPLAINED_CONFIDENCE: f32 = 1.5;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_fit_without_the_photometric_term_is_judged_by_its_points_alone() {
+        // Present, its points agreeing, but a residual no fit with the term would have.
+        let c = Confidence::of_fit(0.95, 1.0, 60.0, 0.02, 0.01);
+        assert_eq!(c.value(), 0.0);
+        let p = c.points_only();
+        assert_eq!(p.unexplained, None);
+        assert_eq!(p.value(), 1.0);
+        // The points still count: three times the confident disagreement.
+        let off = Confidence::of_fit(0.95, 9.0, 60.0, 0.02, 0.01).points_only();
+        assert!((0.0..1.0).contains(&off.value()), "{}", off.value());
+    }
+}

@@ -469,7 +469,12 @@ impl ImageFitter {
             eye_distance_px,
             fit.residual,
             fit.observed_variance,
-        )
+        );
+        let confidence = if solver.photometric {
+            confidence
+        } else {
+            confidence.points_only()
+        }
         .value();
         Ok(Some(ImageFit {
             face_box: points_box(targets, presence),
@@ -627,7 +632,8 @@ impl ImageFitter {
         };
         let mut start = mid.params.clone();
         let mut last = last.to_vec();
-        if self.config.gaze_search {
+        // The search scores the eyes' pixels: nothing to go on without the photometric term.
+        if self.config.gaze_search && solver.photometric {
             self.pyramid
                 .search_gaze(&mut self.gaze, model, &mut start, solver)?;
             for ph in &mut last {

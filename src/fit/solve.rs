@@ -112,6 +112,12 @@ pub struct FitOptions {
     /// The feature term's settings (its points are the fitter's [`Fitter::features`]): by
     /// default [`FeatureOptions`]'s own, which leave it off.
     pub features: FeatureOptions,
+    /// Whether the photometric term counts. Off, the energy is the feature term and the
+    /// priors alone (an ablation: the pose, identity and expressions from the points; the
+    /// light, texture and gaze held by their priors). The render is still made, for the
+    /// coverage and the residual that [`FitResult`] reports.
+    /// Default: `true`.
+    pub photometric: bool,
 }
 
 impl FitOptions {
@@ -156,6 +162,7 @@ impl Default for FitOptions {
             cap_outliers: true,
             cap_ratio: 1.2,
             features: FeatureOptions::default(),
+            photometric: true,
         }
     }
 }
@@ -640,9 +647,12 @@ impl Fitter {
         let features = self
             .features
             .energy(model, &self.shape, p, &self.cam, &opts.features);
-        let energy = ((data + uncovered as f64 * c_out as f64) / n) as f32
-            + features
-            + self.prior(p, layout, opts);
+        let photometric = if opts.photometric {
+            ((data + uncovered as f64 * c_out as f64) / n) as f32
+        } else {
+            0.0
+        };
+        let energy = photometric + features + self.prior(p, layout, opts);
         self.last_residual = (sq / (3 * covered.max(1)) as f64) as f32;
         let nc = covered.max(1) as f64;
         let observed_variance = ((o_sq / nc - (o_sum / nc).length_squared()) / 3.0) as f32;
@@ -857,7 +867,8 @@ impl Fitter {
                 renderer: &self.renderer,
                 target: &self.target,
             };
-            for y in 0..ny {
+            // Without the photometric term no pixel adds anything.
+            for y in (0..ny).filter(|_| opts.photometric) {
                 for x in 0..nx {
                     let i = (y * nx + x) as usize;
                     if opts.cap_outliers

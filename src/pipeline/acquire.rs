@@ -58,6 +58,7 @@ pub fn image_config(cfg: &TrackConfig, at: Where) -> ImageFitConfig {
         ..ImageFitConfig::default()
     };
     image_cfg.solver.expression_prior = cfg.acquire_expression_prior;
+    image_cfg.solver.photometric = cfg.photometric;
     if at == Where::Live {
         [image_cfg.half_iterations, image_cfg.final_iterations] = cfg.live_acquire_iterations;
     }
@@ -103,6 +104,7 @@ impl Acquirer {
             expression_prior: self.cfg.expression_prior,
             expression_scale: self.expression_scale,
             expression_linear: self.cfg.expression_linear,
+            photometric: self.cfg.photometric,
             ..FitOptions::default()
         }
     }
@@ -279,7 +281,12 @@ impl Acquirer {
             landmarks.eye_distance_px(),
             residual,
             observed_variance,
-        )
+        );
+        let confidence = if self.cfg.photometric {
+            confidence
+        } else {
+            confidence.points_only()
+        }
         .value();
         Ok(Some(Acquired {
             seq,

@@ -256,6 +256,14 @@ pub struct TrackConfig {
     /// The front-end landmarks' noise scale, pixels of the frame.
     /// Default: `2`.
     pub feature_sigma_px: f32,
+    /// Whether the photometric term counts ([`crate::fit::solve::FitOptions::photometric`]).
+    /// Off (an ablation, `--no-photometric`), every fit of the tracker is the feature term and
+    /// the priors alone: the pose, identity and expressions come from the front-end's points
+    /// (so [`TrackConfig::feature_weight`] must be above 0), the light, texture and gaze stay
+    /// where their priors hold them, there are no keyframes and no AAAAM refits, and the
+    /// confidence leaves the residual out.
+    /// Default: `true`.
+    pub photometric: bool,
 }
 
 impl Default for TrackConfig {
@@ -326,6 +334,7 @@ impl TrackConfig {
             playback_rate: 1.0,
             feature_weight: 0.05,
             feature_sigma_px: 2.0,
+            photometric: true,
         }
     }
 
@@ -357,6 +366,13 @@ impl TrackConfig {
                 "feature_weight",
                 self.feature_weight,
                 "a weight of at least 0",
+            );
+        }
+        if !self.photometric && self.feature_weight <= 0.0 {
+            return err(
+                "feature_weight",
+                self.feature_weight,
+                "above 0 without the photometric term (the points are then all there is)",
             );
         }
         if !(self.feature_sigma_px.is_finite() && self.feature_sigma_px > 0.0) {
@@ -440,8 +456,12 @@ mod tests {
         assert_eq!(TrackConfig::default().validate(), Ok(()));
         assert_eq!(TrackConfig::from_budget(12.0).validate(), Ok(()));
         type Spoil = fn(&mut TrackConfig);
-        let bad: [(&str, Spoil); 5] = [
+        let bad: [(&str, Spoil); 6] = [
             ("budget_ms", |c| c.budget_ms = 0.0),
+            ("feature_weight", |c| {
+                c.photometric = false;
+                c.feature_weight = 0.0
+            }),
             ("keyframe_prior_scale", |c| c.keyframe_prior_scale = 0.0),
             ("keyframe_prior_scale", |c| {
                 c.keyframe_prior_scale = f32::NAN

@@ -25,6 +25,10 @@ pub enum PhotoError {
     Fit(#[from] FitError),
     #[error(transparent)]
     Frontend(#[from] FrontendError),
+    #[error(
+        "without the front-end and without the photometric term there is nothing to fit: expected one of them on"
+    )]
+    NothingToFit,
 }
 
 /// Single-picture fits at one picture size: the front-end, the fitter and their buffers.
@@ -56,6 +60,9 @@ impl PhotoFitter {
         db: Database,
         frontend: bool,
     ) -> Result<PhotoFitter, PhotoError> {
+        if !frontend && !config.solver.photometric {
+            return Err(PhotoError::NothingToFit);
+        }
         let mut frame = Frame::empty();
         frame.width = cam.width;
         frame.height = cam.height;

@@ -695,6 +695,7 @@ impl Tracker {
             // so that the identity they settle on does not depend on the machine's load (they
             // are flagged over budget when they overrun).
             deadline: (!person_frame).then_some(deadline),
+            photometric: self.cfg.photometric,
             ..FitOptions::default()
         };
         if person_frame {
@@ -745,7 +746,8 @@ impl Tracker {
         let time_left = step_cost.is_some_and(|c| Instant::now() + c < deadline);
         // A coarse update by the AAAAM when the motion is large or the residual jumps: refit
         // from its pose and keep whichever ends lower.
-        if let (Some(a), Some(p1)) = (hints.aaaam, &self.prev) {
+        // (A photometric fit: not without the photometric term.)
+        if let (Some(a), Some(p1), true) = (hints.aaaam, &self.prev, self.cfg.photometric) {
             let motion = rotation_angle_deg(s.pred.pose.rotation, p1.pose.rotation);
             let jump = r.start_residual > self.cfg.residual_jump * self.last_residual.max(1e-4);
             if (motion > self.cfg.aaaam_motion_deg || jump) && time_left {
@@ -807,11 +809,16 @@ impl Tracker {
                 r.residual,
                 r.observed_variance,
             );
+            let c = if self.cfg.photometric {
+                c
+            } else {
+                c.points_only()
+            };
             tracing::debug!(
                 seq = hints.seq,
                 presence = c.presence,
                 disagreement = c.disagreement,
-                unexplained = c.unexplained,
+                unexplained = c.unexplained.unwrap_or(f32::NAN),
                 residual = r.residual,
                 "confidence"
             );
@@ -907,6 +914,13 @@ impl Tracker {
                 expression_prior: self.cfg.expression_prior,
                 expression_scale: self.expression_scale,
                 expression_linear: self.cfg.expression_linear,
+                photometric: self.cfg.photometric,
+                // Judged by the photometric term alone; without it, by the points.
+                features: if self.cfg.photometric {
+                    FeatureOptions::default()
+                } else {
+                    opts.features
+                },
                 ..FitOptions::default()
             };
             let set = ParamSet::tracking();
@@ -1040,7 +1054,9 @@ impl Tracker {
         params: &mut FaceParams,
         step: &mut Step,
     ) -> Result<(), FitError> {
+        // The joint fits are photometric (the keyframes keep no points).
         if self.lent
+            || !self.cfg.photometric
             || self.cfg.keyframes < 2
             || self.keyframes.len() >= self.cfg.keyframes
             || step.confidence < self.cfg.acquire_confidence
