@@ -17,7 +17,7 @@ pub struct Confidence {
     /// share of the face's colour variation the model leaves unexplained (a baseline on the
     /// same frame, so that footage with more texture or noise than the model's renders is not
     /// judged by an absolute level). `None` when the photometric term was off
-    /// ([`Confidence::points_only`]).
+    /// ([`Confidence::photometric`]).
     pub unexplained: Option<f32>,
 }
 
@@ -39,11 +39,12 @@ impl Confidence {
         }
     }
 
-    /// The same without the residual's part: for a fit with the photometric term off
-    /// ([`super::solve::FitOptions::photometric`]), whose residual was never fitted.
-    pub fn points_only(self) -> Confidence {
+    /// The same, without the residual's part unless `photometric`: a fit with the
+    /// photometric term off ([`super::solve::FitOptions::photometric`]) never fitted its
+    /// residual.
+    pub fn photometric(self, photometric: bool) -> Confidence {
         Confidence {
-            unexplained: None,
+            unexplained: self.unexplained.filter(|_| photometric),
             ..self
         }
     }
@@ -79,11 +80,12 @@ mod tests {
         // Present, its points agreeing, but a residual no fit with the term would have.
         let c = Confidence::of_fit(0.95, 1.0, 60.0, 0.02, 0.01);
         assert_eq!(c.value(), 0.0);
-        let p = c.points_only();
+        assert_eq!(c.photometric(true), c);
+        let p = c.photometric(false);
         assert_eq!(p.unexplained, None);
         assert_eq!(p.value(), 1.0);
         // The points still count: three times the confident disagreement.
-        let off = Confidence::of_fit(0.95, 9.0, 60.0, 0.02, 0.01).points_only();
+        let off = Confidence::of_fit(0.95, 9.0, 60.0, 0.02, 0.01).photometric(false);
         assert!((0.0..1.0).contains(&off.value()), "{}", off.value());
     }
 }

@@ -469,12 +469,8 @@ impl ImageFitter {
             eye_distance_px,
             fit.residual,
             fit.observed_variance,
-        );
-        let confidence = if solver.photometric {
-            confidence
-        } else {
-            confidence.points_only()
-        }
+        )
+        .photometric(solver.photometric)
         .value();
         Ok(Some(ImageFit {
             face_box: points_box(targets, presence),

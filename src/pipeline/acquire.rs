@@ -281,12 +281,8 @@ impl Acquirer {
             landmarks.eye_distance_px(),
             residual,
             observed_variance,
-        );
-        let confidence = if self.cfg.photometric {
-            confidence
-        } else {
-            confidence.points_only()
-        }
+        )
+        .photometric(self.cfg.photometric)
         .value();
         Ok(Some(Acquired {
             seq,

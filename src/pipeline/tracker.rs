@@ -808,12 +808,8 @@ impl Tracker {
                 l.eye_distance_px(),
                 r.residual,
                 r.observed_variance,
-            );
-            let c = if self.cfg.photometric {
-                c
-            } else {
-                c.points_only()
-            };
+            )
+            .photometric(self.cfg.photometric);
             tracing::debug!(
                 seq = hints.seq,
                 presence = c.presence,
