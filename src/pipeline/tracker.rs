@@ -747,7 +747,9 @@ impl Tracker {
         // A coarse update by the AAAAM when the motion is large or the residual jumps: refit
         // from its pose and keep whichever ends lower.
         // (A photometric fit: not without the photometric term.)
-        if let (Some(a), Some(p1), true) = (hints.aaaam, &self.prev, self.cfg.photometric) {
+        if let (Some(a), Some(p1)) = (hints.aaaam, &self.prev)
+            && self.cfg.photometric
+        {
             let motion = rotation_angle_deg(s.pred.pose.rotation, p1.pose.rotation);
             let jump = r.start_residual > self.cfg.residual_jump * self.last_residual.max(1e-4);
             if (motion > self.cfg.aaaam_motion_deg || jump) && time_left {
