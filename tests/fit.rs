@@ -1024,11 +1024,13 @@ fn grey_london_fits(test: &str, width: u32) -> Vec<(String, Option<f32>)> {
                 );
                 let rec: FrameRecord = serde_json::from_slice(&run.stdout).unwrap();
                 assert_eq!((rec.camera.width, rec.camera.height), (width, height));
+                // The resize keeps pixel centres (at integer coordinates) on pixel centres.
+                let scaled = |p: Vec2| (p + 0.5) * scale - 0.5;
                 let lm = rec.landmarks68_px.unwrap();
                 let eye = (pts[18] - pts[27]).length() * scale;
                 let e = facetrack::builder::london::FRL_TO_IBUG
                     .iter()
-                    .map(|&(frl, ibug)| (Vec2::from(lm[ibug]) - pts[frl] * scale).length())
+                    .map(|&(frl, ibug)| (Vec2::from(lm[ibug]) - scaled(pts[frl])).length())
                     .sum::<f32>()
                     / 18.0;
                 Some(e / eye)
