@@ -989,6 +989,11 @@ fn fit_on_grey_pictures_is_about_as_accurate_as_on_colour() {
 /// london`): per person, the id and the NME of the 18 README landmarks over the eye-corner
 /// distance, or None when no face was found.
 fn grey_london_fits(test: &str, width: u32) -> Vec<(String, Option<f32>)> {
+    london_fits(test, width, true)
+}
+
+/// [`grey_london_fits`], the photos in colour unless `grey`.
+fn london_fits(test: &str, width: u32, grey: bool) -> Vec<(String, Option<f32>)> {
     let faces = common::shared_file("faces-london");
     let people = facetrack::builder::london::people(&faces).unwrap();
     let held = &people[people.len() - facetrack::builder::texture::HELD_OUT..];
@@ -998,11 +1003,15 @@ fn grey_london_fits(test: &str, width: u32) -> Vec<(String, Option<f32>)> {
     let mut out = Vec::new();
     for p in held {
         let pts = facetrack::builder::london::read_points(&p.points_file).unwrap();
-        let photo = image::open(&p.neutral).unwrap().to_luma8();
+        let photo = image::open(&p.neutral).unwrap();
         let scale = width as f32 / photo.width() as f32;
         let height = (photo.height() as f32 * scale).round() as u32;
-        let img =
-            image::imageops::resize(&photo, width, height, image::imageops::FilterType::Lanczos3);
+        let img = photo.resize_exact(width, height, image::imageops::FilterType::Lanczos3);
+        let img = if grey {
+            image::DynamicImage::ImageLuma8(img.to_luma8())
+        } else {
+            image::DynamicImage::ImageRgb8(img.to_rgb8())
+        };
         let path = dir.join(format!("{}.png", p.id));
         img.save(&path).unwrap();
         let focal = format!("{}", 2.0 * width as f32);
@@ -1037,8 +1046,9 @@ fn grey_london_fits(test: &str, width: u32) -> Vec<(String, Option<f32>)> {
             }
         };
         println!(
-            "London {} grey at {width}x{height} px: {}",
+            "London {}{} at {width}x{height} px: {}",
             p.id,
+            if grey { " grey" } else { "" },
             nme.map_or("no face found".into(), |v| format!(
                 "NME {:.2} %",
                 100.0 * v
@@ -1084,6 +1094,35 @@ fn grey_london_photos_small_and_large_fit_about_as_well_as_colour() {
         }
     }
     assert!(worse.is_empty(), "{worse:?}");
+}
+
+/// A small photo is fitted nearly as well as the same photo large: the points' noise is
+/// scaled by the region the landmark model saw (`FrameLandmarks::noise_px`), so a face 45 px
+/// wide is not left to the photometric term over its few pixels. The held-out London photos
+/// at 100 px wide and at their own 675: median NME within 0.7 % of each other.
+#[test]
+#[ignore = "needs ../shared"]
+fn a_small_photo_fits_nearly_as_well_as_the_same_photo_large() {
+    let median = |width| {
+        let mut nme: Vec<f32> = london_fits("scale", width, false)
+            .into_iter()
+            .map(|(_, nme)| nme.unwrap_or(f32::INFINITY))
+            .collect();
+        nme.sort_by(f32::total_cmp);
+        nme[nme.len() / 2]
+    };
+    let (small, large) = (median(100), median(675));
+    println!(
+        "at 100 px: median NME {:.2} %; at 675 px: {:.2} %",
+        100.0 * small,
+        100.0 * large
+    );
+    assert!(
+        small - large < 0.007,
+        "median NME {:.2} % at 100 px against {:.2} % at 675 px: expected within 0.7 %",
+        100.0 * small,
+        100.0 * large
+    );
 }
 
 /// A single-image fit starts from the learned front-end's points (its timings say `points`)

@@ -416,7 +416,8 @@ impl ImageFitter {
     /// pixels, on the model's surface points): the pose and the leading identity modes from a
     /// 3D-2D fit of the points ([`start_from_points`]; no detector box, rotation grid or AAAAM
     /// start), then [`ImageFitter::phases`] with the feature term on
-    /// ([`ImageFitConfig::features`]). `presence` (the landmark model's) and `eye_distance_px`
+    /// ([`ImageFitConfig::features`], with `sigma_px` the points' noise scale, full-image
+    /// pixels, in place of its own). `presence` (the landmark model's) and `eye_distance_px`
     /// (the detected points 36 and 45 apart) go into the [`Confidence`]. `Ok(None)`: the model
     /// could not be placed on screen, or the fit is degenerate.
     pub fn fit_points(
@@ -424,18 +425,22 @@ impl ImageFitter {
         model: &FaceModel,
         rgb: &[u8],
         targets: &[LandmarkTarget],
+        sigma_px: f32,
         presence: f32,
         eye_distance_px: f32,
     ) -> Result<Option<ImageFit>, FitError> {
         self.check_size(rgb)?;
         let t0 = Instant::now();
-        let lm = start_from_points(model, &self.cam, targets, self.config.features.sigma_px);
+        let lm = start_from_points(model, &self.cam, targets, sigma_px);
         let t_points = t0.elapsed().as_secs_f64() * 1e3;
         let t1 = Instant::now();
         self.pyramid.set_image(rgb);
         self.pyramid.set_features(targets);
         let solver = FitOptions {
-            features: self.config.features,
+            features: FeatureOptions {
+                sigma_px,
+                ..self.config.features
+            },
             ..self.config.solver.clone()
         };
         // A small face starts at a finer level: at the coarsest it would be a few pixels wide.

@@ -20,7 +20,7 @@ use super::{FaceMesh, FrontendError, MESH_POINTS, Roi, sigmoid};
 use crate::capture::Frame;
 
 /// Side of the model's square input, pixels.
-const INPUT: usize = 192;
+const INPUT: usize = super::MESH_INPUT_PX;
 /// The backbone's feature map that the refinement crops from: height, width, channels.
 const FEATURES: (usize, usize, usize) = (48, 48, 32);
 

@@ -38,6 +38,9 @@ use crate::capture::Frame;
 
 /// Number of points of the face mesh.
 pub const MESH_POINTS: usize = 468;
+/// Side of the face-mesh model's square input, pixels: it sees a face's region
+/// ([`FaceMesh::roi`]) at this size whatever the region's size in the frame.
+pub const MESH_INPUT_PX: usize = 192;
 
 /// For each point 17..=67 of the 68-point (iBUG / Multi-PIE) scheme, `(point, mesh index)`: the
 /// face-mesh point that stands for it. Chosen, per point, as the mesh point nearest the ground

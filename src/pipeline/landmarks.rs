@@ -20,7 +20,7 @@
 
 use super::stages::{Job, PipelineError, Ready, ms_since};
 use crate::capture::Frame;
-use crate::frontend::{Detection, FaceMesh, Frontend, FrontendError, Roi};
+use crate::frontend::{Detection, FaceMesh, Frontend, FrontendError, MESH_INPUT_PX, Roi};
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 use std::sync::Mutex;
 use std::time::Instant;
@@ -40,6 +40,9 @@ pub struct FrameLandmarks {
     pub points: [[f32; 2]; POINTS],
     /// The landmark model's face presence, in (0, 1).
     pub presence: f32,
+    /// Side of the square region the landmark model looked at, frame pixels (it sees the
+    /// region at [`MESH_INPUT_PX`] whatever its size: the scale of its points' errors).
+    pub region_px: f32,
 }
 
 impl FrameLandmarks {
@@ -56,6 +59,16 @@ impl FrameLandmarks {
             height: y1 - y0,
             score: self.presence,
         }
+    }
+
+    /// The points' noise scale for a fit, frame pixels: `sigma_input_px` pixels of the landmark
+    /// model's input, brought to the frame by the region's size, or `cap_px` where that is
+    /// smaller. On a small face the points are as good in the face's own terms as on a large
+    /// one, so they weigh as much against the photometric term (which is a mean over the face's
+    /// pixels, whatever their number); on a large face the cap keeps them as strong as a 2 px
+    /// noise makes them.
+    pub fn noise_px(&self, sigma_input_px: f32, cap_px: f32) -> f32 {
+        (sigma_input_px * self.region_px / MESH_INPUT_PX as f32).min(cap_px)
     }
 
     /// The distance between the outer eye corners (points 36 and 45), pixels (at least 1).
@@ -131,6 +144,7 @@ impl LandmarkFinder {
             seq,
             points: mesh.ibug68_inner(),
             presence: mesh.presence,
+            region_px: mesh.roi.size,
         };
         self.last = Some(mesh);
         found
@@ -271,5 +285,24 @@ pub(super) fn landmark_stage_beside(offered: Offered, latest: &Latest, ready: Re
                 return;
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_points_noise_follows_the_region_under_its_cap() {
+        let mut l = FrameLandmarks {
+            seq: 0,
+            points: [[0.0; 2]; POINTS],
+            presence: 0.9,
+            region_px: 96.0,
+        };
+        // Half the model's input: half its pixel's noise.
+        assert!((l.noise_px(1.5, 2.0) - 0.75).abs() < 1e-6);
+        l.region_px = 1000.0;
+        assert_eq!(l.noise_px(1.5, 2.0), 2.0);
     }
 }

@@ -19,6 +19,14 @@ use thiserror::Error;
 /// The landmark model's presence under which its mesh is no face (MediaPipe's own threshold).
 pub const MIN_PRESENCE: f32 = 0.5;
 
+/// The noise of the front-end's points in a picture's fit, pixels of the landmark model's
+/// input ([`FrameLandmarks::noise_px`], capped at the feature term's
+/// [`crate::fit::features::FeatureOptions::sigma_px`], 2 px): the cap holds down to a region of
+/// 256 px (a face about 115 px wide, smaller than any the 2 px were tuned on), and a smaller
+/// face's points get a proportionally smaller noise. The tracker keeps the fixed 2 px: its
+/// points' noise is new on every frame, and stronger points make a still face jitter more.
+pub const PICTURE_POINT_NOISE_INPUT_PX: f32 = 1.5;
+
 #[derive(Debug, Error)]
 pub enum PhotoError {
     #[error(transparent)]
@@ -132,6 +140,7 @@ impl PhotoFitter {
                     seq: 0,
                     points: mesh.ibug68_inner(),
                     presence: mesh.presence,
+                    region_px: mesh.roi.size,
                 });
             }
         }
@@ -146,9 +155,18 @@ impl PhotoFitter {
         l: &FrameLandmarks,
     ) -> Result<Option<ImageFit>, PhotoError> {
         let targets: Vec<LandmarkTarget> = landmark_targets(l).collect();
-        Ok(self
-            .fitter
-            .fit_points(model, rgb, &targets, l.presence, l.eye_distance_px())?)
+        let sigma_px = l.noise_px(
+            PICTURE_POINT_NOISE_INPUT_PX,
+            self.fitter.config.features.sigma_px,
+        );
+        Ok(self.fitter.fit_points(
+            model,
+            rgb,
+            &targets,
+            sigma_px,
+            l.presence,
+            l.eye_distance_px(),
+        )?)
     }
 }
 
