@@ -23,8 +23,9 @@ pub const MIN_PRESENCE: f32 = 0.5;
 /// input ([`FrameLandmarks::noise_px`], capped at the feature term's
 /// [`crate::fit::features::FeatureOptions::sigma_px`], 2 px): the cap holds down to a region of
 /// 256 px (a face about 115 px wide, smaller than any the 2 px were tuned on), and a smaller
-/// face's points get a proportionally smaller noise. The tracker keeps the fixed 2 px: its
-/// points' noise is new on every frame, and stronger points make a still face jitter more.
+/// face's points get a proportionally smaller noise. The tracker keeps the fixed 2 px: on the
+/// shipped clips shrunk to faces 40-60 px wide, the scaled noise there left the tracked pose
+/// further off (docs/measurements.md).
 pub const PICTURE_POINT_NOISE_INPUT_PX: f32 = 1.5;
 
 #[derive(Debug, Error)]
