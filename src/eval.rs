@@ -1020,3 +1020,143 @@ pub fn eval_drift(
     }
     Ok(out)
 }
+
+/// The groups of points 17-67 that [`eval_frontend`] reports on, with their 68-point ranges.
+pub const POINT_GROUPS: [(&str, std::ops::RangeInclusive<usize>); 5] = [
+    ("brows", 17..=26),
+    ("nose", 27..=35),
+    ("eyes", 36..=47),
+    ("outer lips", 48..=59),
+    ("inner lips", 60..=67),
+];
+
+/// One group of [`FrontendOffsets`]: its points' offsets from where the fit expects them, in
+/// the face's own axes (across: from the subject's right outer eye corner toward the left one;
+/// down: across turned a quarter toward the image's down), as percentages of the distance
+/// between the outer eye corners (points 36 and 45).
+#[derive(Clone, Debug)]
+pub struct GroupOffset {
+    pub name: &'static str,
+    /// Mean offset `[across, down]`, %.
+    pub mean_pct: [f32; 2],
+    /// Root mean square distance, %.
+    pub rms_pct: f32,
+}
+
+/// How the front-end's points on a clip sit against the surface points the feature term pins
+/// them to ([`crate::pipeline::frontend_points::FRONTEND_POINTS`]), projected at the true
+/// state: what the feature term pulls toward where the truth is, frame after frame. A mean
+/// offset is a bias of the front-end on that material (the fit follows it), the rest is noise.
+#[derive(Clone, Debug)]
+pub struct FrontendOffsets {
+    /// Frames of the clip read.
+    pub clip_frames: usize,
+    /// Frames scored: the landmark stage's finder found the face and the truth has the frame.
+    pub frames: usize,
+    /// Root mean square distance over every point of every scored frame, %.
+    pub rms_pct: f32,
+    /// Per group of [`POINT_GROUPS`].
+    pub groups: Vec<GroupOffset>,
+}
+
+/// Runs the landmark stage's finder ([`crate::pipeline::landmarks::LandmarkFinder`], the
+/// region carried from frame to frame as in tracking) over every frame of `clip` and scores
+/// its points against the feature term's surface points at `truth`'s state (matched by frame
+/// number). `truth_name` names the ground truth in errors.
+pub fn eval_frontend(
+    model: &FaceModel,
+    clip: &str,
+    truth: &[FrameRecord],
+    truth_name: &str,
+    progress: &dyn crate::progress::Progress,
+) -> Result<FrontendOffsets, Box<dyn std::error::Error>> {
+    use crate::pipeline::frontend_points::FRONTEND_POINTS;
+    use crate::pipeline::landmarks::{FIRST_POINT, LandmarkFinder};
+    let by_frame: BTreeMap<u64, &FrameRecord> = truth.iter().map(|t| (t.frame, t)).collect();
+    let mut src = crate::capture::open(clip)?;
+    progress.set_total(src.info().frames.unwrap_or(truth.len()) as u64);
+    let (w, h) = (src.info().width, src.info().height);
+    let mut finder = LandmarkFinder::new()?;
+    let mut frame = crate::capture::Frame::empty();
+    let mut shape = Vec::new();
+    // Per group: sums of the offsets across and down, of the squared distances, and the count.
+    let mut sums = vec![([0f64; 2], 0f64, 0usize); POINT_GROUPS.len()];
+    let (mut clip_frames, mut with_truth, mut frames) = (0, 0, 0);
+    while src.read(&mut frame)? {
+        progress.advance(1);
+        clip_frames += 1;
+        let Some(t) = by_frame.get(&frame.seq) else {
+            continue;
+        };
+        with_truth += 1;
+        let c = t.camera;
+        if (c.width, c.height) != (w, h) {
+            return Err(format!(
+                "{truth_name}: frame {}: a {}x{} camera, expected the clip's {w}x{h}",
+                frame.seq, c.width, c.height
+            )
+            .into());
+        }
+        let (Some(l), Some(p)) = (finder.find(&frame)?, truth_params(model, t)) else {
+            continue;
+        };
+        let cam = Camera {
+            fx: c.fx,
+            fy: c.fy,
+            cx: c.cx,
+            cy: c.cy,
+            width: c.width,
+            height: c.height,
+        };
+        model.shape_of(&p, &mut shape);
+        let project = |sp: &crate::model::SurfacePoint| {
+            cam.project(p.pose.apply(model.surface_point(sp, &shape)))
+        };
+        let (right, left) = (project(&model.landmarks[36]), project(&model.landmarks[45]));
+        let eye_px = right.distance(left);
+        if eye_px < 1.0 {
+            continue;
+        }
+        let across = (left - right) / eye_px;
+        let down = Vec2::new(-across.y, across.x);
+        for (k, sp) in FRONTEND_POINTS.iter().enumerate() {
+            let d = (Vec2::from(l.points[k]) - project(sp)) * (100.0 / eye_px);
+            let Some(g) = POINT_GROUPS
+                .iter()
+                .position(|(_, r)| r.contains(&(FIRST_POINT + k)))
+            else {
+                continue;
+            };
+            let s = &mut sums[g];
+            s.0[0] += d.dot(across) as f64;
+            s.0[1] += d.dot(down) as f64;
+            s.1 += d.length_squared() as f64;
+            s.2 += 1;
+        }
+        frames += 1;
+    }
+    if frames == 0 {
+        return Err(format!(
+            "{clip}: no frame scored (the front-end found no face on the {with_truth} of its {clip_frames} frames that {truth_name} has)"
+        )
+        .into());
+    }
+    let total: (f64, usize) = sums.iter().fold((0.0, 0), |a, s| (a.0 + s.1, a.1 + s.2));
+    Ok(FrontendOffsets {
+        clip_frames,
+        frames,
+        rms_pct: (total.0 / total.1.max(1) as f64).sqrt() as f32,
+        groups: POINT_GROUPS
+            .iter()
+            .zip(&sums)
+            .map(|((name, _), (m, sq, n))| {
+                let n = (*n).max(1) as f64;
+                GroupOffset {
+                    name,
+                    mean_pct: [(m[0] / n) as f32, (m[1] / n) as f32],
+                    rms_pct: (sq / n).sqrt() as f32,
+                }
+            })
+            .collect(),
+    })
+}

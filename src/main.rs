@@ -478,6 +478,16 @@ enum EvalCommand {
         #[command(flatten)]
         solver: SolverArgs,
     },
+    /// Run the landmark stage's front-end over a clip and measure its points against the
+    /// surface points the fit pins them to, projected at the ground truth: the front-end's
+    /// bias (mean offset) and noise on that material, per group of points.
+    Frontend {
+        /// The clip (as for `track`).
+        input: String,
+        /// Its ground truth (`synth --gt`'s or the independent renders' schema, JSON lines).
+        #[arg(long)]
+        gt: PathBuf,
+    },
     /// Track a recording and compare the records with another tracker's on it (frames with a
     /// face, landmark distance): `../shared/recordings/mediapipe` has MediaPipe's.
     Peer {
@@ -1196,6 +1206,23 @@ fn cmd_eval(c: EvalCommand, quiet: bool) -> Result<(), Exit> {
                 with.len(),
                 median(r.iter().map(|f| f.all_deg).collect()),
                 median(r.iter().map(|f| f.pose_light_deg).collect())
+            );
+        }
+        EvalCommand::Frontend { input, gt } => {
+            let truth = facetrack::eval::read_truth(&gt).map_err(|e| Exit(1, e))?;
+            let bar = Bar::new(quiet, "frontend");
+            let r =
+                facetrack::eval::eval_frontend(&m, &input, &truth, &gt.display().to_string(), &bar)
+                    .map_err(|e| Exit(1, format!("{input}: {e}")))?;
+            for g in &r.groups {
+                println!(
+                    "{:10}: mean offset across {:+.2} %, down {:+.2} %; rms {:.2} %",
+                    g.name, g.mean_pct[0], g.mean_pct[1], g.rms_pct
+                );
+            }
+            println!(
+                "{} of {} frames scored: the front-end's points 17-67 from the fit's surface points at the truth, rms {:.2} % of the outer-eye-corner distance",
+                r.frames, r.clip_frames, r.rms_pct
             );
         }
         EvalCommand::Records {

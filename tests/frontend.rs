@@ -479,3 +479,46 @@ fn conversion_reproduces_the_committed_models() {
     );
     std::fs::remove_dir_all(&out).ok();
 }
+
+/// `eval frontend` on the shipped pose clip (our own renders, which the correspondence table was
+/// made from): every frame scored, the points within a few percent of the eye-corner distance
+/// of the fit's surface points at the truth, and no group biased. A stale table or a front-end
+/// change that moves a group shows here. (On the independent renders the brows sit 5-6 % low
+/// and the nose 2.6-3.2 %: docs/measurements.md.)
+#[test]
+fn the_front_end_sits_where_the_fit_expects_it_on_the_shipped_pose_clip() {
+    let model = facetrack::model::embedded().unwrap();
+    let gt = common::recording("synth_pose_s7001.gt.jsonl");
+    let truth = facetrack::eval::read_truth(Path::new(&gt)).unwrap();
+    let clip = common::recording("synth_pose_s7001.mjpeg.avi");
+    let r = facetrack::eval::eval_frontend(&model, &clip, &truth, &gt, &()).unwrap();
+    assert_eq!((r.frames, r.clip_frames), (90, 90));
+    assert!(r.rms_pct < 3.5, "rms {} %", r.rms_pct);
+    for g in &r.groups {
+        let [across, down] = g.mean_pct;
+        assert!(
+            across.abs() < 2.0 && down.abs() < 2.0,
+            "{}: mean offset {across} %, {down} %",
+            g.name
+        );
+    }
+}
+
+/// A ground truth whose camera is not the clip's size is refused, naming the file.
+#[test]
+fn eval_frontend_refuses_a_ground_truth_of_another_size() {
+    let model = facetrack::model::embedded().unwrap();
+    let gt = common::recording("synth_pose_s7001.gt.jsonl");
+    let mut truth = facetrack::eval::read_truth(Path::new(&gt)).unwrap();
+    for t in &mut truth {
+        t.camera.width = 1280;
+    }
+    let clip = common::recording("synth_pose_s7001.mjpeg.avi");
+    let e = facetrack::eval::eval_frontend(&model, &clip, &truth, "other.gt.jsonl", &())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("other.gt.jsonl") && e.contains("1280x480") && e.contains("640x480"),
+        "{e}"
+    );
+}
