@@ -1085,6 +1085,8 @@ pub fn eval_frontend(
     while src.read(&mut frame)? {
         progress.advance(1);
         clip_frames += 1;
+        // Every frame, as in tracking: the finder carries its region from frame to frame.
+        let found = finder.find(&frame)?;
         let Some(t) = by_frame.get(&frame.seq) else {
             continue;
         };
@@ -1097,7 +1099,7 @@ pub fn eval_frontend(
             )
             .into());
         }
-        let (Some(l), Some(p)) = (finder.find(&frame)?, truth_params(model, t)) else {
+        let (Some(l), Some(p)) = (found, truth_params(model, t)) else {
             continue;
         };
         let cam = Camera {
