@@ -1,6 +1,7 @@
 //! Measuring single-image fits: on synthetic frames against their ground truth, on the
 //! London photos against their template landmarks, and from the truth of the independent
-//! renders (how far the fit's minimum lies from it). `facetrack eval` prints these. Stands
+//! renders (how far the fit's minimum lies from it); and the front-end's points against the
+//! surface points the fit pins them to, at a clip's truth. `facetrack eval` prints these. Stands
 //! above `fit` and `builder` (it reads the London set through the builder's loader); nothing
 //! in the tracker imports it.
 

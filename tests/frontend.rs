@@ -483,8 +483,8 @@ fn conversion_reproduces_the_committed_models() {
 /// `eval frontend` on the shipped pose clip (our own renders, which the correspondence table was
 /// made from): every frame scored, the points within a few percent of the eye-corner distance
 /// of the fit's surface points at the truth, and no group biased. A stale table or a front-end
-/// change that moves a group shows here. (On the independent renders the brows sit 5-6 % low
-/// and the nose 2.6-3.2 %: docs/measurements.md.)
+/// change that moves a group shows here. (On the independent renders the nose sits 1.5-3.2 % low
+/// and, on two of them, the brows 5-6 %: docs/measurements.md.)
 #[test]
 fn the_front_end_sits_where_the_fit_expects_it_on_the_shipped_pose_clip() {
     let model = facetrack::model::embedded().unwrap();
