@@ -1103,14 +1103,7 @@ pub fn eval_frontend(
         let (Some(l), Some(p)) = (found, truth_params(model, t)) else {
             continue;
         };
-        let cam = Camera {
-            fx: c.fx,
-            fy: c.fy,
-            cx: c.cx,
-            cy: c.cy,
-            width: c.width,
-            height: c.height,
-        };
+        let cam = Camera::from(c);
         model.shape_of(&p, &mut shape);
         let project = |sp: &crate::model::SurfacePoint| {
             cam.project(p.pose.apply(model.surface_point(sp, &shape)))

@@ -30,6 +30,17 @@ impl From<&Camera> for CameraRecord {
     }
 }
 
+impl From<CameraRecord> for Camera {
+    fn from(c: CameraRecord) -> Self {
+        Camera {
+            fy: c.fy,
+            cx: c.cx,
+            cy: c.cy,
+            ..Camera::new(c.width, c.height, Some(c.fx))
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
 pub struct EulerRecord {
     pub yaw: f32,
