@@ -338,6 +338,68 @@ fn real_recordings_acquire_lose_and_never_invent_a_face() {
     assert!(tracked(&r).is_empty());
 }
 
+/// Footage from other cameras: `single_face` turned grey, and with a warm colour cast, a
+/// steeper contrast and a gamma (each channel its own gain and offset, as a camera's white
+/// balance and grading give), re-coded as MJPEG. Either is tracked as the original is (every
+/// frame from the third on), and its points stay near MediaPipe's on the original.
+#[test]
+#[ignore = "needs ../shared"]
+fn a_real_clip_in_grey_or_colour_graded_is_tracked_as_the_original() {
+    let _serial = beside_others();
+    let clip = common::shared_file("recordings/single_face.mjpeg.avi");
+    let peer = read_peer(&common::shared_file(
+        "recordings/mediapipe/single_face.mediapipe.jsonl",
+    ))
+    .unwrap();
+    let grey = |p: [u8; 3]| {
+        let y = (0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32).round() as u8;
+        [y; 3]
+    };
+    let graded = |p: [u8; 3]| {
+        let (gain, offset) = ([1.15f32, 0.95, 0.75], [12.0f32, 0.0, -8.0]);
+        std::array::from_fn(|c| {
+            let v = ((gain[c] * p[c] as f32 + offset[c]) / 255.0).clamp(0.0, 1.0);
+            let v = (1.2 * (v.powf(0.85) - 0.5) + 0.5).clamp(0.0, 1.0);
+            (255.0 * v).round() as u8
+        })
+    };
+    type PixelChange<'a> = &'a dyn Fn([u8; 3]) -> [u8; 3];
+    let variants: [(&str, PixelChange); 2] = [("grey", &grey), ("graded", &graded)];
+    let dir = tmp("cameras");
+    std::fs::create_dir_all(&dir).unwrap();
+    for (name, change) in variants {
+        let mut src = facetrack::capture::open(clip.to_str().unwrap()).unwrap();
+        let (w, h) = (src.info().width, src.info().height);
+        let path = dir.join(format!("{name}.mjpeg.avi"));
+        let mut avi = facetrack::output::avi::AviWriter::create(&path, w, h, 30, 1).unwrap();
+        let mut frame = facetrack::capture::Frame::empty();
+        let mut jpeg = Vec::new();
+        while src.read(&mut frame).unwrap() {
+            for p in frame.rgb.chunks_exact_mut(3) {
+                p.copy_from_slice(&change([p[0], p[1], p[2]]));
+            }
+            facetrack::output::avi::encode_jpeg_rgb8(&frame.rgb, w, h, 90, &mut jpeg).unwrap();
+            avi.write_jpeg(&jpeg).unwrap();
+        }
+        avi.finish().unwrap();
+        let r = track(path.to_str().unwrap());
+        assert_eq!(r.len(), 72, "{name}");
+        for f in &r[3..] {
+            assert_eq!(
+                state(f),
+                "tracking",
+                "{name}: frame {} not tracked",
+                f.frame
+            );
+        }
+        let s = score_against_peer(&r, &peer);
+        let nme = 100.0 * median(s.nme.clone());
+        println!("{name}: median {nme:.2} % from MediaPipe's points on the original");
+        assert!(nme < 4.5, "{name}: {nme} % from MediaPipe's points");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 /// Where each picture's chunk starts in an MJPEG AVI's bytes (`00dc` then a JPEG start).
 fn picture_starts(avi: &[u8]) -> Vec<usize> {
     (0..avi.len() - 8)
