@@ -23,6 +23,22 @@ fn tmp(name: &str) -> PathBuf {
     std::env::temp_dir().join(format!("ft-track-{}-{name}", std::process::id()))
 }
 
+/// Re-codes every frame of the recording `clip` as an MJPEG AVI at `path` (30 fps, JPEG quality
+/// 90), each frame first changed in place by `change`.
+fn recode(clip: &Path, path: &Path, mut change: impl FnMut(&mut facetrack::capture::Frame)) {
+    let mut src = facetrack::capture::open(clip.to_str().unwrap()).unwrap();
+    let (w, h) = (src.info().width, src.info().height);
+    let mut avi = facetrack::output::avi::AviWriter::create(path, w, h, 30, 1).unwrap();
+    let mut frame = facetrack::capture::Frame::empty();
+    let mut jpeg = Vec::new();
+    while src.read(&mut frame).unwrap() {
+        change(&mut frame);
+        facetrack::output::avi::encode_jpeg_rgb8(&frame.rgb, w, h, 90, &mut jpeg).unwrap();
+        avi.write_jpeg(&jpeg).unwrap();
+    }
+    avi.finish().unwrap();
+}
+
 fn read_records(path: &Path) -> Vec<FrameRecord> {
     std::fs::read_to_string(path)
         .expect("records")
@@ -368,20 +384,12 @@ fn a_real_clip_in_grey_or_colour_graded_is_tracked_as_the_original() {
     let dir = tmp("cameras");
     std::fs::create_dir_all(&dir).unwrap();
     for (name, change) in variants {
-        let mut src = facetrack::capture::open(clip.to_str().unwrap()).unwrap();
-        let (w, h) = (src.info().width, src.info().height);
         let path = dir.join(format!("{name}.mjpeg.avi"));
-        let mut avi = facetrack::output::avi::AviWriter::create(&path, w, h, 30, 1).unwrap();
-        let mut frame = facetrack::capture::Frame::empty();
-        let mut jpeg = Vec::new();
-        while src.read(&mut frame).unwrap() {
+        recode(&clip, &path, |frame| {
             for p in frame.rgb.chunks_exact_mut(3) {
                 p.copy_from_slice(&change([p[0], p[1], p[2]]));
             }
-            facetrack::output::avi::encode_jpeg_rgb8(&frame.rgb, w, h, 90, &mut jpeg).unwrap();
-            avi.write_jpeg(&jpeg).unwrap();
-        }
-        avi.finish().unwrap();
+        });
         let r = track(path.to_str().unwrap());
         assert_eq!(r.len(), 72, "{name}");
         for f in &r[3..] {
@@ -1228,15 +1236,11 @@ fn tracking_holds_through_a_hand_over_the_mouth() {
     ))
     .unwrap();
     let occluded = 40..90u64;
-    let mut src = facetrack::capture::open(clip.to_str().unwrap()).unwrap();
-    let (w, h) = (src.info().width, src.info().height);
     let dir = tmp("occluder");
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("hand.mjpeg.avi");
-    let mut avi = facetrack::output::avi::AviWriter::create(&path, w, h, 30, 1).unwrap();
-    let mut frame = facetrack::capture::Frame::empty();
-    let mut jpeg = Vec::new();
-    while src.read(&mut frame).unwrap() {
+    recode(&clip, &path, |frame| {
+        let (w, h) = (frame.width, frame.height);
         if occluded.contains(&frame.seq) {
             let lm = truth[frame.seq as usize].landmarks68_px.as_ref().unwrap();
             let (mut x0, mut y0, mut x1, mut y1) = (f32::MAX, f32::MAX, f32::MIN, f32::MIN);
@@ -1253,10 +1257,7 @@ fn tracking_holds_through_a_hand_over_the_mouth() {
                 }
             }
         }
-        facetrack::output::avi::encode_jpeg_rgb8(&frame.rgb, w, h, 90, &mut jpeg).unwrap();
-        avi.write_jpeg(&jpeg).unwrap();
-    }
-    avi.finish().unwrap();
+    });
     let cfg = TrackConfig {
         focal_px: Some(truth[0].camera.fx),
         ..TrackConfig::from_budget(1000.0)
