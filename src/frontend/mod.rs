@@ -32,7 +32,7 @@ mod net;
 mod refine;
 mod sample;
 
-pub use net::{ModelFile, Net};
+pub use net::{ModelFile, Net, Plan};
 
 use crate::capture::Frame;
 

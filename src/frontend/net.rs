@@ -56,6 +56,20 @@ impl ModelFile {
     }
 }
 
+/// How [`Net::load_with`] compiles a network for running.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Plan {
+    /// tract's code generation straight from the ONNX graph. For the networks shipped here it
+    /// gives the same outputs, bit for bit, in the same time as [`Plan::DeclutterAndCodegen`]
+    /// (the files hold plain convolutions and element-wise ops, nothing for the decluttering
+    /// to fold; checked by a test), and it loads in about half the time: the decluttering
+    /// passes are most of the loading (about 90 of 175 ms for the detector and the face mesh).
+    Codegen,
+    /// tract's decluttering passes first (`TypedModel::into_optimized`): the general path, for
+    /// a network whose graph has something to simplify.
+    DeclutterAndCodegen,
+}
+
 /// A network with NCHW f32 inputs of fixed shapes and f32 outputs.
 pub struct Net {
     name: String,
@@ -80,13 +94,18 @@ impl Net {
     }
 
     /// Reads an ONNX model (`name` is for messages), fixes its input shapes from the file and
-    /// optimises it for running.
+    /// compiles it for running ([`Plan::Codegen`]).
     pub fn load(name: &str, onnx: &[u8]) -> Result<Net, FrontendError> {
+        Net::load_with(name, onnx, Plan::Codegen)
+    }
+
+    /// [`Net::load`] with the compilation `plan`.
+    pub fn load_with(name: &str, onnx: &[u8], plan: Plan) -> Result<Net, FrontendError> {
         let fail = |e: TractError| FrontendError::Load {
             model: name.to_string(),
             reason: format!("{e:#}"),
         };
-        let typed = tract_onnx::onnx()
+        let mut typed = tract_onnx::onnx()
             .model_for_read(&mut &onnx[..])
             .and_then(|m| m.into_typed())
             .map_err(fail)?;
@@ -102,10 +121,12 @@ impl Net {
                 })
             })
             .collect::<Result<Vec<_>, _>>()?;
-        let plan = typed
-            .into_optimized()
-            .and_then(|m| m.into_runnable())
-            .map_err(fail)?;
+        match plan {
+            Plan::Codegen => typed.optimize(),
+            Plan::DeclutterAndCodegen => typed.declutter().and_then(|()| typed.optimize()),
+        }
+        .map_err(fail)?;
+        let plan = typed.into_runnable().map_err(fail)?;
         let n_out = plan.model().outputs.len();
         let state = plan.spawn().map_err(fail)?;
         Ok(Net {
@@ -188,5 +209,49 @@ impl Net {
             });
         }
         Ok(&self.outputs)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Fixed inputs of `net`'s shapes: a ramp folded into [-1, 1].
+    fn inputs(net: &Net) -> Vec<Vec<f32>> {
+        net.input_shapes()
+            .iter()
+            .map(|shape| {
+                let n: usize = shape.iter().product();
+                (0..n)
+                    .map(|i| ((i * 7919) % 2001) as f32 / 1000.0 - 1.0)
+                    .collect()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn code_generation_alone_gives_the_decluttered_networks_outputs() {
+        for m in ModelFile::ALL {
+            let mut quick = Net::load_with(m.file_name(), m.embedded(), Plan::Codegen).unwrap();
+            let mut full =
+                Net::load_with(m.file_name(), m.embedded(), Plan::DeclutterAndCodegen).unwrap();
+            let x = inputs(&quick);
+            let x: Vec<&[f32]> = x.iter().map(Vec::as_slice).collect();
+            let a = quick.run_inputs(&x).unwrap().to_vec();
+            let b = full.run_inputs(&x).unwrap();
+            assert_eq!(a.len(), b.len(), "{}", m.file_name());
+            for (k, (a, b)) in a.iter().zip(b).enumerate() {
+                assert!(!a.is_empty(), "{} output {k} is empty", m.file_name());
+                assert!(
+                    a == b,
+                    "{} output {k}: largest difference {}",
+                    m.file_name(),
+                    a.iter()
+                        .zip(b)
+                        .map(|(p, q)| (p - q).abs())
+                        .fold(0.0, f32::max)
+                );
+            }
+        }
     }
 }
