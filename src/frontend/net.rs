@@ -60,10 +60,13 @@ impl ModelFile {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Plan {
     /// tract's code generation straight from the ONNX graph. For the networks shipped here it
-    /// gives the same outputs, bit for bit, in the same time as [`Plan::DeclutterAndCodegen`]
-    /// (the files hold plain convolutions and element-wise ops, nothing for the decluttering
-    /// to fold; checked by a test), and it loads in about half the time: the decluttering
-    /// passes are most of the loading (about 90 of 175 ms for the detector and the face mesh).
+    /// gives the same outputs as [`Plan::DeclutterAndCodegen`], bit for bit (checked by a
+    /// test), and loads in about half the time: the decluttering passes are about 90 of the
+    /// 175 ms that the detector and the face mesh take to load. The price is a plainer plan
+    /// for the 1x1 convolutions (an im2col copy where the decluttered plan has a matrix
+    /// product): the face mesh runs as fast, its refinement network about 2 % slower (0.04 ms
+    /// a frame), so a process saves time over its first minute or so of frames and costs a
+    /// fraction of a percent of a frame after that.
     Codegen,
     /// tract's decluttering passes first (`TypedModel::into_optimized`): the general path, for
     /// a network whose graph has something to simplify.
