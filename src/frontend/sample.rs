@@ -111,20 +111,20 @@ fn separable(frame: &Frame, cols: &Taps, rows: &Taps, pass: &mut Vec<f32>, out: 
     };
     pass.clear();
     pass.resize((r1 - r0 + 1) * ow * 3, 0.0);
-    for y in r0..=r1 {
-        let row = &frame.rgb[y * w * 3..(y + 1) * w * 3];
-        let dst = &mut pass[(y - r0) * ow * 3..(y - r0 + 1) * ow * 3];
+    let (pixels, _) = frame.rgb.as_chunks::<3>();
+    let (pass_pixels, _) = pass.as_chunks_mut::<3>();
+    for (y, dst) in (r0..=r1).zip(pass_pixels.chunks_exact_mut(ow)) {
+        let row = &pixels[y * w..(y + 1) * w];
         let mut wi = 0;
-        for (o, &(k0, len)) in cols.spans.iter().enumerate() {
+        for (d, &(k0, len)) in dst.iter_mut().zip(&cols.spans) {
             let mut acc = [0f32; 3];
-            let src = &row[k0 * 3..(k0 + len) * 3];
-            for (p, &wt) in src.chunks_exact(3).zip(&cols.weights[wi..wi + len]) {
+            for (p, &wt) in row[k0..k0 + len].iter().zip(&cols.weights[wi..wi + len]) {
                 acc[0] += wt * p[0] as f32;
                 acc[1] += wt * p[1] as f32;
                 acc[2] += wt * p[2] as f32;
             }
             wi += len;
-            dst[o * 3..o * 3 + 3].copy_from_slice(&acc);
+            *d = acc;
         }
     }
     let mut wi = 0;
@@ -217,7 +217,7 @@ pub(super) fn crop(
     separable(frame, &s.cols, &s.rows, &mut s.pass, &mut s.image);
     // Rotation at unit scale: crop pixel (i, j) (centre at edge-based (i + 0.5, j + 0.5)) is at
     // intermediate pixel-centre coordinates t0 + (i + 0.5) a + (j + 0.5) b.
-    let img = &s.image;
+    let (img, _) = s.image.as_chunks::<3>();
     let max = side as i32 - 1;
     let half = 0.5 * n as f32;
     let (cx, cy) = (
@@ -227,10 +227,17 @@ pub(super) fn crop(
     let (ax, ay, bx, by) = (cos, sin, -sin, cos);
     out.clear();
     out.resize(3 * n * n, 0.0);
-    let plane = n * n;
-    for j in 0..n {
+    // Row by row of the three planes at once: the writes need no index checks, the reads one
+    // per pixel (not per channel).
+    let (r, rest) = out.split_at_mut(n * n);
+    let (g, b) = rest.split_at_mut(n * n);
+    let rows = r
+        .chunks_exact_mut(n)
+        .zip(g.chunks_exact_mut(n))
+        .zip(b.chunks_exact_mut(n));
+    for (j, ((r, g), b)) in rows.enumerate() {
         let v = j as f32 + 0.5 - half;
-        for i in 0..n {
+        for (i, ((r, g), b)) in r.iter_mut().zip(g.iter_mut()).zip(b.iter_mut()).enumerate() {
             let u = i as f32 + 0.5 - half;
             let (x, y) = (cx + u * ax + v * bx, cy + u * ay + v * by);
             // floor() without a libm call (x86-64 before SSE4.1 has no rounding instruction).
@@ -238,13 +245,14 @@ pub(super) fn crop(
             let (fx, fy) = (x - xi as f32, y - yi as f32);
             let (xa, xb) = (xi.clamp(0, max) as usize, (xi + 1).clamp(0, max) as usize);
             let (ya, yb) = (yi.clamp(0, max) as usize, (yi + 1).clamp(0, max) as usize);
-            let (p00, p10) = ((ya * side + xa) * 3, (ya * side + xb) * 3);
-            let (p01, p11) = ((yb * side + xa) * 3, (yb * side + xb) * 3);
-            for c in 0..3 {
-                let top = img[p00 + c] + fx * (img[p10 + c] - img[p00 + c]);
-                let bottom = img[p01 + c] + fx * (img[p11 + c] - img[p01 + c]);
-                out[c * plane + j * n + i] = gain * (top + fy * (bottom - top)) + offset;
-            }
+            let (p00, p10) = (img[ya * side + xa], img[ya * side + xb]);
+            let (p01, p11) = (img[yb * side + xa], img[yb * side + xb]);
+            let lerp = |c: usize| {
+                let top = p00[c] + fx * (p10[c] - p00[c]);
+                let bottom = p01[c] + fx * (p11[c] - p01[c]);
+                gain * (top + fy * (bottom - top)) + offset
+            };
+            (*r, *g, *b) = (lerp(0), lerp(1), lerp(2));
         }
     }
 }
@@ -262,6 +270,68 @@ mod tests {
             .flat_map(|(x, y)| f(x, y))
             .collect();
         fr
+    }
+
+    /// [`crop`]'s sampling written plainly, one index per channel, from the intermediate
+    /// picture that [`crop`] leaves in `s.image` (`side` pixels square).
+    fn crop_reference(roi: &Roi, n: usize, gain: f32, offset: f32, s: &Scratch) -> Vec<f32> {
+        let side = s.cols.spans.len();
+        let scale = roi.size / n as f32;
+        let (sin, cos) = roi.rotation.sin_cos();
+        let reach = 0.5 * roi.size * (cos.abs() + sin.abs()) + 2.0 * scale;
+        let (ex0, ey0) = (roi.center[0] - reach + 0.5, roi.center[1] - reach + 0.5);
+        let (cx, cy) = (
+            (roi.center[0] + 0.5 - ex0) / scale - 0.5,
+            (roi.center[1] + 0.5 - ey0) / scale - 0.5,
+        );
+        let (img, max, half) = (&s.image, side as i32 - 1, 0.5 * n as f32);
+        let mut out = vec![0.0; 3 * n * n];
+        for j in 0..n {
+            let v = j as f32 + 0.5 - half;
+            for i in 0..n {
+                let u = i as f32 + 0.5 - half;
+                let (x, y) = (cx + u * cos + v * -sin, cy + u * sin + v * cos);
+                let (xi, yi) = (x.floor() as i32, y.floor() as i32);
+                let (fx, fy) = (x - xi as f32, y - yi as f32);
+                let (xa, xb) = (xi.clamp(0, max) as usize, (xi + 1).clamp(0, max) as usize);
+                let (ya, yb) = (yi.clamp(0, max) as usize, (yi + 1).clamp(0, max) as usize);
+                for c in 0..3 {
+                    let at = |x: usize, y: usize| img[(y * side + x) * 3 + c];
+                    let top = at(xa, ya) + fx * (at(xb, ya) - at(xa, ya));
+                    let bottom = at(xa, yb) + fx * (at(xb, yb) - at(xa, yb));
+                    out[c * n * n + j * n + i] = gain * (top + fy * (bottom - top)) + offset;
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn crop_samples_as_the_plain_loop_does() {
+        let f = frame(160, 120, |x, y| {
+            [
+                ((x * 7 + y * 13) % 251) as u8,
+                ((x * x + 3 * y) % 253) as u8,
+                ((x * y) % 247) as u8,
+            ]
+        });
+        let mut s = Scratch::default();
+        let mut out = Vec::new();
+        for (center, size, rotation) in [
+            ([80.0, 60.0], 90.0, 0.0),
+            ([71.3, 52.8], 73.0, 0.21),
+            ([20.0, 100.0], 130.0, -0.7),
+            ([150.5, 10.5], 40.0, 2.9),
+        ] {
+            let roi = Roi {
+                center,
+                size,
+                rotation,
+            };
+            crop(&f, &roi, 48, 1.0 / 127.5, -1.0, &mut out, &mut s);
+            let want = crop_reference(&roi, 48, 1.0 / 127.5, -1.0, &s);
+            assert!(out == want, "{roi:?}");
+        }
     }
 
     #[test]
