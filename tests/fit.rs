@@ -958,6 +958,23 @@ fn fit_reads_every_supported_image_format() {
         )),
         "{err}"
     );
+    // A JPEG cut short decodes without an error (the decoder greys the rest): refused all the
+    // same, as damaged, rather than fitted on half a picture.
+    let mut jpeg = Vec::new();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 90)
+        .encode(&rgb, w, h, image::ExtendedColorType::Rgb8)
+        .unwrap();
+    std::fs::write(file("cut.jpg"), &jpeg[..jpeg.len() * 3 / 4]).unwrap();
+    let out = facetrack(&["fit", file("cut.jpg").to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains(&format!(
+            "{}: damaged JPEG image: JPEG data cut short",
+            file("cut.jpg").display()
+        )),
+        "{err}"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 

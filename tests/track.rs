@@ -577,6 +577,42 @@ fn a_damaged_picture_mid_stream_is_skipped_and_the_run_goes_on() {
 }
 
 #[test]
+fn a_picture_cut_short_mid_stream_is_skipped_and_the_run_goes_on() {
+    // A camera's incomplete transfer: frame 5's JPEG data zeroed from two thirds on (its size
+    // kept, the end marker gone). It decodes without an error, to a picture greyed below.
+    let _serial = beside_others();
+    let mut bytes = std::fs::read(recording("synth_easy_s7002.mjpeg.avi")).unwrap();
+    let at = picture_starts(&bytes)[5];
+    let len = u32::from_le_bytes(bytes[at + 4..at + 8].try_into().unwrap()) as usize;
+    bytes[at + 8 + len * 2 / 3..at + 8 + len].fill(0);
+    let input = tmp("cut_short.avi");
+    std::fs::write(&input, &bytes).unwrap();
+    let out_path = tmp("cut_short.jsonl");
+    let out = facetrack(&[
+        "track",
+        input.to_str().unwrap(),
+        "--out",
+        out_path.to_str().unwrap(),
+    ]);
+    let stderr = without_colours(&String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{stderr}");
+    let warning = format!("{}: frame 5: JPEG data cut short", input.display());
+    assert!(
+        stderr
+            .lines()
+            .any(|l| l.contains("WARN") && l.contains(&warning) && l.contains("skipped")),
+        "{stderr}"
+    );
+    let records = read_records(&out_path);
+    let frames: Vec<u64> = records.iter().map(|r| r.frame).collect();
+    assert_eq!(frames, (0..90).filter(|&k| k != 5).collect::<Vec<u64>>());
+    let after = records.iter().filter(|r| r.frame > 5);
+    assert!(after.clone().all(|r| state(r) == "tracking"));
+    let _ = std::fs::remove_file(input);
+    let _ = std::fs::remove_file(out_path);
+}
+
+#[test]
 fn a_recording_with_no_decodable_picture_fails_naming_it() {
     let _serial = beside_others();
     let all: Vec<usize> = (0..90).collect();

@@ -75,6 +75,13 @@ pub enum AviError {
     /// A JPEG picture could not be decoded.
     #[error("JPEG decoding failed: {0}")]
     Decode(#[source] image::ImageError),
+    /// A JPEG picture decoded but its data stops before the end-of-image marker: it was cut
+    /// short (an incomplete transfer from a camera, a file cut in copying), and the decoder
+    /// greyed what is missing.
+    #[error(
+        "JPEG data cut short: no end-of-image marker after its last scan (expected FF D9 at the end)"
+    )]
+    CutShort,
     /// A JPEG picture could not be encoded.
     #[error("JPEG encoding failed: {0}")]
     Encode(#[source] image::ImageError),
@@ -368,7 +375,27 @@ pub fn decode_jpeg_rgb8(jpeg: &[u8], out: &mut Vec<u8>) -> Result<(u32, u32), Av
         }
     }
     out.truncate(rgb_len);
+    if !jpeg_is_complete(jpeg) {
+        return Err(AviError::CutShort);
+    }
     Ok((width, height))
+}
+
+/// Whether a JPEG stream has its end-of-image marker (`FF D9`) after its last scan, with
+/// nothing or padding after it. A picture cut short decodes without an error (the decoder
+/// greys the rest), so this is how it is told. Inside a scan's entropy-coded data a 0xFF byte
+/// is followed by 0x00 or a restart marker, so an `FF D9` after the last start-of-scan
+/// (`FF DA`) is the real end. The common case (the stream ends with `FF D9`, perhaps followed
+/// by zero bytes) is checked without a search.
+pub fn jpeg_is_complete(jpeg: &[u8]) -> bool {
+    let end = jpeg.len() - jpeg.iter().rev().take_while(|&&b| b == 0).count();
+    if jpeg[..end].ends_with(&[0xFF, 0xD9]) {
+        return true;
+    }
+    let marker = |m: u8| move |w: &[u8]| w == [0xFF, m];
+    jpeg.windows(2)
+        .rposition(marker(0xDA))
+        .is_some_and(|sos| jpeg[sos + 2..].windows(2).any(marker(0xD9)))
 }
 
 /// Most a frame's `jpeg` buffer is given ahead of its picture: one odd, huge chunk must not
@@ -1163,6 +1190,38 @@ mod tests {
         assert_eq!(chunks[1].2, 12);
         let bad = b"abcd\xff\0\0\0xy";
         assert!(slice_chunks(bad).is_err());
+    }
+
+    #[test]
+    fn a_jpeg_cut_short_is_told_from_a_whole_one() {
+        let (w, h) = (64u32, 48u32);
+        let rgb: Vec<u8> = (0..w * h * 3).map(|i| (i * 37 % 251) as u8).collect();
+        let mut jpeg = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 90)
+            .encode(&rgb, w, h, image::ExtendedColorType::Rgb8)
+            .unwrap();
+        let mut out = Vec::new();
+        assert_eq!(decode_jpeg_rgb8(&jpeg, &mut out).unwrap(), (w, h));
+        // Padding after the end marker is whole.
+        let mut padded = jpeg.clone();
+        padded.extend_from_slice(&[0; 7]);
+        assert_eq!(decode_jpeg_rgb8(&padded, &mut out).unwrap(), (w, h));
+        padded.extend_from_slice(&[0xFF, 0xFF, 3]);
+        assert!(jpeg_is_complete(&padded));
+        // Cut in its scan, or its end marker zeroed (a camera's buffer part-filled): refused,
+        // though the decoder alone would take it.
+        let cut = &jpeg[..jpeg.len() * 2 / 3];
+        assert!(matches!(
+            decode_jpeg_rgb8(cut, &mut out),
+            Err(AviError::CutShort)
+        ));
+        let mut zeroed = jpeg.clone();
+        let n = zeroed.len();
+        zeroed[n - 40..].fill(0);
+        assert!(matches!(
+            decode_jpeg_rgb8(&zeroed, &mut out),
+            Err(AviError::CutShort)
+        ));
     }
 
     #[test]

@@ -178,6 +178,12 @@ fn decode_picture(
     let name = format_name(format);
     let (w, h) = decoder.dimensions();
     check_size(format, w, h)?;
+    if format == ImageFormat::Jpeg && !super::avi::jpeg_is_complete(bytes) {
+        return Err(format!(
+            "damaged JPEG image: {}",
+            super::avi::AviError::CutShort
+        ));
+    }
     let n = w as usize * h as usize;
     let color = decoder.color_type();
     // (bytes per pixel, bytes per sample) of the layouts converted; None: RGB8 as it is.
