@@ -106,7 +106,7 @@ fn separable(frame: &Frame, cols: &Taps, rows: &Taps, pass: &mut Vec<f32>, out: 
     let (ow, oh) = (cols.spans.len(), rows.spans.len());
     out.clear();
     out.resize(ow * oh * 3, 0.0);
-    let Some((r0, r1)) = rows.range() else {
+    let Some((r0, r1)) = rows.range().filter(|_| ow > 0) else {
         return;
     };
     pass.clear();
@@ -227,6 +227,9 @@ pub(super) fn crop(
     let (ax, ay, bx, by) = (cos, sin, -sin, cos);
     out.clear();
     out.resize(3 * n * n, 0.0);
+    if n == 0 {
+        return;
+    }
     // Row by row of the three planes at once: the writes need no index checks, the reads one
     // per pixel (not per channel).
     let (r, rest) = out.split_at_mut(n * n);
@@ -332,6 +335,23 @@ mod tests {
             let want = crop_reference(&roi, 48, 1.0 / 127.5, -1.0, &s);
             assert!(out == want, "{roi:?}");
         }
+    }
+
+    #[test]
+    fn an_empty_crop_or_letterbox_is_empty() {
+        let f = frame(16, 8, |x, _| [x as u8, 0, 0]);
+        let mut out = vec![1.0];
+        let mut s = Scratch::default();
+        let roi = Roi {
+            center: [8.0, 4.0],
+            size: 8.0,
+            rotation: 0.3,
+        };
+        crop(&f, &roi, 0, 1.0, 0.0, &mut out, &mut s);
+        assert!(out.is_empty());
+        out.push(1.0);
+        letterbox(&f, 0, 1.0, 0.0, &mut out, &mut s);
+        assert!(out.is_empty());
     }
 
     #[test]
