@@ -933,30 +933,29 @@ fn fit_reads_every_supported_image_format() {
         "grey.pnm: face found, landmark error {:.2} px",
         landmark_error_px(&rec, &truth)
     );
-    // Not an image at all: exit code 1, naming the file and the formats read.
-    std::fs::write(file("x.pnm"), b"not a picture").unwrap();
-    let out = facetrack(&["fit", file("x.pnm").to_str().unwrap()]);
-    assert_eq!(out.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        err.contains(&format!(
-            "{}: not a supported image (expected PNG, JPEG, PNM, BMP, TIFF or WebP)",
-            file("x.pnm").display()
-        )),
-        "{err}"
+    // `fit` of file `name` (holding `bytes`) fails with exit code 1, saying "<path>: <what>".
+    let refused = |name: &str, bytes: &[u8], what: &str| {
+        std::fs::write(file(name), bytes).unwrap();
+        let out = facetrack(&["fit", file(name).to_str().unwrap()]);
+        assert_eq!(out.status.code(), Some(1));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains(&format!("{}: {what}", file(name).display())),
+            "{err}"
+        );
+    };
+    // Not an image at all: naming the file and the formats read.
+    refused(
+        "x.pnm",
+        b"not a picture",
+        "not a supported image (expected PNG, JPEG, PNM, BMP, TIFF or WebP)",
     );
     // A PNM cut short: damaged, named with its format.
     let cut = std::fs::read(file("grey.pnm")).unwrap();
-    std::fs::write(file("cut.pgm"), &cut[..cut.len() / 2]).unwrap();
-    let out = facetrack(&["fit", file("cut.pgm").to_str().unwrap()]);
-    assert_eq!(out.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        err.contains(&format!(
-            "{}: damaged or unreadable PNM image",
-            file("cut.pgm").display()
-        )),
-        "{err}"
+    refused(
+        "cut.pgm",
+        &cut[..cut.len() / 2],
+        "damaged or unreadable PNM image",
     );
     // A JPEG cut short decodes without an error (the decoder greys the rest): refused all the
     // same, as damaged, rather than fitted on half a picture.
@@ -964,16 +963,10 @@ fn fit_reads_every_supported_image_format() {
     image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 90)
         .encode(&rgb, w, h, image::ExtendedColorType::Rgb8)
         .unwrap();
-    std::fs::write(file("cut.jpg"), &jpeg[..jpeg.len() * 3 / 4]).unwrap();
-    let out = facetrack(&["fit", file("cut.jpg").to_str().unwrap()]);
-    assert_eq!(out.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        err.contains(&format!(
-            "{}: damaged JPEG image: JPEG data cut short",
-            file("cut.jpg").display()
-        )),
-        "{err}"
+    refused(
+        "cut.jpg",
+        &jpeg[..jpeg.len() * 3 / 4],
+        "damaged JPEG image: JPEG data cut short",
     );
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -507,12 +507,17 @@ fn track_starts_at_a_later_frame_of_a_recording() {
     assert!(report.status.success() && text.contains("/50 ("), "{text}");
 }
 
-#[test]
-fn a_damaged_picture_mid_stream_is_skipped_and_the_run_goes_on() {
-    let _serial = beside_others();
-    let input = tmp("damaged.avi");
-    std::fs::write(&input, with_damaged_pictures(&[5])).unwrap();
-    let out_path = tmp("damaged.jsonl");
+/// Tracks `bytes` written as file `name` (left in place, at the returned path): the run must
+/// succeed with a warning that names the file and frame 5 and says `what` was wrong and that
+/// the picture was skipped. Returns the path, the records and the log (colours removed).
+fn track_skipping_frame_5(
+    name: &str,
+    bytes: &[u8],
+    what: &str,
+) -> (PathBuf, Vec<FrameRecord>, String) {
+    let input = tmp(name);
+    std::fs::write(&input, bytes).unwrap();
+    let out_path = tmp(&format!("{name}.jsonl"));
     let out = facetrack(&[
         "track",
         input.to_str().unwrap(),
@@ -521,13 +526,26 @@ fn a_damaged_picture_mid_stream_is_skipped_and_the_run_goes_on() {
     ]);
     let stderr = without_colours(&String::from_utf8_lossy(&out.stderr));
     assert!(out.status.success(), "{stderr}");
-    // A warning names the file, the frame and what the decoder said; the summary counts it.
-    let warning = format!("{}: frame 5: JPEG decoding failed: ", input.display());
+    let warning = format!("{}: frame 5: {what}", input.display());
     assert!(
         stderr
             .lines()
             .any(|l| l.contains("WARN") && l.contains(&warning) && l.contains("skipped")),
         "{stderr}"
+    );
+    let records = read_records(&out_path);
+    let _ = std::fs::remove_file(out_path);
+    (input, records, stderr)
+}
+
+#[test]
+fn a_damaged_picture_mid_stream_is_skipped_and_the_run_goes_on() {
+    let _serial = beside_others();
+    // A warning names the file, the frame and what the decoder said; the summary counts it.
+    let (input, records, stderr) = track_skipping_frame_5(
+        "damaged.avi",
+        &with_damaged_pictures(&[5]),
+        "JPEG decoding failed: ",
     );
     let done = stderr
         .lines()
@@ -539,7 +557,6 @@ fn a_damaged_picture_mid_stream_is_skipped_and_the_run_goes_on() {
     );
     // The damaged frame has no record (as a dropped frame); every other frame has one, and
     // the frames after it are tracked.
-    let records = read_records(&out_path);
     let frames: Vec<u64> = records.iter().map(|r| r.frame).collect();
     let want: Vec<u64> = (0..90).filter(|&k| k != 5).collect();
     assert_eq!(frames, want);
@@ -573,7 +590,6 @@ fn a_damaged_picture_mid_stream_is_skipped_and_the_run_goes_on() {
         "{v}"
     );
     let _ = std::fs::remove_file(input);
-    let _ = std::fs::remove_file(out_path);
 }
 
 #[test]
@@ -585,31 +601,13 @@ fn a_picture_cut_short_mid_stream_is_skipped_and_the_run_goes_on() {
     let at = picture_starts(&bytes)[5];
     let len = u32::from_le_bytes(bytes[at + 4..at + 8].try_into().unwrap()) as usize;
     bytes[at + 8 + len * 2 / 3..at + 8 + len].fill(0);
-    let input = tmp("cut_short.avi");
-    std::fs::write(&input, &bytes).unwrap();
-    let out_path = tmp("cut_short.jsonl");
-    let out = facetrack(&[
-        "track",
-        input.to_str().unwrap(),
-        "--out",
-        out_path.to_str().unwrap(),
-    ]);
-    let stderr = without_colours(&String::from_utf8_lossy(&out.stderr));
-    assert!(out.status.success(), "{stderr}");
-    let warning = format!("{}: frame 5: JPEG data cut short", input.display());
-    assert!(
-        stderr
-            .lines()
-            .any(|l| l.contains("WARN") && l.contains(&warning) && l.contains("skipped")),
-        "{stderr}"
-    );
-    let records = read_records(&out_path);
+    let (input, records, _) =
+        track_skipping_frame_5("cut_short.avi", &bytes, "JPEG data cut short");
     let frames: Vec<u64> = records.iter().map(|r| r.frame).collect();
     assert_eq!(frames, (0..90).filter(|&k| k != 5).collect::<Vec<u64>>());
     let after = records.iter().filter(|r| r.frame > 5);
     assert!(after.clone().all(|r| state(r) == "tracking"));
     let _ = std::fs::remove_file(input);
-    let _ = std::fs::remove_file(out_path);
 }
 
 #[test]
