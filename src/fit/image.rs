@@ -2,7 +2,7 @@
 //! coarse to fine in sub-spaces (pose and light first, then shape, expression and texture), as
 //! the thesis's "segmentation" does.
 
-use super::confidence::Confidence;
+use super::confidence::{Confidence, face_scale_px};
 use super::detect::{DetectError, Detector, DetectorConfig, FaceBox};
 use super::features::FeatureOptions;
 use super::gaze::GazeSearch;
@@ -417,8 +417,8 @@ impl ImageFitter {
     /// 3D-2D fit of the points ([`start_from_points`]; no detector box, rotation grid or AAAAM
     /// start), then [`ImageFitter::phases`] with the feature term on
     /// ([`ImageFitConfig::features`], with `sigma_px` the points' noise scale, full-image
-    /// pixels, in place of its own). `presence` (the landmark model's) and `eye_distance_px`
-    /// (the detected points 36 and 45 apart) go into the [`Confidence`]. `Ok(None)`: the model
+    /// pixels, in place of its own). `presence` (the landmark model's) goes into the
+    /// [`Confidence`]. `Ok(None)`: the model
     /// could not be placed on screen, or the fit is degenerate.
     pub fn fit_points(
         &mut self,
@@ -427,7 +427,6 @@ impl ImageFitter {
         targets: &[LandmarkTarget],
         sigma_px: f32,
         presence: f32,
-        eye_distance_px: f32,
     ) -> Result<Option<ImageFit>, FitError> {
         self.check_size(rgb)?;
         let t0 = Instant::now();
@@ -448,16 +447,21 @@ impl ImageFitter {
         let top = (width / MIN_LEVEL_FACE_PX).log2().floor().max(0.0) as usize;
         let phases = self.phases_from(top);
         let fitted = self.fit_finer(model, &lm.params, &phases, &solver);
-        let rms_px = match &fitted {
+        let (rms_px, scale_px) = match &fitted {
             Ok(Some(f)) => {
                 let mut shape = Vec::new();
                 model.shape_of(&f.params, &mut shape);
-                self.pyramid
+                let rms_px = self
+                    .pyramid
                     .finest_mut()
                     .features
-                    .rms_px(model, &shape, &f.params, &self.cam)
+                    .rms_px(model, &shape, &f.params, &self.cam);
+                (
+                    rms_px,
+                    face_scale_px(model, &shape, &f.params.pose, &self.cam),
+                )
             }
-            _ => f32::NAN,
+            _ => (f32::NAN, f32::NAN),
         };
         self.pyramid.clear_features();
         let Some(mut fit) = fitted? else {
@@ -471,7 +475,7 @@ impl ImageFitter {
         let confidence = Confidence::of_fit(
             presence,
             rms_px,
-            eye_distance_px,
+            scale_px,
             fit.residual,
             fit.observed_variance,
         )

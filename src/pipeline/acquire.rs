@@ -5,7 +5,7 @@
 
 use super::TrackConfig;
 use super::landmarks::FrameLandmarks;
-use super::tracker::Confidence;
+use super::tracker::{Confidence, face_scale_px};
 use crate::aaaam::Database;
 use crate::fit::detect::FaceBox;
 use crate::fit::features::FeatureOptions;
@@ -278,7 +278,7 @@ impl Acquirer {
         let confidence = Confidence::of_fit(
             landmarks.presence,
             rms_px,
-            landmarks.eye_distance_px(),
+            face_scale_px(model, &shape, &params.pose, &self.cam),
             residual,
             observed_variance,
         )

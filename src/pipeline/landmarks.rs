@@ -70,14 +70,6 @@ impl FrameLandmarks {
     pub fn noise_px(&self, sigma_input_px: f32, cap_px: f32) -> f32 {
         (sigma_input_px * self.region_px / MESH_INPUT_PX as f32).min(cap_px)
     }
-
-    /// The distance between the outer eye corners (points 36 and 45), pixels (at least 1).
-    pub fn eye_distance_px(&self) -> f32 {
-        let (a, b) = (self.points[36 - FIRST_POINT], self.points[45 - FIRST_POINT]);
-        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2))
-            .sqrt()
-            .max(1.0)
-    }
 }
 
 /// Finds the face's points frame after frame: from the last mesh's region while the face is

@@ -160,14 +160,9 @@ impl PhotoFitter {
             PICTURE_POINT_NOISE_INPUT_PX,
             self.fitter.config.features.sigma_px,
         );
-        Ok(self.fitter.fit_points(
-            model,
-            rgb,
-            &targets,
-            sigma_px,
-            l.presence,
-            l.eye_distance_px(),
-        )?)
+        Ok(self
+            .fitter
+            .fit_points(model, rgb, &targets, sigma_px, l.presence)?)
     }
 }
 

@@ -27,7 +27,7 @@ use super::acquire::{Acquired, Acquirer, Where};
 use crate::aaaam::Aaaam;
 pub use crate::fit::confidence::{
     CONFIDENT_DISAGREEMENT, CONFIDENT_UNEXPLAINED, Confidence, NO_DISAGREEMENT_CONFIDENCE,
-    NO_UNEXPLAINED_CONFIDENCE,
+    NO_UNEXPLAINED_CONFIDENCE, face_scale_px,
 };
 use crate::fit::detect::{Detector, FaceBox};
 use crate::fit::features::FeatureOptions;
@@ -807,7 +807,7 @@ impl Tracker {
             let c = Confidence::of_fit(
                 l.presence,
                 rms_px,
-                l.eye_distance_px(),
+                face_scale_px(model, &self.shape, &s.work.pose, &self.cam),
                 r.residual,
                 r.observed_variance,
             )
