@@ -371,6 +371,10 @@ enum EvalCommand {
         /// Override the temporal prior's weight.
         #[arg(long)]
         temporal_weight: Option<f32>,
+        /// Override the predicted turn, degrees, at which the temporal prior's weight halves
+        /// (`inf`: the same weight at any speed).
+        #[arg(long)]
+        temporal_turn_deg: Option<f32>,
         /// Override the number of tracked frames that refine identity and texture.
         #[arg(long)]
         person_frames: Option<usize>,
@@ -1035,6 +1039,7 @@ fn cmd_eval(c: EvalCommand, quiet: bool) -> Result<(), Exit> {
             noise,
             budget_ms,
             temporal_weight,
+            temporal_turn_deg,
             person_frames,
             samples,
             identity,
@@ -1069,6 +1074,7 @@ fn cmd_eval(c: EvalCommand, quiet: bool) -> Result<(), Exit> {
             );
             let mut tc = facetrack::pipeline::TrackConfig::from_budget(budget_ms);
             tc.temporal_weight = temporal_weight.unwrap_or(tc.temporal_weight);
+            tc.temporal_turn_deg = temporal_turn_deg.unwrap_or(tc.temporal_turn_deg);
             tc.person_frames = person_frames.unwrap_or(tc.person_frames);
             tc.samples = samples.unwrap_or(tc.samples);
             tc.identity = identity.unwrap_or(tc.identity);

@@ -1338,6 +1338,64 @@ fn tracking_holds_through_a_hand_over_the_mouth() {
     assert!(longest <= 15, "lost for {longest} frames in a row");
 }
 
+/// A fast turn is not held back: on the independent `dev_hard` render (turns of up to 8
+/// degrees a frame, blurred), over the frames where the true head turned more than 4 degrees
+/// since the frame before, the tracked rotation's median error is at most 5 degrees and its
+/// worst at most 10, and the median is lower than with the temporal prior at the same weight
+/// at any speed (`temporal_turn_deg` infinite), which lags those turns.
+#[test]
+#[ignore = "needs ../shared"]
+fn a_fast_turn_is_held_back_less_than_a_slow_one() {
+    let _serial = beside_others();
+    let clip = common::shared_file("independent-renders/dev_hard.mjpeg.avi");
+    let truth = facetrack::eval::read_truth(&common::shared_file(
+        "independent-renders/dev_hard.gt.jsonl",
+    ))
+    .unwrap();
+    let rotation = |r: &FrameRecord| r.pose.as_ref().unwrap().rotation();
+    let fast: Vec<u64> = (1..truth.len())
+        .filter(|&f| {
+            facetrack::model::rotation_angle_deg(rotation(&truth[f]), rotation(&truth[f - 1])) > 4.0
+        })
+        .map(|f| f as u64)
+        .collect();
+    assert!(fast.len() >= 20, "{} fast frames", fast.len());
+    let errors = |turn_deg: f32| {
+        let cfg = TrackConfig {
+            focal_px: Some(truth[0].camera.fx),
+            temporal_turn_deg: turn_deg,
+            ..TrackConfig::from_budget(1000.0)
+        };
+        let records = track_with(clip.to_str().unwrap(), &cfg, Feed::Offline);
+        let mut e: Vec<f32> = records
+            .iter()
+            .filter(|r| fast.contains(&r.frame) && r.pose.is_some())
+            .map(|r| {
+                facetrack::model::rotation_angle_deg(
+                    rotation(r),
+                    rotation(&truth[r.frame as usize]),
+                )
+            })
+            .collect();
+        assert_eq!(e.len(), fast.len(), "every fast frame tracked");
+        e.sort_by(f32::total_cmp);
+        (median(e.clone()), e[e.len() - 1])
+    };
+    let (median_deg, worst_deg) = errors(TrackConfig::default().temporal_turn_deg);
+    let (held_median, held_worst) = errors(f32::INFINITY);
+    println!(
+        "{} frames turning over 4 deg: rotation error median {median_deg:.2}, worst \
+         {worst_deg:.2} deg; with the prior's weight at any speed {held_median:.2}, {held_worst:.2}",
+        fast.len()
+    );
+    assert!(median_deg <= 5.0, "median {median_deg:.2} deg");
+    assert!(worst_deg <= 10.0, "worst {worst_deg:.2} deg");
+    assert!(
+        median_deg < held_median,
+        "{median_deg:.2} against {held_median:.2} deg"
+    );
+}
+
 /// A face small in a large frame: the shipped easy clip's first 45 frames shrunk 4 times (the
 /// face about 40 px wide) in the middle of 1920x1080 grey frames, so that the short-range
 /// detector sees it at 3 px. The landmark stage's search for small faces finds it, and it is

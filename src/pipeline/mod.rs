@@ -102,9 +102,19 @@ pub struct TrackConfig {
     /// iteration for a second-order effect over one frame's small steps).
     /// Default: `false`.
     pub expression_normals: bool,
-    /// Weight of the temporal prior toward a half-velocity prediction.
+    /// Weight of the temporal prior toward a half-velocity prediction, for a face that does
+    /// not turn (see [`TrackConfig::temporal_turn_deg`]).
     /// Default: `10`.
     pub temporal_weight: f32,
+    /// The predicted turn since the last estimate, degrees, at which the temporal prior's
+    /// weight is halved: `temporal_weight / (1 + (turn / temporal_turn_deg)^2)`, the turn
+    /// being the constant-velocity prediction's rotation from the last estimate. The faster
+    /// the head turns, the less certain that prediction (and the more a fast turn blurs the
+    /// frame), so a fast turn is held back less, as the one-euro filter lowers its smoothing
+    /// with speed; a still or slowly turning face keeps nearly the full weight (0.98 of it at 1
+    /// degree a frame). Infinity: the same weight at any speed.
+    /// Default: `8`.
+    pub temporal_turn_deg: f32,
     /// Refinement steps at most that settle an acquired state in the tracker's energy (it
     /// stops earlier once converged).
     /// Default: `40`.
@@ -304,6 +314,7 @@ impl TrackConfig {
             jaw_prior_scale: if budget_ms < 15.0 { 1.0 } else { 0.5 },
             expression_linear: 0.0,
             temporal_weight: 10.0,
+            temporal_turn_deg: 8.0,
             expression_normals: false,
             settle_iterations: 40,
             settle_tolerance: 1e-3,
@@ -430,6 +441,13 @@ impl TrackConfig {
         }
         if self.temporal_weight.is_nan() || self.temporal_weight < 0.0 {
             return err("temporal_weight", self.temporal_weight, "0 or more");
+        }
+        if self.temporal_turn_deg.is_nan() || self.temporal_turn_deg <= 0.0 {
+            return err(
+                "temporal_turn_deg",
+                self.temporal_turn_deg,
+                "over 0 (infinity: no change with the speed)",
+            );
         }
         if !(0..=19).contains(&self.background_nice) {
             return err(

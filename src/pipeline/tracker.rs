@@ -706,7 +706,8 @@ impl Tracker {
         // Start from the constant-velocity prediction or the last estimate, whichever explains
         // this frame better: extrapolating blindly gives a still face momentum, and it drifts.
         // The temporal prior then pulls toward the last estimate, moved on by half the last
-        // frame's motion if the prediction won (a turning head does not lag).
+        // frame's motion if the prediction won (a turning head does not lag), the less the
+        // faster the predicted turn ([`TrackConfig::temporal_turn_deg`]).
         // (Judged on every other grid point: a quarter of the pixels is plenty to rank two.)
         // For a face at rest, the mean pose of its rest stands in for the last estimate
         // (see [`REST_DEG`]).
@@ -736,7 +737,11 @@ impl Tracker {
         }
         // The anchor is lent to the options for the fits and taken back after them.
         let anchor = std::mem::replace(&mut s.anchor, FaceParams::neutral(0, 0, 0, 0.0));
-        opts.temporal = Some((anchor, self.cfg.temporal_weight));
+        let turn = rotation_angle_deg(s.pred.pose.rotation, p1.pose.rotation);
+        opts.temporal = Some((
+            anchor,
+            temporal_weight(self.cfg.temporal_weight, turn, self.cfg.temporal_turn_deg),
+        ));
         let fit_start = Instant::now();
         let mut r =
             self.fitter
@@ -747,12 +752,11 @@ impl Tracker {
         // A coarse update by the AAAAM when the motion is large or the residual jumps: refit
         // from its pose and keep whichever ends lower.
         // (A photometric fit: not without the photometric term.)
-        if let (Some(a), Some(p1)) = (hints.aaaam, &self.prev)
+        if let Some(a) = hints.aaaam
             && self.cfg.photometric
         {
-            let motion = rotation_angle_deg(s.pred.pose.rotation, p1.pose.rotation);
             let jump = r.start_residual > self.cfg.residual_jump * self.last_residual.max(1e-4);
-            if (motion > self.cfg.aaaam_motion_deg || jump) && time_left {
+            if (turn > self.cfg.aaaam_motion_deg || jump) && time_left {
                 model.shape_of(&s.pred, &mut self.shape);
                 let (pose, _) = a.fit(
                     model,
@@ -1122,6 +1126,13 @@ fn set_features(
         sigma_px: cfg.feature_sigma_px,
         ..FeatureOptions::default()
     };
+}
+
+/// The temporal prior's weight for a predicted turn of `turn_deg` since the last estimate:
+/// `weight` for a face that does not turn, half of it at `half_at_deg`
+/// ([`TrackConfig::temporal_turn_deg`]).
+fn temporal_weight(weight: f32, turn_deg: f32, half_at_deg: f32) -> f32 {
+    weight / (1.0 + (turn_deg / half_at_deg).powi(2))
 }
 
 /// The estimate `p1` moved on by `k` times the pose change from `p2` to it (the constant-velocity
