@@ -107,12 +107,13 @@ pub struct TrackConfig {
     /// Default: `10`.
     pub temporal_weight: f32,
     /// The predicted turn since the last estimate, degrees, at which the temporal prior's
-    /// weight is halved: `temporal_weight / (1 + (turn / temporal_turn_deg)^2)`, the turn
-    /// being the constant-velocity prediction's rotation from the last estimate. The faster
-    /// the head turns, the less certain that prediction (and the more a fast turn blurs the
-    /// frame), so a fast turn is held back less, as the one-euro filter lowers its smoothing
-    /// with speed; a still or slowly turning face keeps nearly the full weight (0.98 of it at 1
-    /// degree a frame). Infinity: the same weight at any speed.
+    /// weight is halved: `temporal_weight / (1 + ((turn - s) / (temporal_turn_deg - s))^2)`
+    /// for a turn over `s` = [`tracker::STEADY_TURN_DEG`] (half a degree; the full weight
+    /// under it), the
+    /// turn being the constant-velocity prediction's rotation from the last estimate. The
+    /// faster the head turns, the less certain that prediction (and the more a fast turn blurs
+    /// the frame), so a fast turn is held back less, as the one-euro filter lowers its
+    /// smoothing with speed. Over half a degree (infinity: the same weight at any speed).
     /// Default: `8`.
     pub temporal_turn_deg: f32,
     /// Refinement steps at most that settle an acquired state in the tracker's energy (it
@@ -442,11 +443,11 @@ impl TrackConfig {
         if self.temporal_weight.is_nan() || self.temporal_weight < 0.0 {
             return err("temporal_weight", self.temporal_weight, "0 or more");
         }
-        if self.temporal_turn_deg.is_nan() || self.temporal_turn_deg <= 0.0 {
+        if self.temporal_turn_deg.is_nan() || self.temporal_turn_deg <= tracker::STEADY_TURN_DEG {
             return err(
                 "temporal_turn_deg",
                 self.temporal_turn_deg,
-                "over 0 (infinity: no change with the speed)",
+                "over 0.5 degrees (infinity: no change with the speed)",
             );
         }
         if !(0..=19).contains(&self.background_nice) {

@@ -1129,11 +1129,18 @@ fn set_features(
 }
 
 /// The temporal prior's weight for a predicted turn of `turn_deg` since the last estimate:
-/// `weight` for a face that does not turn, half of it at `half_at_deg`
+/// `weight` up to [`STEADY_TURN_DEG`], then falling, to half of it at `half_at_deg`
 /// ([`TrackConfig::temporal_turn_deg`]).
 fn temporal_weight(weight: f32, turn_deg: f32, half_at_deg: f32) -> f32 {
-    weight / (1.0 + (turn_deg / half_at_deg).powi(2))
+    let over = (turn_deg - STEADY_TURN_DEG).max(0.0) / (half_at_deg - STEADY_TURN_DEG);
+    weight / (1.0 + over * over)
 }
+
+/// A predicted turn, degrees since the last estimate, that the temporal prior holds as firmly
+/// as a still face ([`temporal_weight`]): a still face's estimates move by up to about a
+/// quarter of a degree from frame to frame from noise alone (the shipped still clip), and such
+/// a face is tracked as with a constant weight.
+pub const STEADY_TURN_DEG: f32 = 0.5;
 
 /// The estimate `p1` moved on by `k` times the pose change from `p2` to it (the constant-velocity
 /// prediction at `k = 1`; `p1` itself without `p2`), into `out`.
@@ -1168,6 +1175,18 @@ mod tests {
             Vec3::new(0.0, ty, 50.0),
         );
         p
+    }
+
+    #[test]
+    fn the_temporal_prior_holds_a_still_face_fully_and_a_fast_turn_half_as_much() {
+        let half_at = TrackConfig::default().temporal_turn_deg;
+        for turn in [0.0, 0.25, STEADY_TURN_DEG] {
+            assert_eq!(temporal_weight(10.0, turn, half_at), 10.0, "{turn} deg");
+        }
+        let w = |turn| temporal_weight(10.0, turn, half_at);
+        assert!((w(half_at) - 5.0).abs() < 1e-5, "{}", w(half_at));
+        assert!(w(1.0) < 10.0 && w(1.0) > w(2.0) && w(2.0) > w(half_at));
+        assert_eq!(temporal_weight(10.0, 20.0, f32::INFINITY), 10.0);
     }
 
     #[test]
