@@ -418,8 +418,8 @@ impl ImageFitter {
     /// start), then [`ImageFitter::phases`] with the feature term on
     /// ([`ImageFitConfig::features`], with `sigma_px` the points' noise scale, full-image
     /// pixels, in place of its own). `presence` (the landmark model's) goes into the
-    /// [`Confidence`]. `Ok(None)`: the model
-    /// could not be placed on screen, or the fit is degenerate.
+    /// [`Confidence`]. `Ok(None)`: the model could not be placed on screen, or the fit is
+    /// degenerate.
     pub fn fit_points(
         &mut self,
         model: &FaceModel,
