@@ -1256,6 +1256,16 @@ fn a_replay_is_paced_at_its_playback_rate() {
     assert!(s.wall_s >= 5.9, "{:.2} s: expected at least 5.93", s.wall_s);
 }
 
+/// One of `../shared/independent-renders`: its video's path and its ground truth.
+fn independent_render(name: &str) -> (std::path::PathBuf, Vec<FrameRecord>) {
+    let clip = common::shared_file(&format!("independent-renders/{name}.mjpeg.avi"));
+    let truth = facetrack::eval::read_truth(&common::shared_file(&format!(
+        "independent-renders/{name}.gt.jsonl"
+    )))
+    .unwrap();
+    (clip, truth)
+}
+
 /// A hand over the mouth: frames 40-89 of the independent `dev_easy` render with a flat
 /// skin-coloured block pasted over the true mouth (points 48-67, their box grown by half its
 /// size each way), re-coded as an MJPEG AVI. From the first tracked frame on, tracking is never
@@ -1264,11 +1274,7 @@ fn a_replay_is_paced_at_its_playback_rate() {
 #[ignore = "needs ../shared"]
 fn tracking_holds_through_a_hand_over_the_mouth() {
     let _serial = beside_others();
-    let clip = common::shared_file("independent-renders/dev_easy.mjpeg.avi");
-    let truth = facetrack::eval::read_truth(&common::shared_file(
-        "independent-renders/dev_easy.gt.jsonl",
-    ))
-    .unwrap();
+    let (clip, truth) = independent_render("dev_easy");
     let occluded = 40..90u64;
     let dir = tmp("occluder");
     std::fs::create_dir_all(&dir).unwrap();
@@ -1347,11 +1353,7 @@ fn tracking_holds_through_a_hand_over_the_mouth() {
 #[ignore = "needs ../shared"]
 fn a_fast_turn_is_held_back_less_than_a_slow_one() {
     let _serial = beside_others();
-    let clip = common::shared_file("independent-renders/dev_hard.mjpeg.avi");
-    let truth = facetrack::eval::read_truth(&common::shared_file(
-        "independent-renders/dev_hard.gt.jsonl",
-    ))
-    .unwrap();
+    let (clip, truth) = independent_render("dev_hard");
     let rotation = |r: &FrameRecord| r.pose.as_ref().unwrap().rotation();
     let fast: Vec<u64> = (1..truth.len())
         .filter(|&f| {
