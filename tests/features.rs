@@ -320,3 +320,103 @@ fn without_the_photometric_term_a_fit_follows_the_points_alone() {
         with_grey.energy
     );
 }
+
+/// The rms distance of the front-end's points 17-67 from the surface points the feature term
+/// pins them to, over the face's unforeshortened outer-eye-corner distance, on `n` renders of
+/// random people (our renderer, seeded) at a yaw of `yaw_deg` (either sign) give or take 5.
+fn point_scatter(n: usize, yaw_deg: f32, seed: u64) -> f32 {
+    use facetrack::capture::Frame;
+    use facetrack::frontend::{Frontend, MESH_FOR_IBUG68};
+    use facetrack::model::{FACE_CENTRE, Pose, Texture};
+    use facetrack::pipeline::frontend_points::FRONTEND_POINTS;
+    use facetrack::render::{Renderer, Target};
+    use facetrack::synth::{Rng, random_person};
+    let model = facetrack::model::embedded().unwrap();
+    let (w, h) = (640u32, 480u32);
+    let cam = Camera::new(w, h, Some(600.0));
+    let mut rng = Rng::new(seed);
+    let mut frontend = Frontend::new().unwrap();
+    let (mut renderer, mut target) = (Renderer::new(), Target::new(w, h));
+    let (mut shape, mut detections, mut frame) = (Vec::new(), Vec::new(), Frame::empty());
+    let mut texture = Texture::new(2, 2, Vec2::ZERO, Vec2::ONE);
+    let mut scatter = Vec::new();
+    for k in 0..n {
+        let (identity, texture_w) = random_person(&model, &mut rng);
+        model.texture.instance(&texture_w, &mut texture);
+        let mut u = |a: f32| a * (2.0 * rng.uniform() - 1.0);
+        let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+        let euler = Euler {
+            yaw: sign * (yaw_deg + u(5.0)),
+            pitch: u(15.0),
+            roll: u(10.0),
+        };
+        let centre = Vec3::new(u(4.0), u(3.0), 52.0 + u(7.0));
+        let mut p = FaceParams::neutral(
+            model.identity.len(),
+            model.expression.len(),
+            model.texture.modes.len(),
+            0.0,
+        );
+        p.identity = identity;
+        p.texture = texture_w;
+        p.pose = Pose::from_euler(euler, Vec3::ZERO);
+        p.pose.t_cm = centre - p.pose.rotation * FACE_CENTRE;
+        let grey = Vec3::splat(0.5);
+        renderer
+            .render_face(&model, &p, &mut shape, &texture, &cam, grey, &mut target)
+            .unwrap();
+        (frame.width, frame.height) = (w, h);
+        frame.rgb.clear();
+        frame.rgb.extend(target.color.iter().flat_map(|c| {
+            let c = if c.is_finite() { *c } else { grey };
+            [c.x, c.y, c.z].map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
+        }));
+        frontend.detect(&frame, &mut detections).unwrap();
+        let Some(d) = detections.first() else {
+            continue;
+        };
+        let mesh = frontend.landmarks_for(&frame, d).unwrap();
+        let at = |sp| cam.project(p.pose.apply(model.surface_point(sp, &shape)));
+        let [a, b] = [36, 45].map(|i| model.surface_point(&model.landmarks[i], &shape));
+        let scale_px = a.distance(b) * cam.fx / p.pose.apply(FACE_CENTRE).z;
+        let sq: f32 = MESH_FOR_IBUG68
+            .iter()
+            .zip(&FRONTEND_POINTS)
+            .map(|(&(_, m), sp)| {
+                let [x, y, _] = mesh.points[m];
+                (Vec2::new(x, y) - at(sp)).length_squared()
+            })
+            .sum();
+        scatter.push((sq / FRONTEND_POINTS.len() as f32).sqrt() / scale_px);
+    }
+    assert!(
+        scatter.len() * 10 >= n * 9,
+        "faces found on {} of {n} renders",
+        scatter.len()
+    );
+    scatter.sort_by(f32::total_cmp);
+    scatter[scatter.len() / 2]
+}
+
+/// The tracker trusts the points less as the head turns
+/// ([`facetrack::fit::features::weight_at_yaw`]) because they scatter more: on our own renders
+/// the scatter's variance at 40 degrees of yaw over its variance at 0 is near the
+/// `1 + (40 / POINT_NOISE_YAW_DEG)^2` that the weight assumes (3.2).
+#[test]
+fn the_points_scatter_more_as_the_head_turns_as_their_weight_assumes() {
+    use facetrack::fit::features::{POINT_NOISE_YAW_DEG, weight_at_yaw};
+    let frontal = point_scatter(40, 0.0, 11);
+    let turned = point_scatter(40, 40.0, 12);
+    let measured = (turned / frontal).powi(2);
+    let assumed = 1.0 + (40.0 / POINT_NOISE_YAW_DEG).powi(2);
+    eprintln!(
+        "scatter {frontal:.4} at 0 deg, {turned:.4} at 40: variance ratio {measured:.2}, assumed {assumed:.2}"
+    );
+    assert!(
+        measured > assumed / 1.6 && measured < assumed * 1.6,
+        "variance ratio {measured:.2}, the weight assumes {assumed:.2}"
+    );
+    assert_eq!(weight_at_yaw(0.05, 0.0, POINT_NOISE_YAW_DEG), 0.05);
+    assert!((weight_at_yaw(0.05, -POINT_NOISE_YAW_DEG, POINT_NOISE_YAW_DEG) - 0.025).abs() < 1e-7);
+    assert_eq!(weight_at_yaw(0.05, 40.0, f32::INFINITY), 0.05);
+}

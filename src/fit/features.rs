@@ -49,6 +49,25 @@ pub struct FeatureOptions {
     pub gaze: bool,
 }
 
+/// How far the head turns before the front-end's points scatter twice as much (in variance)
+/// as in a frontal view, degrees of yaw. Measured on renders of the kind the correspondence
+/// table is made from (our renderer, random people, faces 75-130 px between the outer eye
+/// corners): the rms distance of the points 17-67 from their surface points, over the face's
+/// unforeshortened eye-corner distance, is 0.0175 at |yaw| 0-10, 0.023 at 20-30, 0.027 at
+/// 30-40 and 0.037 at 40-50 degrees; `1 + (yaw / 27)^2` follows those variances within their
+/// spread. `tests/features.rs` measures it again.
+pub const POINT_NOISE_YAW_DEG: f32 = 27.0;
+
+/// The feature term's weight for a face at `yaw_deg`: `weight / (1 + (yaw / noise_yaw_deg)^2)`,
+/// the weight over the points' variance at that yaw relative to a frontal view, so that the
+/// points pull as far as they can be trusted and the photometric term takes over as the head
+/// turns. The yaw is fixed for a fit (the tracker's prediction), never that of the state being
+/// fitted: the energy must not fall by turning. An infinite `noise_yaw_deg` keeps `weight`.
+pub fn weight_at_yaw(weight: f32, yaw_deg: f32, noise_yaw_deg: f32) -> f32 {
+    let t = yaw_deg / noise_yaw_deg;
+    weight / (1.0 + t * t)
+}
+
 impl Default for FeatureOptions {
     fn default() -> Self {
         FeatureOptions {

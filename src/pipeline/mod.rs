@@ -267,6 +267,17 @@ pub struct TrackConfig {
     /// The front-end landmarks' noise scale, pixels of the frame.
     /// Default: `2`.
     pub feature_sigma_px: f32,
+    /// The yaw, degrees, at which the tracker's refinement trusts the front-end's points half
+    /// as much as in a frontal view ([`crate::fit::features::weight_at_yaw`]): a tracked
+    /// frame's feature weight is divided by `1 + (yaw / feature_noise_yaw_deg)^2` at the
+    /// predicted yaw, as the points' variance grows with the yaw
+    /// ([`crate::fit::features::POINT_NOISE_YAW_DEG`]). Fits whose identity is free keep the
+    /// full weight (the acquisition, the first [`TrackConfig::person_frames`] tracked frames,
+    /// single images): there the points are what holds the face's shape against the skin
+    /// around it that the model does not cover, and with less of them the identity drifts.
+    /// Infinite: the same weight at every yaw.
+    /// Default: `27`.
+    pub feature_noise_yaw_deg: f32,
     /// Whether the photometric term counts ([`crate::fit::solve::FitOptions::photometric`]).
     /// Off (an ablation, `--no-photometric`), every fit of the tracker is the feature term and
     /// the priors alone: the pose, identity and expressions come from the front-end's points
@@ -346,6 +357,7 @@ impl TrackConfig {
             playback_rate: 1.0,
             feature_weight: 0.05,
             feature_sigma_px: 2.0,
+            feature_noise_yaw_deg: crate::fit::features::POINT_NOISE_YAW_DEG,
             photometric: true,
         }
     }
@@ -392,6 +404,13 @@ impl TrackConfig {
                 "feature_sigma_px",
                 self.feature_sigma_px,
                 "a positive number of pixels",
+            );
+        }
+        if self.feature_noise_yaw_deg.is_nan() || self.feature_noise_yaw_deg <= 0.0 {
+            return err(
+                "feature_noise_yaw_deg",
+                self.feature_noise_yaw_deg,
+                "a positive number of degrees (infinite: the same weight at every yaw)",
             );
         }
         if self.samples < 50 {
@@ -475,7 +494,7 @@ mod tests {
         assert_eq!(TrackConfig::default().validate(), Ok(()));
         assert_eq!(TrackConfig::from_budget(12.0).validate(), Ok(()));
         type Spoil = fn(&mut TrackConfig);
-        let bad: [(&str, Spoil); 6] = [
+        let bad: [(&str, Spoil); 8] = [
             ("budget_ms", |c| c.budget_ms = 0.0),
             ("feature_weight", |c| {
                 c.photometric = false;
@@ -486,6 +505,10 @@ mod tests {
                 c.keyframe_prior_scale = f32::NAN
             }),
             ("jaw_prior_scale", |c| c.jaw_prior_scale = -1.0),
+            ("feature_noise_yaw_deg", |c| c.feature_noise_yaw_deg = 0.0),
+            ("feature_noise_yaw_deg", |c| {
+                c.feature_noise_yaw_deg = f32::NAN
+            }),
             ("focal_px", |c| c.focal_px = Some(-5.0)),
         ];
         for (name, spoil) in bad {

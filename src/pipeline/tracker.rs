@@ -30,7 +30,7 @@ pub use crate::fit::confidence::{
     NO_UNEXPLAINED_CONFIDENCE, face_scale_px,
 };
 use crate::fit::detect::{Detector, FaceBox};
-use crate::fit::features::FeatureOptions;
+use crate::fit::features::{FeatureOptions, weight_at_yaw};
 use crate::fit::image::{FitError, confidence, valid_residual};
 use crate::fit::params::ParamSet;
 use crate::fit::person::{Keyframe, fit_person};
@@ -702,7 +702,14 @@ impl Tracker {
             opts.max_iterations = PERSON_STEPS;
             opts.tolerance = self.cfg.person_tolerance;
         }
-        set_features(&mut self.fitter, &self.cfg, hints.landmarks, &mut opts);
+        // The points' weight falls with the yaw where the identity is held; where it is free
+        // (the person frames) the points hold the face's shape, as in the acquisition.
+        let yaw = if set.identity > 0 {
+            0.0
+        } else {
+            s.pred.pose.euler().yaw
+        };
+        set_features(&mut self.fitter, &self.cfg, hints.landmarks, yaw, &mut opts);
         // Start from the constant-velocity prediction or the last estimate, whichever explains
         // this frame better: extrapolating blindly gives a still face momentum, and it drifts.
         // The temporal prior then pulls toward the last estimate, moved on by half the last
@@ -1108,10 +1115,13 @@ impl Tracker {
 }
 
 /// The feature term's points for this frame (none without landmarks) and its settings.
+/// The feature term of a fit: `landmarks`' points as targets, weighted for a face at `yaw_deg`
+/// ([`TrackConfig::feature_noise_yaw_deg`]); none without points or with the term off.
 fn set_features(
     fitter: &mut Fitter,
     cfg: &TrackConfig,
     landmarks: Option<&super::landmarks::FrameLandmarks>,
+    yaw_deg: f32,
     opts: &mut FitOptions,
 ) {
     let Some(l) = landmarks.filter(|_| cfg.feature_weight > 0.0) else {
@@ -1122,7 +1132,7 @@ fn set_features(
         .features
         .set_targets(super::photo::landmark_targets(l));
     opts.features = FeatureOptions {
-        weight: cfg.feature_weight,
+        weight: weight_at_yaw(cfg.feature_weight, yaw_deg, cfg.feature_noise_yaw_deg),
         sigma_px: cfg.feature_sigma_px,
         ..FeatureOptions::default()
     };
