@@ -401,14 +401,14 @@ fn point_scatter(n: usize, yaw_deg: f32, seed: u64) -> f32 {
 /// The tracker trusts the points less as the head turns
 /// ([`facetrack::fit::features::weight_at_yaw`]) because they scatter more: on our own renders
 /// the scatter's variance at 40 degrees of yaw over its variance at 0 is near the
-/// `1 + (40 / POINT_NOISE_YAW_DEG)^2` that the weight assumes (3.2).
+/// `1 + ((40 - FRONTAL_YAW_DEG) / POINT_NOISE_YAW_DEG)^2` that the weight assumes (2.7).
 #[test]
 fn the_points_scatter_more_as_the_head_turns_as_their_weight_assumes() {
-    use facetrack::fit::features::{POINT_NOISE_YAW_DEG, weight_at_yaw};
+    use facetrack::fit::features::{FRONTAL_YAW_DEG, POINT_NOISE_YAW_DEG, weight_at_yaw};
     let frontal = point_scatter(40, 0.0, 11);
     let turned = point_scatter(40, 40.0, 12);
     let measured = (turned / frontal).powi(2);
-    let assumed = 1.0 + (40.0 / POINT_NOISE_YAW_DEG).powi(2);
+    let assumed = 0.05 / weight_at_yaw(0.05, 40.0, POINT_NOISE_YAW_DEG);
     eprintln!(
         "scatter {frontal:.4} at 0 deg, {turned:.4} at 40: variance ratio {measured:.2}, assumed {assumed:.2}"
     );
@@ -416,7 +416,15 @@ fn the_points_scatter_more_as_the_head_turns_as_their_weight_assumes() {
         measured > assumed / 1.6 && measured < assumed * 1.6,
         "variance ratio {measured:.2}, the weight assumes {assumed:.2}"
     );
-    assert_eq!(weight_at_yaw(0.05, 0.0, POINT_NOISE_YAW_DEG), 0.05);
-    assert!((weight_at_yaw(0.05, -POINT_NOISE_YAW_DEG, POINT_NOISE_YAW_DEG) - 0.025).abs() < 1e-7);
+    // Full within the frontal zone, either way; half one noise scale beyond it.
+    for yaw in [0.0, FRONTAL_YAW_DEG, -FRONTAL_YAW_DEG] {
+        assert_eq!(weight_at_yaw(0.05, yaw, POINT_NOISE_YAW_DEG), 0.05);
+    }
+    let half = weight_at_yaw(
+        0.05,
+        -(FRONTAL_YAW_DEG + POINT_NOISE_YAW_DEG),
+        POINT_NOISE_YAW_DEG,
+    );
+    assert!((half - 0.025).abs() < 1e-7, "{half}");
     assert_eq!(weight_at_yaw(0.05, 40.0, f32::INFINITY), 0.05);
 }

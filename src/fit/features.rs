@@ -55,18 +55,27 @@ pub struct FeatureOptions {
 /// corners): the rms distance of the points 17-67 from their surface points, over the face's
 /// unforeshortened eye-corner distance, is 0.0175 at |yaw| 0-10, 0.023 at 20-30, 0.027 at
 /// 30-40 and 0.037 at 40-50 degrees; `1 + (yaw / 27)^2` follows those variances within their
-/// spread. `tests/features.rs` measures it again.
+/// spread ([`weight_at_yaw`] counts the yaw from [`FRONTAL_YAW_DEG`]). `tests/features.rs`
+/// measures it again.
 pub const POINT_NOISE_YAW_DEG: f32 = 27.0;
 
-/// The feature term's weight for a face at `yaw_deg`: `weight / (1 + (yaw / noise_yaw_deg)^2)`,
-/// the weight over the points' variance at that yaw relative to a frontal view, so that the
-/// points pull as far as they can be trusted and the photometric term takes over as the head
-/// turns. The yaw is fixed for a fit (the tracker's prediction), never that of the state being
-/// fitted: the energy must not fall by turning. An infinite `noise_yaw_deg` keeps `weight`.
+/// The feature term's weight for a face at `yaw_deg`:
+/// `weight / (1 + ((|yaw| - FRONTAL_YAW_DEG) / noise_yaw_deg)^2)` beyond [`FRONTAL_YAW_DEG`],
+/// `weight` within it: the weight over the points' variance at that yaw relative to a frontal
+/// view, so that the points pull as far as they can be trusted and the photometric term takes
+/// over as the head turns. The yaw is fixed for a fit (the tracker's prediction), never that of
+/// the state being fitted: the energy must not fall by turning. An infinite `noise_yaw_deg`
+/// keeps `weight`.
 pub fn weight_at_yaw(weight: f32, yaw_deg: f32, noise_yaw_deg: f32) -> f32 {
-    let t = yaw_deg / noise_yaw_deg;
+    let t = (yaw_deg.abs() - FRONTAL_YAW_DEG).max(0.0) / noise_yaw_deg;
     weight / (1.0 + t * t)
 }
+
+/// A yaw, degrees either way, within which [`weight_at_yaw`] keeps the full weight: the points'
+/// scatter does not grow measurably there (0.0175 of the eye-corner distance at |yaw| 0-10,
+/// 0.019 at 10-20), and a frontal face is then tracked exactly as with a constant weight (a
+/// weight changed by a few parts in ten thousand sends a still face on another course).
+pub const FRONTAL_YAW_DEG: f32 = 5.0;
 
 impl Default for FeatureOptions {
     fn default() -> Self {

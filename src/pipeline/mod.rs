@@ -270,7 +270,8 @@ pub struct TrackConfig {
     /// The yaw, degrees, at which the tracker's refinement trusts the front-end's points half
     /// as much as in a frontal view ([`crate::fit::features::weight_at_yaw`]): a tracked
     /// frame's feature weight is divided by `1 + (yaw / feature_noise_yaw_deg)^2` at the
-    /// predicted yaw, as the points' variance grows with the yaw
+    /// predicted yaw, counted from [`crate::fit::features::FRONTAL_YAW_DEG`] (full weight
+    /// within it), as the points' variance grows with the yaw
     /// ([`crate::fit::features::POINT_NOISE_YAW_DEG`]). Fits whose identity is free keep the
     /// full weight (the acquisition, the first [`TrackConfig::person_frames`] tracked frames,
     /// single images): there the points are what holds the face's shape against the skin
