@@ -1114,7 +1114,6 @@ impl Tracker {
     }
 }
 
-/// The feature term's points for this frame (none without landmarks) and its settings.
 /// The feature term of a fit: `landmarks`' points as targets, weighted for a face at `yaw_deg`
 /// ([`TrackConfig::feature_noise_yaw_deg`]); none without points or with the term off.
 fn set_features(
