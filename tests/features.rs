@@ -327,10 +327,10 @@ fn without_the_photometric_term_a_fit_follows_the_points_alone() {
 fn point_scatter(n: usize, yaw_deg: f32, seed: u64) -> f32 {
     use facetrack::capture::Frame;
     use facetrack::frontend::{Frontend, MESH_FOR_IBUG68};
-    use facetrack::model::{FACE_CENTRE, Pose, Texture};
+    use facetrack::model::{FACE_CENTRE, Texture};
     use facetrack::pipeline::frontend_points::FRONTEND_POINTS;
-    use facetrack::render::{Renderer, Target};
-    use facetrack::synth::{Rng, random_person};
+    use facetrack::render::{Renderer, Target, to_rgb8};
+    use facetrack::synth::{Rng, posed_person, random_person};
     let model = facetrack::model::embedded().unwrap();
     let (w, h) = (640u32, 480u32);
     let cam = Camera::new(w, h, Some(600.0));
@@ -351,26 +351,20 @@ fn point_scatter(n: usize, yaw_deg: f32, seed: u64) -> f32 {
             roll: u(10.0),
         };
         let centre = Vec3::new(u(4.0), u(3.0), 52.0 + u(7.0));
-        let mut p = FaceParams::neutral(
-            model.identity.len(),
-            model.expression.len(),
-            model.texture.modes.len(),
-            0.0,
-        );
-        p.identity = identity;
-        p.texture = texture_w;
-        p.pose = Pose::from_euler(euler, Vec3::ZERO);
-        p.pose.t_cm = centre - p.pose.rotation * FACE_CENTRE;
-        let grey = Vec3::splat(0.5);
+        let p = posed_person(&model, identity, texture_w, euler, centre);
         renderer
-            .render_face(&model, &p, &mut shape, &texture, &cam, grey, &mut target)
+            .render_face(
+                &model,
+                &p,
+                &mut shape,
+                &texture,
+                &cam,
+                Vec3::splat(0.5),
+                &mut target,
+            )
             .unwrap();
         (frame.width, frame.height) = (w, h);
-        frame.rgb.clear();
-        frame.rgb.extend(target.color.iter().flat_map(|c| {
-            let c = if c.is_finite() { *c } else { grey };
-            [c.x, c.y, c.z].map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
-        }));
+        to_rgb8(&target, &mut frame.rgb);
         frontend.detect(&frame, &mut detections).unwrap();
         let Some(d) = detections.first() else {
             continue;

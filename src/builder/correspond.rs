@@ -12,9 +12,9 @@
 
 use crate::capture::Frame;
 use crate::frontend::{Frontend, FrontendError, MESH_FOR_IBUG68};
-use crate::model::{FaceModel, FaceParams, Pose, SurfacePoint, Texture};
+use crate::model::{FaceModel, SurfacePoint, Texture};
 use crate::render::{Camera, NO_TRIANGLE, RenderError, Renderer, Target};
-use crate::synth::{Rng, random_person};
+use crate::synth::{Rng, posed_person, random_person};
 use glam::{Vec2, Vec3};
 use std::time::Instant;
 use thiserror::Error;
@@ -77,21 +77,12 @@ pub fn correspond(
             pitch: u(&mut rng, 15.0),
             roll: u(&mut rng, 10.0),
         };
-        let mut p = FaceParams::neutral(
-            model.identity.len(),
-            model.expression.len(),
-            model.texture.modes.len(),
-            0.0,
-        );
-        p.identity = identity;
-        p.texture = texture_w;
-        p.pose = Pose::from_euler(euler, Vec3::ZERO);
         let centre = Vec3::new(
             u(&mut rng, 4.0),
             u(&mut rng, 3.0),
             45.0 + 15.0 * rng.uniform(),
         );
-        p.pose.t_cm = centre - p.pose.rotation * crate::model::FACE_CENTRE;
+        let p = posed_person(model, identity, texture_w, euler, centre);
         let grey = Vec3::splat(0.25 + 0.5 * rng.uniform());
         renderer.render_face(model, &p, &mut shape, &texture, &cam, grey, &mut target)?;
         frame.seq = k as u64;

@@ -190,6 +190,28 @@ pub fn random_person(model: &FaceModel, rng: &mut Rng) -> (Vec<f32>, Vec<f32>) {
     (id, tex)
 }
 
+/// A person's neutral state (`identity`, `texture`: weights as [`random_person`] draws them) at
+/// the rotation `euler`, with the face centre ([`model::FACE_CENTRE`]) at `centre_cam` (cm).
+pub fn posed_person(
+    model: &FaceModel,
+    identity: Vec<f32>,
+    texture: Vec<f32>,
+    euler: model::Euler,
+    centre_cam: Vec3,
+) -> FaceParams {
+    let mut p = FaceParams::neutral(
+        model.identity.len(),
+        model.expression.len(),
+        model.texture.modes.len(),
+        0.0,
+    );
+    p.identity = identity;
+    p.texture = texture;
+    p.pose = Pose::from_euler(euler, Vec3::ZERO);
+    p.pose.t_cm = centre_cam - p.pose.rotation * model::FACE_CENTRE;
+    p
+}
+
 /// Renders every frame of a clip and hands the RGB8 picture and its record to `sink`.
 pub fn generate(
     model: &FaceModel,
