@@ -704,11 +704,7 @@ impl Tracker {
         }
         // The points' weight falls with the yaw where the identity is held; where it is free
         // (the person frames) the points hold the face's shape, as in the acquisition.
-        let yaw = if set.identity > 0 {
-            0.0
-        } else {
-            s.pred.pose.euler().yaw
-        };
+        let yaw = (set.identity == 0).then(|| s.pred.pose.euler().yaw);
         set_features(&mut self.fitter, &self.cfg, hints.landmarks, yaw, &mut opts);
         // Start from the constant-velocity prediction or the last estimate, whichever explains
         // this frame better: extrapolating blindly gives a still face momentum, and it drifts.
@@ -1115,12 +1111,13 @@ impl Tracker {
 }
 
 /// The feature term of a fit: `landmarks`' points as targets, weighted for a face at `yaw_deg`
-/// ([`TrackConfig::feature_noise_yaw_deg`]); none without points or with the term off.
+/// ([`TrackConfig::feature_noise_yaw_deg`]; `None`: the full weight); none without points or
+/// with the term off.
 fn set_features(
     fitter: &mut Fitter,
     cfg: &TrackConfig,
     landmarks: Option<&super::landmarks::FrameLandmarks>,
-    yaw_deg: f32,
+    yaw_deg: Option<f32>,
     opts: &mut FitOptions,
 ) {
     let Some(l) = landmarks.filter(|_| cfg.feature_weight > 0.0) else {
@@ -1131,7 +1128,9 @@ fn set_features(
         .features
         .set_targets(super::photo::landmark_targets(l));
     opts.features = FeatureOptions {
-        weight: weight_at_yaw(cfg.feature_weight, yaw_deg, cfg.feature_noise_yaw_deg),
+        weight: yaw_deg.map_or(cfg.feature_weight, |yaw| {
+            weight_at_yaw(cfg.feature_weight, yaw, cfg.feature_noise_yaw_deg)
+        }),
         sigma_px: cfg.feature_sigma_px,
         ..FeatureOptions::default()
     };
