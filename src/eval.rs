@@ -905,12 +905,7 @@ pub const DRIFT_STEPS: usize = 30;
 /// without a pose.
 pub fn truth_params(model: &FaceModel, t: &FrameRecord) -> Option<FaceParams> {
     let pose = t.pose.as_ref()?;
-    let mut p = FaceParams::neutral(
-        model.identity.len(),
-        model.expression.len(),
-        model.texture.modes.len(),
-        pose.t_cm[2],
-    );
+    let mut p = model.neutral_params(pose.t_cm[2]);
     p.pose.rotation = pose.rotation();
     p.pose.t_cm = glam::Vec3::from_array(pose.t_cm);
     if let Some(id) = &t.identity {

@@ -10,12 +10,7 @@ use facetrack::render::Camera;
 use glam::{Vec2, Vec3};
 
 fn state(model: &FaceModel) -> FaceParams {
-    let mut p = FaceParams::neutral(
-        model.identity.len(),
-        model.expression.len(),
-        model.texture.modes.len(),
-        50.0,
-    );
+    let mut p = model.neutral_params(50.0);
     p.pose.rotation = rotation_from_euler(Euler {
         yaw: 17.0,
         pitch: -8.0,

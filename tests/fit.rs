@@ -170,12 +170,7 @@ fn aaaam_start_converges_where_refinement_alone_does_not() {
                 rng.range(-1.0, 1.0) * 0.02,
                 rng.range(-1.0, 1.0) * 0.05,
             ];
-            let mut start = FaceParams::neutral(
-                m.identity.len(),
-                m.expression.len(),
-                m.texture.modes.len(),
-                50.0,
-            );
+            let mut start = m.neutral_params(50.0);
             start.pose = perturb(&truth, &d);
             let a = f.fit_from(&m, rgb, &start, &phases).unwrap().unwrap();
             f.aaaam_start(&m, &mean_shape, rgb, &mut start);

@@ -5,7 +5,7 @@ use facetrack::fit::jacobian::{
     Frame, JacobianScratch, numeric_pixel_jacobian, pixel_jacobian, render_params,
 };
 use facetrack::fit::params::{Layout, ParamSet};
-use facetrack::model::{self, Euler, FaceParams, Pose};
+use facetrack::model::{self, Euler, Pose};
 use facetrack::render::{Camera, Renderer, Target};
 use glam::Vec3;
 
@@ -14,12 +14,7 @@ fn analytic_jacobian_matches_finite_differences() {
     let m = model::embedded().unwrap();
     let cam = Camera::new(320, 240, Some(480.0));
     let mut rng = Rng(0x7ac0_b1a2);
-    let mut p = FaceParams::neutral(
-        m.identity.len(),
-        m.expression.len(),
-        m.texture.modes.len(),
-        50.0,
-    );
+    let mut p = m.neutral_params(50.0);
     for w in p.identity.iter_mut() {
         *w = rng.normal() * 0.7;
     }

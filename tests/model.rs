@@ -207,12 +207,7 @@ fn renders_of_the_model_change_with_blink_gaze_and_open_mouth() {
             .unwrap();
         t.color.clone()
     };
-    let mut base = FaceParams::neutral(
-        m.identity.len(),
-        m.expression.len(),
-        m.texture.modes.len(),
-        0.0,
-    );
+    let mut base = m.neutral_params(0.0);
     base.pose.t_cm = Vec3::new(0.0, 0.0, 55.0);
     let img0 = render(&base);
     let changed = |img: &[Vec3]| {

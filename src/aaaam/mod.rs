@@ -159,12 +159,7 @@ pub fn sample_appearance(
 
 /// The state an AAAAM is built around: the mean person at `euler`, the reference depth.
 pub fn state(model: &FaceModel, euler: Euler) -> FaceParams {
-    let mut p = FaceParams::neutral(
-        model.identity.len(),
-        model.expression.len(),
-        model.texture.modes.len(),
-        REFERENCE_DEPTH_CM,
-    );
+    let mut p = model.neutral_params(REFERENCE_DEPTH_CM);
     p.pose = Pose::from_euler(euler, Vec3::new(0.0, 0.0, REFERENCE_DEPTH_CM));
     p
 }

@@ -205,12 +205,7 @@ pub const FULL_BOX_AGREEMENT: f32 = 0.55;
 /// A start state from a detector box: frontal at `yaw_deg`, placed so that the nose tip falls
 /// where the calibration puts it and the box width matches [`BOX_WIDTH_CM`].
 pub fn start_from_box(model: &FaceModel, cam: &Camera, b: &FaceBox, euler: Euler) -> FaceParams {
-    let mut p = FaceParams::neutral(
-        model.identity.len(),
-        model.expression.len(),
-        model.texture.modes.len(),
-        50.0,
-    );
+    let mut p = model.neutral_params(50.0);
     let z = cam.fx * BOX_WIDTH_CM / b.width.max(1.0);
     let (cx, cy) = b.center();
     let nose_px = glam::Vec2::new(

@@ -121,12 +121,7 @@ pub fn start_from_points(
     targets: &[LandmarkTarget],
     sigma_px: f32,
 ) -> LandmarkFit {
-    let mut start = FaceParams::neutral(
-        model.identity.len(),
-        model.expression.len(),
-        model.texture.modes.len(),
-        50.0,
-    );
+    let mut start = model.neutral_params(50.0);
     initial_pose(model, cam, targets, &mut start);
     fit_landmarks(
         model,

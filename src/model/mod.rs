@@ -589,6 +589,17 @@ impl FaceModel {
         c
     }
 
+    /// The mean face with this model's modes (all weights 0), frontal, `distance_cm` in front
+    /// of the camera, default light: [`FaceParams::neutral`] sized for the model.
+    pub fn neutral_params(&self, distance_cm: f32) -> FaceParams {
+        FaceParams::neutral(
+            self.identity.len(),
+            self.expression.len(),
+            self.texture.modes.len(),
+            distance_cm,
+        )
+    }
+
     /// Shape of a full parameter set.
     pub fn shape_of(&self, p: &FaceParams, out: &mut Vec<Vec3>) {
         self.shape(&p.identity, &p.expression, &p.gaze_deg, out);

@@ -351,12 +351,7 @@ mod tests {
         let m = model::embedded().unwrap();
         let cam = Camera::new(640, 480, None);
         let face = |k: f32| {
-            let mut p = FaceParams::neutral(
-                m.identity.len(),
-                m.expression.len(),
-                m.texture.modes.len(),
-                50.0,
-            );
+            let mut p = m.neutral_params(50.0);
             p.pose = Pose::from_euler(
                 Euler {
                     yaw: 10.0 * k,

@@ -13,12 +13,7 @@ pub const COLUMNS: u32 = 5;
 
 /// The tiles, in reading order, with the caption `docs/design.md` gives each.
 pub fn tiles(model: &FaceModel) -> Vec<(String, FaceParams)> {
-    let base = FaceParams::neutral(
-        model.identity.len(),
-        model.expression.len(),
-        model.texture.modes.len(),
-        42.0,
-    );
+    let base = model.neutral_params(42.0);
     let mut out = vec![("mean face".to_string(), base.clone())];
     for k in 0..3.min(model.identity.len()) {
         for s in [3.0f32, -3.0] {

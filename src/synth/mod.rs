@@ -199,12 +199,7 @@ pub fn posed_person(
     euler: model::Euler,
     centre_cam: Vec3,
 ) -> FaceParams {
-    let mut p = FaceParams::neutral(
-        model.identity.len(),
-        model.expression.len(),
-        model.texture.modes.len(),
-        0.0,
-    );
+    let mut p = model.neutral_params(0.0);
     p.identity = identity;
     p.texture = texture;
     p.pose = Pose::from_euler(euler, Vec3::ZERO);

@@ -182,7 +182,7 @@ pub fn slowness() -> f32 {
 /// The frame that `cargo bench --features bench --bench fit` fits (a 640x480 pose frame of
 /// seed 4711) and its start: the true identity and texture, the pose 2 degrees and 5 mm off.
 pub fn bench_frame(m: &facetrack::model::FaceModel) -> (Vec<u8>, facetrack::model::FaceParams) {
-    use facetrack::model::{Euler, FaceParams, Pose};
+    use facetrack::model::{Euler, Pose};
     use facetrack::synth::{Preset, SynthConfig, generate};
     let cfg = SynthConfig {
         preset: Preset::Pose,
@@ -203,12 +203,7 @@ pub fn bench_frame(m: &facetrack::model::FaceModel) -> (Vec<u8>, facetrack::mode
     let (rgb, rec) = frame.expect("one frame");
     let pose = rec.pose.expect("pose");
     let (rotation, t_cm) = (pose.rotation(), glam::Vec3::from(pose.t_cm));
-    let mut start = FaceParams::neutral(
-        m.identity.len(),
-        m.expression.len(),
-        m.texture.modes.len(),
-        50.0,
-    );
+    let mut start = m.neutral_params(50.0);
     start.identity = rec.identity.clone().expect("identity");
     start.texture = rec.texture.clone().expect("texture");
     let e = Pose { rotation, t_cm }.euler();
