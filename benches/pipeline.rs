@@ -6,7 +6,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use facetrack::aaaam::Database;
 use facetrack::capture::avi::{AviReader, decode_jpeg_rgb8};
 use facetrack::fit::detect::Detector;
-use facetrack::model::{self, FaceParams, Pose};
+use facetrack::model::{self, Pose};
 use facetrack::output::record::FrameRecord;
 use facetrack::output::track::RecordMaker;
 use facetrack::render::Camera;
@@ -51,12 +51,7 @@ fn bench(c: &mut Criterion) {
     });
 
     let cam = Camera::new(640, 480, None);
-    let mut p = FaceParams::neutral(
-        m.identity.len(),
-        m.expression.len(),
-        m.texture.modes.len(),
-        50.0,
-    );
+    let mut p = m.neutral_params(50.0);
     p.identity = gt.identity.clone().expect("identity");
     p.texture = gt.texture.clone().expect("texture");
     p.pose = truth;
