@@ -26,7 +26,7 @@ fn bench(c: &mut Criterion) {
     c.bench_function("frontend/detect_short_range_640x480", |b| {
         b.iter(|| fe.detect(&frame, &mut found).expect("detect"))
     });
-    let d = found.first().expect("a face in frame 30").clone();
+    let d = *found.first().expect("a face in frame 30");
     let roi = Roi::from_detection(&d, fe.config().crop_scale);
     c.bench_function("frontend/face_mesh_192x192", |b| {
         b.iter(|| fe.landmarks(&frame, &roi).expect("landmarks"))
