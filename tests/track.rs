@@ -408,6 +408,141 @@ fn a_real_clip_in_grey_or_colour_graded_is_tracked_as_the_original() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// `rgb` (`w` x `h`) turned by `deg` about the image centre, clockwise as seen (image x
+/// toward y; bilinear; grey where the turned picture does not reach).
+fn turn_picture(rgb: &mut [u8], w: usize, h: usize, deg: f32) {
+    let src = rgb.to_vec();
+    let (s, c) = deg.to_radians().sin_cos();
+    let (cx, cy) = ((w as f32 - 1.0) / 2.0, (h as f32 - 1.0) / 2.0);
+    for v in 0..h {
+        for u in 0..w {
+            // The source of output pixel (u, v): the inverse of the turn `turn_truth` applies.
+            let (du, dv) = (u as f32 - cx, v as f32 - cy);
+            let (x, y) = (cx + c * du + s * dv, cy - s * du + c * dv);
+            let (x0, y0) = (x.floor(), y.floor());
+            let (fx, fy) = (x - x0, y - y0);
+            let out = &mut rgb[3 * (v * w + u)..3 * (v * w + u) + 3];
+            if x0 < 0.0 || y0 < 0.0 || x0 + 1.0 >= w as f32 || y0 + 1.0 >= h as f32 {
+                out.fill(128);
+                continue;
+            }
+            let (x0, y0) = (x0 as usize, y0 as usize);
+            for (ch, o) in out.iter_mut().enumerate() {
+                let at = |xx: usize, yy: usize| src[3 * (yy * w + xx) + ch] as f32;
+                let top = at(x0, y0) * (1.0 - fx) + at(x0 + 1, y0) * fx;
+                let bottom = at(x0, y0 + 1) * (1.0 - fx) + at(x0 + 1, y0 + 1) * fx;
+                *o = (top * (1.0 - fy) + bottom * fy).round() as u8;
+            }
+        }
+    }
+}
+
+/// A truth record with its picture turned as [`turn_picture`] turns it: the camera frame turned
+/// by `deg` about its axis (x toward y). The principal point must be the image centre.
+fn turn_truth(r: &mut FrameRecord, deg: f32) {
+    let (s, c) = deg.to_radians().sin_cos();
+    let turn = glam::Mat3::from_cols(
+        glam::Vec3::new(c, s, 0.0),
+        glam::Vec3::new(-s, c, 0.0),
+        glam::Vec3::Z,
+    );
+    let (cx, cy) = (r.camera.cx, r.camera.cy);
+    if let Some(p) = r.pose.as_mut() {
+        let rows = glam::Mat3::from_cols_array_2d(&p.r).transpose();
+        p.r = (turn * rows).transpose().to_cols_array_2d();
+        p.t_cm = (turn * glam::Vec3::from(p.t_cm)).to_array();
+    }
+    for q in r.landmarks68_px.iter_mut().flatten() {
+        let (du, dv) = (q[0] - cx, q[1] - cy);
+        *q = [cx + c * du - s * dv, cy + s * du + c * dv];
+    }
+}
+
+#[test]
+fn a_tilted_head_is_tracked_as_an_upright_one() {
+    // The shipped pose clip turned in the picture by 30 degrees either way: the same motion
+    // with the head rolled 23-37 degrees (the clip's own roll is within +-7).
+    let _serial = beside_others();
+    let clip = PathBuf::from(recording("synth_pose_s7001.mjpeg.avi"));
+    let truth = read_records(Path::new(&recording("synth_pose_s7001.gt.jsonl")));
+    let upright = score_track(&track(clip.to_str().unwrap()), &truth);
+    report("upright", &upright);
+    for deg in [30.0f32, -30.0] {
+        let path = tmp(&format!("tilted{deg}.mjpeg.avi"));
+        recode(&clip, &path, |f| {
+            let (w, h) = (f.width as usize, f.height as usize);
+            turn_picture(&mut f.rgb, w, h, deg)
+        });
+        let mut turned = truth.clone();
+        for r in &mut turned {
+            turn_truth(r, deg);
+        }
+        let s = score_track(&track(path.to_str().unwrap()), &turned);
+        report(&format!("turned {deg} deg"), &s);
+        assert!(
+            s.tracked * 100 >= s.frames * 98,
+            "{deg} deg: {} of {}",
+            s.tracked,
+            s.frames
+        );
+        let (rot, nme) = (median(s.rotation_err_deg.clone()), median(s.nme.clone()));
+        let rot_upright = median(upright.rotation_err_deg.clone());
+        assert!(
+            rot < 3.0 && rot < rot_upright + 1.0,
+            "{deg} deg: median rotation error {rot} deg (upright {rot_upright})"
+        );
+        assert!(nme < 0.03, "{deg} deg: median NME {nme}");
+        std::fs::remove_file(&path).ok();
+    }
+}
+
+#[test]
+#[ignore = "needs ../shared"]
+fn a_real_clip_turned_in_the_picture_is_tracked_as_the_original() {
+    // `single_face` turned 30 degrees either way, scored against MediaPipe's points on the
+    // original turned alike: a person tilting the head, or a camera hung askew.
+    let _serial = beside_others();
+    let clip = common::shared_file("recordings/single_face.mjpeg.avi");
+    let peer = read_peer(&common::shared_file(
+        "recordings/mediapipe/single_face.mediapipe.jsonl",
+    ))
+    .unwrap();
+    let (w, h) = (640.0f32, 360.0f32);
+    for deg in [30.0f32, -30.0] {
+        let path = tmp(&format!("real-tilted{deg}.mjpeg.avi"));
+        recode(&clip, &path, |f| {
+            assert_eq!((f.width, f.height), (w as u32, h as u32));
+            let (fw, fh) = (f.width as usize, f.height as usize);
+            turn_picture(&mut f.rgb, fw, fh, deg)
+        });
+        let (sn, cs) = deg.to_radians().sin_cos();
+        let (cx, cy) = ((w - 1.0) / 2.0, (h - 1.0) / 2.0);
+        let mut turned = peer.clone();
+        for q in turned
+            .iter_mut()
+            .filter_map(|p| p.landmarks68_px.as_mut())
+            .flatten()
+        {
+            let (du, dv) = (q[0] - cx, q[1] - cy);
+            *q = [cx + cs * du - sn * dv, cy + sn * du + cs * dv];
+        }
+        let r = track(path.to_str().unwrap());
+        assert_eq!(r.len(), 72, "{deg} deg");
+        for f in &r[3..] {
+            assert_eq!(
+                state(f),
+                "tracking",
+                "{deg} deg: frame {} not tracked",
+                f.frame
+            );
+        }
+        let nme = 100.0 * median(score_against_peer(&r, &turned).nme);
+        println!("turned {deg} deg: median {nme:.2} % from MediaPipe's points, turned alike");
+        assert!(nme < 4.5, "{deg} deg: {nme} % from MediaPipe's points");
+        std::fs::remove_file(&path).ok();
+    }
+}
+
 /// Where each picture's chunk starts in an MJPEG AVI's bytes (`00dc` then a JPEG start).
 fn picture_starts(avi: &[u8]) -> Vec<usize> {
     (0..avi.len() - 8)
