@@ -783,6 +783,136 @@ pub fn follow(records: &[FrameRecord], truth: &[FrameRecord]) -> (f32, i32) {
     (slope, best.1)
 }
 
+/// The turn that an identity gives the face besides its shape: the rotation part of the
+/// least-squares rigid motion (`omega x (X - c) + tau`, `c` the mean face's centroid) that
+/// best matches the identity's displacement of the mean face over all of the model's
+/// vertices, as a small-angle rotation vector in degrees about the model's axes. ICT's modes
+/// carry such a turn (docs/design.md, "The pose belongs to the identity's frame"), so a pose
+/// in the model's frame is only as right as the identity's turn.
+pub fn identity_tilt_deg(model: &FaceModel, identity: &[f32]) -> glam::Vec3 {
+    let mut shape = Vec::new();
+    model.identity_shape(identity, &mut shape);
+    let n = model.mean.len().max(1);
+    let c = model.mean.iter().copied().sum::<glam::Vec3>() / n as f32;
+    let mut ata = nalgebra::Matrix6::<f64>::zeros();
+    let mut atb = nalgebra::Vector6::<f64>::zeros();
+    for (x, y) in model.mean.iter().zip(&shape) {
+        let (x, d) = ((*x - c).as_dvec3(), (*y - *x).as_dvec3());
+        // Row i of the 3x6 system: d_i = (omega x x)_i + tau_i.
+        let rows = [
+            ([0.0, x.z, -x.y, 1.0, 0.0, 0.0], d.x),
+            ([-x.z, 0.0, x.x, 0.0, 1.0, 0.0], d.y),
+            ([x.y, -x.x, 0.0, 0.0, 0.0, 1.0], d.z),
+        ];
+        for (r, di) in rows {
+            let r = nalgebra::Vector6::from_row_slice(&r);
+            ata += r * r.transpose();
+            atb += r * di;
+        }
+    }
+    match ata.cholesky() {
+        Some(ch) => {
+            let w = ch.solve(&atb);
+            glam::Vec3::new(w[0] as f32, w[1] as f32, w[2] as f32) * 180.0 / std::f32::consts::PI
+        }
+        None => glam::Vec3::NAN,
+    }
+}
+
+/// The rotation that best turns the centred points `a` onto the centred points `b` (Kabsch,
+/// equal weights).
+fn aligning_rotation(a: &[glam::Vec3], b: &[glam::Vec3]) -> glam::Mat3 {
+    let n = a.len().max(1) as f32;
+    let (ca, cb) = (
+        a.iter().copied().sum::<glam::Vec3>() / n,
+        b.iter().copied().sum::<glam::Vec3>() / n,
+    );
+    let mut h = nalgebra::Matrix3::<f64>::zeros();
+    for (p, q) in a.iter().zip(b) {
+        let (p, q) = ((*p - ca).as_dvec3(), (*q - cb).as_dvec3());
+        h += nalgebra::Vector3::new(p.x, p.y, p.z)
+            * nalgebra::Vector3::new(q.x, q.y, q.z).transpose();
+    }
+    let svd = h.svd(true, true);
+    let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
+        return glam::Mat3::IDENTITY;
+    };
+    let d = (v_t.transpose() * u.transpose()).determinant().signum();
+    let r = v_t.transpose()
+        * nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, 1.0, d))
+        * u.transpose();
+    glam::Mat3::from_cols_array(&std::array::from_fn(|i| r[(i % 3, i / 3)] as f32))
+}
+
+/// Over the tracked frames whose record and truth both have an identity: the rotation error
+/// once the estimate is turned by the rotation that aligns its identity's neutral shape with
+/// the truth's (what is left when the identity's own turn, [`identity_tilt_deg`], is not
+/// counted against the pose), and the tracked identity's turn about the model's x axis less
+/// the truth's, degrees.
+pub fn shape_aligned_errors(
+    model: &FaceModel,
+    records: &[FrameRecord],
+    truth: &[FrameRecord],
+) -> (Vec<f32>, Vec<f32>) {
+    let (mut aligned, mut tilt) = (Vec::new(), Vec::new());
+    let (mut est_shape, mut true_shape) = (Vec::new(), Vec::new());
+    let mut last: Option<(Vec<f32>, Vec<f32>, glam::Mat3, f32)> = None;
+    for r in records {
+        let tracked = r.fit.as_ref().and_then(|f| f.state.as_deref()) == Some("tracking");
+        let Some(t) = truth.iter().find(|t| t.frame == r.frame) else {
+            continue;
+        };
+        let (Some(pe), Some(pt), Some(we), Some(wt)) = (&r.pose, &t.pose, &r.identity, &t.identity)
+        else {
+            continue;
+        };
+        if !tracked {
+            continue;
+        }
+        let (q, dx) = match &last {
+            Some((a, b, q, dx)) if a == we && b == wt => (*q, *dx),
+            _ => {
+                model.identity_shape(we, &mut est_shape);
+                model.identity_shape(wt, &mut true_shape);
+                let q = aligning_rotation(&est_shape, &true_shape);
+                let dx = identity_tilt_deg(model, we).x - identity_tilt_deg(model, wt).x;
+                last = Some((we.clone(), wt.clone(), q, dx));
+                (q, dx)
+            }
+        };
+        aligned.push(rotation_angle_deg(
+            pe.rotation() * q.transpose(),
+            pt.rotation(),
+        ));
+        tilt.push(dx);
+    }
+    (aligned, tilt)
+}
+
+/// What `eval records` adds when the truth has identities: the truth's own identity turn, the
+/// tracked one's against it, and the rotation error with the tracked shape aligned to the true
+/// one ([`shape_aligned_errors`]). `None` without identities.
+pub fn identity_report(
+    model: &FaceModel,
+    records: &[FrameRecord],
+    truth: &[FrameRecord],
+) -> Option<String> {
+    let (aligned, tilt) = shape_aligned_errors(model, records, truth);
+    let first = truth.iter().find_map(|t| t.identity.as_ref())?;
+    if aligned.is_empty() {
+        return None;
+    }
+    let own = identity_tilt_deg(model, first);
+    Some(format!(
+        "identity: the truth's turns the face by ({:.2}, {:.2}, {:.2}) deg about the model's axes; the tracked identity's turn about x less the truth's: median {:.2} deg; rotation error with the tracked shape aligned to the true one: median {:.2} deg",
+        own.x,
+        own.y,
+        own.z,
+        median_of(&tilt),
+        median_of(&aligned)
+    ))
+}
+
 /// The `q` quantile (nearest rank) of a sample (NaN for none).
 pub fn quantile(v: &[f32], q: f32) -> f32 {
     let mut v = v.to_vec();
@@ -798,6 +928,69 @@ pub fn quantile(v: &[f32], q: f32) -> f32 {
 mod tests {
     use super::*;
     use crate::output::record::FitFields;
+
+    fn posed(identity: Vec<f32>, rotation: glam::Mat3, state: Option<&str>) -> FrameRecord {
+        FrameRecord {
+            pose: Some(PoseRecord::from_pose(&crate::model::Pose {
+                rotation,
+                t_cm: glam::Vec3::new(0.0, 0.0, 50.0),
+            })),
+            identity: Some(identity),
+            fit: state.map(|s| FitFields {
+                state: Some(s.into()),
+                ..FitFields::default()
+            }),
+            ..FrameRecord::default()
+        }
+    }
+
+    #[test]
+    fn an_identity_that_turns_the_face_is_not_counted_against_the_pose() {
+        let m = crate::model::embedded().unwrap();
+        let n = m.identity.len();
+        assert!(identity_tilt_deg(&m, &vec![0.0; n]).length() < 1e-4);
+        // ICT's identity mode 1 turns the face nose-up as well as shaping it.
+        let mut w = vec![0.0; n];
+        w[1] = 1.0;
+        let tilt = identity_tilt_deg(&m, &w);
+        assert!((-1.5..-1.0).contains(&tilt.x), "{tilt}");
+        assert!(tilt.y.abs() < 0.1 && tilt.z.abs() < 0.1, "{tilt}");
+        // A fit with that identity that explains the same image has the pose turned back by
+        // the identity's turn: wrong by about 1.3 deg as reported, right once the shapes are
+        // aligned.
+        let truth_rotation = crate::model::FRONTAL * glam::Mat3::from_rotation_y(0.3);
+        let back = glam::Mat3::from_quat(glam::Quat::from_scaled_axis(
+            tilt * (std::f32::consts::PI / 180.0),
+        ));
+        let truth = vec![posed(vec![0.0; n], truth_rotation, None)];
+        let turned = vec![posed(
+            w.clone(),
+            truth_rotation * back.transpose(),
+            Some("tracking"),
+        )];
+        let plain = score_track(&turned, &truth).rotation_err_deg[0];
+        let (aligned, dx) = shape_aligned_errors(&m, &turned, &truth);
+        assert!(
+            (plain - tilt.length()).abs() < 0.05,
+            "{plain} against {tilt}"
+        );
+        assert!(aligned[0] < 0.3, "aligned {}", aligned[0]);
+        assert!((dx[0] - tilt.x).abs() < 1e-4);
+        // The true identity: nothing to align, the same error.
+        let same = vec![posed(vec![0.0; n], truth_rotation * back, Some("tracking"))];
+        let (aligned, dx) = shape_aligned_errors(&m, &same, &truth);
+        assert!((aligned[0] - score_track(&same, &truth).rotation_err_deg[0]).abs() < 1e-3);
+        assert_eq!(dx[0], 0.0);
+        let report = identity_report(&m, &same, &truth).unwrap();
+        assert!(
+            report.contains("aligned to the true one: median"),
+            "{report}"
+        );
+        // Frames not tracked are left out.
+        let lost = vec![posed(w, truth_rotation, Some("acquiring"))];
+        assert!(shape_aligned_errors(&m, &lost, &truth).0.is_empty());
+        assert!(identity_report(&m, &lost, &truth).is_none());
+    }
 
     fn ours(frame: u64, points: &[[f32; 2]], state: &str) -> FrameRecord {
         FrameRecord {

@@ -1244,6 +1244,9 @@ fn cmd_eval(c: EvalCommand, quiet: bool) -> Result<(), Exit> {
                 recs.iter_mut().for_each(|r| s.apply(r));
             }
             println!("{}", facetrack::eval::records_report(&recs, &truth));
+            if let Some(line) = facetrack::eval::identity_report(&m, &recs, &truth) {
+                println!("{line}");
+            }
         }
         EvalCommand::London { faces, solver } => {
             let bar = Bar::new(quiet, "fit");

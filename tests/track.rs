@@ -200,6 +200,7 @@ fn track_the_shipped_pose_clip_from_the_command_line() {
         "eyeBlink_L",
         "confidence: rank correlation",
         "gaze error",
+        "rotation error with the tracked shape aligned to the true one",
     ] {
         assert!(text.contains(key), "{key} missing: {text}");
     }
