@@ -363,11 +363,7 @@ fn real_recordings_acquire_lose_and_never_invent_a_face() {
 #[ignore = "needs ../shared"]
 fn a_real_clip_in_grey_or_colour_graded_is_tracked_as_the_original() {
     let _serial = beside_others();
-    let clip = common::shared_file("recordings/single_face.mjpeg.avi");
-    let peer = read_peer(&common::shared_file(
-        "recordings/mediapipe/single_face.mediapipe.jsonl",
-    ))
-    .unwrap();
+    let (clip, peer) = single_face_and_peer();
     let grey = |p: [u8; 3]| {
         let y = (0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32).round() as u8;
         [y; 3]
@@ -382,31 +378,50 @@ fn a_real_clip_in_grey_or_colour_graded_is_tracked_as_the_original() {
     };
     type PixelChange<'a> = &'a dyn Fn([u8; 3]) -> [u8; 3];
     let variants: [(&str, PixelChange); 2] = [("grey", &grey), ("graded", &graded)];
-    let dir = tmp("cameras");
-    std::fs::create_dir_all(&dir).unwrap();
     for (name, change) in variants {
-        let path = dir.join(format!("{name}.mjpeg.avi"));
-        recode(&clip, &path, |frame| {
+        let nme = track_changed_clip(&clip, name, &peer, |frame| {
             for p in frame.rgb.chunks_exact_mut(3) {
                 p.copy_from_slice(&change([p[0], p[1], p[2]]));
             }
         });
-        let r = track(path.to_str().unwrap());
-        assert_eq!(r.len(), 72, "{name}");
-        for f in &r[3..] {
-            assert_eq!(
-                state(f),
-                "tracking",
-                "{name}: frame {} not tracked",
-                f.frame
-            );
-        }
-        let s = score_against_peer(&r, &peer);
-        let nme = 100.0 * median(s.nme.clone());
         println!("{name}: median {nme:.2} % from MediaPipe's points on the original");
         assert!(nme < 4.5, "{name}: {nme} % from MediaPipe's points");
     }
-    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `single_face` from ../shared, and MediaPipe's points on it.
+fn single_face_and_peer() -> (PathBuf, Vec<facetrack::eval::PeerFrame>) {
+    let clip = common::shared_file("recordings/single_face.mjpeg.avi");
+    let peer = read_peer(&common::shared_file(
+        "recordings/mediapipe/single_face.mediapipe.jsonl",
+    ))
+    .unwrap();
+    (clip, peer)
+}
+
+/// `clip` (a real recording of 72 frames) re-coded with each frame changed by `change`, then
+/// tracked offline: every frame from the third on must be tracked. Returns the median
+/// distance of its points 17-67 from `peer`'s, in percent of the peer's eye-corner distance.
+fn track_changed_clip(
+    clip: &Path,
+    name: &str,
+    peer: &[facetrack::eval::PeerFrame],
+    change: impl FnMut(&mut facetrack::capture::Frame),
+) -> f32 {
+    let path = tmp(&format!("{name}.mjpeg.avi"));
+    recode(clip, &path, change);
+    let r = track(path.to_str().unwrap());
+    std::fs::remove_file(&path).ok();
+    assert_eq!(r.len(), 72, "{name}");
+    for f in &r[3..] {
+        assert_eq!(
+            state(f),
+            "tracking",
+            "{name}: frame {} not tracked",
+            f.frame
+        );
+    }
+    100.0 * median(score_against_peer(&r, peer).nme)
 }
 
 /// `rgb` (`w` x `h`) turned by `deg` about the image centre, clockwise as seen (image x
@@ -441,22 +456,23 @@ fn turn_picture(rgb: &mut [u8], w: usize, h: usize, deg: f32) {
 /// A truth record with its picture turned as [`turn_picture`] turns it: the camera frame turned
 /// by `deg` about its axis (x toward y). The principal point must be the image centre.
 fn turn_truth(r: &mut FrameRecord, deg: f32) {
-    let (s, c) = deg.to_radians().sin_cos();
-    let turn = glam::Mat3::from_cols(
-        glam::Vec3::new(c, s, 0.0),
-        glam::Vec3::new(-s, c, 0.0),
-        glam::Vec3::Z,
-    );
-    let (cx, cy) = (r.camera.cx, r.camera.cy);
+    let turn = glam::Mat3::from_rotation_z(deg.to_radians());
+    let centre = [r.camera.cx, r.camera.cy];
     if let Some(p) = r.pose.as_mut() {
         let rows = glam::Mat3::from_cols_array_2d(&p.r).transpose();
         p.r = (turn * rows).transpose().to_cols_array_2d();
         p.t_cm = (turn * glam::Vec3::from(p.t_cm)).to_array();
     }
     for q in r.landmarks68_px.iter_mut().flatten() {
-        let (du, dv) = (q[0] - cx, q[1] - cy);
-        *q = [cx + c * du - s * dv, cy + s * du + c * dv];
+        *q = turn_point(*q, centre, deg);
     }
+}
+
+/// Image point `q` turned by `deg` about `centre` as [`turn_picture`] turns the picture.
+fn turn_point(q: [f32; 2], centre: [f32; 2], deg: f32) -> [f32; 2] {
+    let (s, c) = deg.to_radians().sin_cos();
+    let (du, dv) = (q[0] - centre[0], q[1] - centre[1]);
+    [centre[0] + c * du - s * dv, centre[1] + s * du + c * dv]
 }
 
 #[test]
@@ -503,44 +519,24 @@ fn a_real_clip_turned_in_the_picture_is_tracked_as_the_original() {
     // `single_face` turned 30 degrees either way, scored against MediaPipe's points on the
     // original turned alike: a person tilting the head, or a camera hung askew.
     let _serial = beside_others();
-    let clip = common::shared_file("recordings/single_face.mjpeg.avi");
-    let peer = read_peer(&common::shared_file(
-        "recordings/mediapipe/single_face.mediapipe.jsonl",
-    ))
-    .unwrap();
-    let (w, h) = (640.0f32, 360.0f32);
+    let (clip, peer) = single_face_and_peer();
+    let centre = [(640.0 - 1.0) / 2.0, (360.0 - 1.0) / 2.0];
     for deg in [30.0f32, -30.0] {
-        let path = tmp(&format!("real-tilted{deg}.mjpeg.avi"));
-        recode(&clip, &path, |f| {
-            assert_eq!((f.width, f.height), (w as u32, h as u32));
-            let (fw, fh) = (f.width as usize, f.height as usize);
-            turn_picture(&mut f.rgb, fw, fh, deg)
-        });
-        let (sn, cs) = deg.to_radians().sin_cos();
-        let (cx, cy) = ((w - 1.0) / 2.0, (h - 1.0) / 2.0);
         let mut turned = peer.clone();
         for q in turned
             .iter_mut()
             .filter_map(|p| p.landmarks68_px.as_mut())
             .flatten()
         {
-            let (du, dv) = (q[0] - cx, q[1] - cy);
-            *q = [cx + cs * du - sn * dv, cy + sn * du + cs * dv];
+            *q = turn_point(*q, centre, deg);
         }
-        let r = track(path.to_str().unwrap());
-        assert_eq!(r.len(), 72, "{deg} deg");
-        for f in &r[3..] {
-            assert_eq!(
-                state(f),
-                "tracking",
-                "{deg} deg: frame {} not tracked",
-                f.frame
-            );
-        }
-        let nme = 100.0 * median(score_against_peer(&r, &turned).nme);
+        let nme = track_changed_clip(&clip, &format!("turned{deg}"), &turned, |f| {
+            assert_eq!((f.width, f.height), (640, 360));
+            let (w, h) = (f.width as usize, f.height as usize);
+            turn_picture(&mut f.rgb, w, h, deg)
+        });
         println!("turned {deg} deg: median {nme:.2} % from MediaPipe's points, turned alike");
         assert!(nme < 4.5, "{deg} deg: {nme} % from MediaPipe's points");
-        std::fs::remove_file(&path).ok();
     }
 }
 
