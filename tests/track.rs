@@ -428,13 +428,11 @@ fn track_changed_clip(
 /// toward y; bilinear; grey where the turned picture does not reach).
 fn turn_picture(rgb: &mut [u8], w: usize, h: usize, deg: f32) {
     let src = rgb.to_vec();
-    let (s, c) = deg.to_radians().sin_cos();
-    let (cx, cy) = ((w as f32 - 1.0) / 2.0, (h as f32 - 1.0) / 2.0);
+    let centre = [(w as f32 - 1.0) / 2.0, (h as f32 - 1.0) / 2.0];
     for v in 0..h {
         for u in 0..w {
-            // The source of output pixel (u, v): the inverse of the turn `turn_truth` applies.
-            let (du, dv) = (u as f32 - cx, v as f32 - cy);
-            let (x, y) = (cx + c * du + s * dv, cy - s * du + c * dv);
+            // The source of output pixel (u, v): the inverse turn.
+            let [x, y] = turn_point([u as f32, v as f32], centre, -deg);
             let (x0, y0) = (x.floor(), y.floor());
             let (fx, fy) = (x - x0, y - y0);
             let out = &mut rgb[3 * (v * w + u)..3 * (v * w + u) + 3];
@@ -468,7 +466,7 @@ fn turn_truth(r: &mut FrameRecord, deg: f32) {
     }
 }
 
-/// Image point `q` turned by `deg` about `centre` as [`turn_picture`] turns the picture.
+/// Image point `q` turned by `deg` about `centre`, clockwise as seen (image x toward y).
 fn turn_point(q: [f32; 2], centre: [f32; 2], deg: f32) -> [f32; 2] {
     let (s, c) = deg.to_radians().sin_cos();
     let (du, dv) = (q[0] - centre[0], q[1] - centre[1]);
