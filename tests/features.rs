@@ -192,6 +192,54 @@ fn energy_is_zero_on_its_points_and_grows_off_them() {
     assert!(e1 > 0.0 && e2 > e1, "{e1} {e2}");
 }
 
+#[test]
+fn a_pose_far_from_its_points_is_moved_onto_them_and_one_on_them_stays() {
+    let model = facetrack::model::embedded().unwrap();
+    let cam = Camera::new(640, 480, Some(600.0));
+    let p = state(&model);
+    let mut shape = Vec::new();
+    model.shape_of(&p, &mut shape);
+    let mut term = FeatureTerm::new();
+    term.set_targets(targets(&model, &cam, &p, 0.0));
+    // A start 15 degrees and 2 cm off, as a fast turn between two frames leaves it.
+    let mut pose = p.pose.turned(Vec3::new(0.1, -0.22, 0.05));
+    pose.t_cm += Vec3::new(1.5, -1.0, 1.0);
+    let start = facetrack::model::rotation_angle_deg(pose.rotation, p.pose.rotation);
+    assert!(start > 14.0, "{start}");
+    let rms = term.fit_pose(&model, &shape, &mut pose, &cam, 2.0, 3.0, 10);
+    let left = facetrack::model::rotation_angle_deg(pose.rotation, p.pose.rotation);
+    assert!(rms < 0.05, "rms {rms} px");
+    assert!(left < 0.05, "{left} deg left of {start}");
+    assert!((pose.t_cm - p.pose.t_cm).length() < 0.02, "{:?}", pose.t_cm);
+    // On its points: no step lowers the energy, so the pose is left as it is.
+    let mut on = p.pose;
+    let rms = term.fit_pose(&model, &shape, &mut on, &cam, 2.0, 3.0, 10);
+    assert!(rms < 1e-3, "{rms}");
+    assert!(facetrack::model::rotation_angle_deg(on.rotation, p.pose.rotation) < 0.01);
+    // Points a few pixels off each: the end is no further from them than the start.
+    term.set_targets(targets(&model, &cam, &p, 4.0));
+    let mut noisy = p.pose.turned(Vec3::new(0.0, 0.15, 0.0));
+    let before = term.rms_px(
+        &model,
+        &shape,
+        &FaceParams {
+            pose: noisy,
+            ..p.clone()
+        },
+        &cam,
+    );
+    let after = term.fit_pose(&model, &shape, &mut noisy, &cam, 2.0, 3.0, 10);
+    assert!(after < before && after < 4.0, "{before} -> {after} px");
+    // No targets: nothing to move to.
+    term.clear();
+    let mut none = pose;
+    assert_eq!(
+        term.fit_pose(&model, &shape, &mut none, &cam, 2.0, 3.0, 10),
+        0.0
+    );
+    assert_eq!(none.rotation, pose.rotation);
+}
+
 /// The committed correspondence of the front-end's points to the model's surface is what
 /// `facetrack model correspond` makes of the embedded model and front-end (run again here), and
 /// it was made for the embedded model's mesh.

@@ -162,6 +162,16 @@ impl FeatureTerm {
 
     /// Root mean square distance, pixels, between the targets and their points at the state.
     pub fn rms_px(&self, model: &FaceModel, shape: &[Vec3], p: &FaceParams, cam: &Camera) -> f32 {
+        self.rms_px_at(model, shape, &p.pose, cam)
+    }
+
+    fn rms_px_at(
+        &self,
+        model: &FaceModel,
+        shape: &[Vec3],
+        pose: &crate::model::Pose,
+        cam: &Camera,
+    ) -> f32 {
         if self.targets.is_empty() {
             return 0.0;
         }
@@ -169,7 +179,7 @@ impl FeatureTerm {
             .targets
             .iter()
             .map(|t| {
-                let x = p.pose.apply(model.surface_point(&t.point, shape));
+                let x = pose.apply(model.surface_point(&t.point, shape));
                 (project(cam, x) - t.px).length_squared()
             })
             .sum();
@@ -266,6 +276,96 @@ impl FeatureTerm {
                 }
             }
         }
+    }
+}
+
+impl FeatureTerm {
+    /// Moves `pose` (the shape `shape` held) to the targets by at most `iterations`
+    /// Levenberg-Marquardt steps on the points alone, Huber-weighted as the term is (noise
+    /// scale `sigma_px`, threshold `huber`), the rotation turned about [`FACE_CENTRE`]; a step
+    /// is kept only if it lowers that energy, so the pose is never moved further from the
+    /// points. Returns the points' rms distance, pixels, at the pose it ends at. For a start
+    /// the points place far off (a fast turn between frames, a low frame rate): a few
+    /// microseconds a step, on the stack.
+    #[allow(clippy::too_many_arguments)]
+    pub fn fit_pose(
+        &self,
+        model: &FaceModel,
+        shape: &[Vec3],
+        pose: &mut crate::model::Pose,
+        cam: &Camera,
+        sigma_px: f32,
+        huber_at: f32,
+        iterations: usize,
+    ) -> f32 {
+        type M6 = nalgebra::Matrix6<f64>;
+        type V6 = nalgebra::Vector6<f64>;
+        let energy = |pose: &crate::model::Pose| -> f64 {
+            self.targets
+                .iter()
+                .map(|t| {
+                    let x = pose.apply(model.surface_point(&t.point, shape));
+                    let d = (project(cam, x) - t.px).length() / sigma_px;
+                    (t.weight * huber(d, huber_at)) as f64
+                })
+                .sum()
+        };
+        if self.targets.is_empty() {
+            return 0.0;
+        }
+        let mut e = energy(pose);
+        let mut lambda = 1e-3;
+        let inv_s2 = 1.0 / (sigma_px * sigma_px) as f64;
+        for _ in 0..iterations {
+            let (mut h, mut g) = (M6::zeros(), V6::zeros());
+            let centre_cam = pose.rotation * FACE_CENTRE;
+            for t in &self.targets {
+                let x_model = model.surface_point(&t.point, shape);
+                let x = pose.rotation * x_model + pose.t_cm;
+                let r = project(cam, x) - t.px;
+                let omega = huber_weight(r.length() / sigma_px, huber_at) as f64;
+                let iz = 1.0 / x.z;
+                let ju = Vec3::new(cam.fx * iz, 0.0, -cam.fx * x.x * iz * iz);
+                let jv = Vec3::new(0.0, cam.fy * iz, -cam.fy * x.y * iz * iz);
+                let arm = pose.rotation * x_model - centre_cam;
+                let (mut du, mut dv) = (V6::zeros(), V6::zeros());
+                for (a, axis) in [Vec3::X, Vec3::Y, Vec3::Z].into_iter().enumerate() {
+                    du[a] = ju.dot(axis.cross(arm)) as f64;
+                    dv[a] = jv.dot(axis.cross(arm)) as f64;
+                    du[3 + a] = ju.dot(axis) as f64;
+                    dv[3 + a] = jv.dot(axis) as f64;
+                }
+                let s = t.weight as f64 * omega * inv_s2;
+                h += s * (du * du.transpose() + dv * dv.transpose());
+                g += s * (du * r.x as f64 + dv * r.y as f64);
+            }
+            let mut improved = false;
+            while lambda < 1e6 {
+                let mut a = h;
+                for i in 0..6 {
+                    a[(i, i)] += lambda * h[(i, i)].max(1e-9);
+                }
+                let Some(step) = a.cholesky().map(|c| -c.solve(&g)) else {
+                    lambda *= 10.0;
+                    continue;
+                };
+                let w = Vec3::new(step[0] as f32, step[1] as f32, step[2] as f32);
+                let mut trial = pose.turned(w);
+                trial.t_cm += Vec3::new(step[3] as f32, step[4] as f32, step[5] as f32);
+                let e_trial = energy(&trial);
+                if e_trial.is_finite() && e_trial < e {
+                    (*pose, e) = (trial, e_trial);
+                    lambda = (lambda * 0.1).max(1e-7);
+                    improved = true;
+                    break;
+                }
+                lambda *= 10.0;
+            }
+            if !improved {
+                break;
+            }
+        }
+        self.rms_px_at(model, shape, pose, cam)
     }
 }
 
