@@ -25,13 +25,29 @@ fn tmp(name: &str) -> PathBuf {
 
 /// Re-codes every frame of the recording `clip` as an MJPEG AVI at `path` (30 fps, JPEG quality
 /// 90), each frame first changed in place by `change`.
-fn recode(clip: &Path, path: &Path, mut change: impl FnMut(&mut facetrack::capture::Frame)) {
+fn recode(clip: &Path, path: &Path, change: impl FnMut(&mut facetrack::capture::Frame)) {
+    recode_every(clip, path, 1, change)
+}
+
+/// [`recode`] of every `every`-th frame (the first included), at 30 / `every` fps: the clip as
+/// a camera at that lower rate would have filmed it.
+fn recode_every(
+    clip: &Path,
+    path: &Path,
+    every: u32,
+    mut change: impl FnMut(&mut facetrack::capture::Frame),
+) {
     let mut src = facetrack::capture::open(clip.to_str().unwrap()).unwrap();
     let (w, h) = (src.info().width, src.info().height);
-    let mut avi = facetrack::output::avi::AviWriter::create(path, w, h, 30, 1).unwrap();
+    let mut avi = facetrack::output::avi::AviWriter::create(path, w, h, 30, every).unwrap();
     let mut frame = facetrack::capture::Frame::empty();
     let mut jpeg = Vec::new();
+    let mut n = 0u32;
     while src.read(&mut frame).unwrap() {
+        n += 1;
+        if !(n - 1).is_multiple_of(every) {
+            continue;
+        }
         change(&mut frame);
         facetrack::output::avi::encode_jpeg_rgb8(&frame.rgb, w, h, 90, &mut jpeg).unwrap();
         avi.write_jpeg(&jpeg).unwrap();
@@ -1394,6 +1410,48 @@ fn independent_render(name: &str) -> (std::path::PathBuf, Vec<FrameRecord>) {
     )))
     .unwrap();
     (clip, truth)
+}
+
+/// The independent `dev_hard` render as a 10 fps camera films it: every third frame, so that
+/// a turn between two frames reaches 20 degrees. The first frames after an acquisition (whose
+/// velocity is not known yet) and the fast turns start far from the face; the fit starts from
+/// the pose the frame's own points give. Every frame is tracked, and the estimate moves with
+/// the head.
+#[test]
+#[ignore = "needs ../shared"]
+fn a_fast_clip_at_a_third_of_its_frame_rate_is_tracked_through_its_turns() {
+    let _serial = beside_others();
+    let (clip, truth) = independent_render("dev_hard");
+    let path = tmp("third-rate.mjpeg.avi");
+    recode_every(&clip, &path, 3, |_| {});
+    let thinned: Vec<FrameRecord> = truth
+        .iter()
+        .filter(|t| t.frame.is_multiple_of(3))
+        .map(|t| FrameRecord {
+            frame: t.frame / 3,
+            ..t.clone()
+        })
+        .collect();
+    let cfg = TrackConfig {
+        focal_px: Some(truth[0].camera.fx),
+        ..TrackConfig::from_budget(1000.0)
+    };
+    let records = track_with(path.to_str().unwrap(), &cfg, Feed::Offline);
+    std::fs::remove_file(&path).ok();
+    let s = score_track(&records, &thinned);
+    let (slope, _) = facetrack::eval::follow(&records, &thinned);
+    report("dev_hard at 10 fps", &s);
+    eprintln!("motion slope {slope:.2}");
+    assert_eq!(s.frames, 50);
+    assert!(
+        s.tracked * 100 >= s.frames * 98,
+        "{} of {} frames tracked",
+        s.tracked,
+        s.frames
+    );
+    let nme = 100.0 * median(s.nme.clone());
+    assert!(nme < 3.0, "median NME {nme} %");
+    assert!((0.85..1.15).contains(&slope), "motion slope {slope}");
 }
 
 /// A hand over the mouth: frames 40-89 of the independent `dev_easy` render with a flat

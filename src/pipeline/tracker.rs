@@ -367,6 +367,13 @@ pub const AWAIT_POINTS_FRAMES: usize = 3;
 pub const DETECTOR_YAW_DEG: f32 = 30.0;
 /// Steps of each offline person frame (identity and texture free).
 pub const PERSON_STEPS: usize = 3;
+/// A tracked frame's start whose points lie further than this from the frame's detected ones
+/// (rms, over the face's size, as [`Confidence::disagreement`]) has its pose moved to them
+/// before the fit: over the disagreement at which the confidence reaches 0.5, half way between
+/// [`CONFIDENT_DISAGREEMENT`] and [`NO_DISAGREEMENT_CONFIDENCE`].
+pub const SNAP_DISAGREEMENT: f32 = 0.5 * (CONFIDENT_DISAGREEMENT + NO_DISAGREEMENT_CONFIDENCE);
+/// Steps of that move at most.
+pub const SNAP_STEPS: usize = 10;
 /// A residual this many times the acquisition's also calls for a fresh acquisition.
 pub const RESIDUAL_CREEP: f32 = 1.25;
 
@@ -738,9 +745,58 @@ impl Tracker {
             s.work.clone_from(&s.pred);
             predict(p1, self.prev2.as_ref(), 0.5 * k, &mut s.anchor);
         }
+        // A start that this frame's points place far off (a turn faster than the prediction
+        // knew, a low frame rate, the first frames after an acquisition, whose velocity is not
+        // known yet): its pose alone is moved to the points, and the fit starts there if that
+        // explains the frame better (a hand over the mouth moves points, not the face). The
+        // temporal prior then counts from there. Points of an earlier frame (live, the
+        // landmark stage a frame behind) would pull the pose back: not those.
+        let mut snapped = false;
+        let fresh = hints
+            .landmarks
+            .is_some_and(|l| Some(l.seq) == hints.seq && opts.features.weight > 0.0);
+        if fresh && !self.fitter.features.targets().is_empty() {
+            model.shape_of(&s.work, &mut self.shape);
+            let features = &self.fitter.features;
+            let rms_px = features.rms_px(model, &self.shape, &s.work, &self.cam);
+            let scale = face_scale_px(model, &self.shape, &s.work.pose, &self.cam).max(1.0);
+            if rms_px > SNAP_DISAGREEMENT * scale {
+                let start = s.work.pose;
+                features.fit_pose(
+                    model,
+                    &self.shape,
+                    &mut s.work.pose,
+                    &self.cam,
+                    opts.features.sigma_px,
+                    opts.features.huber,
+                    SNAP_STEPS,
+                );
+                let e_snapped = self
+                    .fitter
+                    .energy(model, &self.cam, rgb, &s.work, &set, &coarse, &opts)?;
+                let moved = std::mem::replace(&mut s.work.pose, start);
+                let e_start = self
+                    .fitter
+                    .energy(model, &self.cam, rgb, &s.work, &set, &coarse, &opts)?;
+                if e_snapped < e_start {
+                    (s.work.pose, s.anchor.pose) = (moved, moved);
+                    snapped = true;
+                }
+                tracing::debug!(
+                    seq = hints.seq,
+                    disagreement = rms_px / scale,
+                    snapped,
+                    "start far from the points"
+                );
+            }
+        }
         // The anchor is lent to the options for the fits and taken back after them.
         let anchor = std::mem::replace(&mut s.anchor, FaceParams::neutral(0, 0, 0, 0.0));
-        let turn = rotation_angle_deg(s.pred.pose.rotation, p1.pose.rotation);
+        let turn = if snapped {
+            rotation_angle_deg(s.work.pose.rotation, p1.pose.rotation)
+        } else {
+            rotation_angle_deg(s.pred.pose.rotation, p1.pose.rotation)
+        };
         opts.temporal = Some((
             anchor,
             temporal_weight(self.cfg.temporal_weight, turn, self.cfg.temporal_turn_deg),
