@@ -240,6 +240,42 @@ fn a_pose_far_from_its_points_is_moved_onto_them_and_one_on_them_stays() {
     assert_eq!(none.rotation, pose.rotation);
 }
 
+#[test]
+fn points_carried_by_a_motion_land_where_their_surface_points_move() {
+    let model = facetrack::model::embedded().unwrap();
+    let cam = Camera::new(640, 480, Some(600.0));
+    let p = state(&model);
+    let mut shape = Vec::new();
+    model.shape_of(&p, &mut shape);
+    let mut term = FeatureTerm::new();
+    // Points found 3 px off their surface points (a fit that was off by that much), on a frame
+    // where the face was at `p`; the face has since turned 8 degrees and moved 1 cm.
+    term.set_targets(targets(&model, &cam, &p, 3.0));
+    let offsets: Vec<Vec2> = term
+        .targets()
+        .iter()
+        .map(|t| t.px - cam.project(p.pose.apply(model.surface_point(&t.point, &shape))))
+        .collect();
+    let mut later = p.pose.turned(Vec3::new(0.02, 0.13, 0.0));
+    later.t_cm += Vec3::new(1.0, 0.0, 0.3);
+    term.carry(&model, &shape, &p.pose, &later, &cam);
+    for (t, off) in term.targets().iter().zip(&offsets) {
+        let now = cam.project(later.apply(model.surface_point(&t.point, &shape)));
+        assert!(
+            (t.px - now - *off).length() < 1e-3,
+            "{:?} {:?}",
+            t.px - now,
+            off
+        );
+    }
+    // Carried back, they are where they were found.
+    let found = targets(&model, &cam, &p, 3.0);
+    term.carry(&model, &shape, &later, &p.pose, &cam);
+    for (t, f) in term.targets().iter().zip(&found) {
+        assert!((t.px - f.px).length() < 1e-3);
+    }
+}
+
 /// The committed correspondence of the front-end's points to the model's surface is what
 /// `facetrack model correspond` makes of the embedded model and front-end (run again here), and
 /// it was made for the embedded model's mesh.

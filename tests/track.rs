@@ -1454,6 +1454,33 @@ fn a_fast_clip_at_a_third_of_its_frame_rate_is_tracked_through_its_turns() {
     assert!((0.85..1.15).contains(&slope), "motion slope {slope}");
 }
 
+/// The independent `dev_hard` render (turns up to 8 deg a frame) fed like a 30 fps camera:
+/// the refinement of each frame has the points of the frame before (the landmark stage runs
+/// beside it), carried to the frame by the motion of the start. Left where they were found,
+/// they held each turn back a frame: the points 17-67 a median 6.0 % of the eye-corner
+/// distance off, against 2.5 % offline.
+#[test]
+#[ignore = "needs ../shared"]
+fn realtime_points_a_frame_old_do_not_hold_a_fast_turn_back() {
+    let _serial = alone();
+    let (clip, truth) = independent_render("dev_hard");
+    let cfg = TrackConfig {
+        focal_px: Some(truth[0].camera.fx),
+        ..common::realtime_config(30.0)
+    };
+    let records = track_with(clip.to_str().unwrap(), &cfg, Feed::Realtime);
+    let s = score_track(&records, &truth);
+    report("dev_hard realtime", &s);
+    assert!(
+        s.tracked * 100 >= s.frames * 95,
+        "{} of {} frames tracked",
+        s.tracked,
+        s.frames
+    );
+    let nme = 100.0 * median(s.nme.clone());
+    assert!(nme < 4.5, "median NME {nme} %: expected under 4.5");
+}
+
 /// A hand over the mouth: frames 40-89 of the independent `dev_easy` render with a flat
 /// skin-coloured block pasted over the true mouth (points 48-67, their box grown by half its
 /// size each way), re-coded as an MJPEG AVI. From the first tracked frame on, tracking is never

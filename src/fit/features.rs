@@ -280,6 +280,24 @@ impl FeatureTerm {
 }
 
 impl FeatureTerm {
+    /// Moves every target with its surface point (on `shape`) from pose `from` to pose `to`:
+    /// points found on an earlier frame, carried by the motion the tracker predicts since
+    /// then, keep what they said about the model's fit there (their offset from its points)
+    /// instead of pulling the face back to where it was.
+    pub fn carry(
+        &mut self,
+        model: &FaceModel,
+        shape: &[Vec3],
+        from: &crate::model::Pose,
+        to: &crate::model::Pose,
+        cam: &Camera,
+    ) {
+        for t in &mut self.targets {
+            let x = model.surface_point(&t.point, shape);
+            t.px += project(cam, to.apply(x)) - project(cam, from.apply(x));
+        }
+    }
+
     /// Moves `pose` (the shape `shape` held) to the targets by at most `iterations`
     /// Levenberg-Marquardt steps on the points alone, Huber-weighted as the term is (noise
     /// scale `sigma_px`, threshold `huber`), the rotation turned about [`FACE_CENTRE`]; a step

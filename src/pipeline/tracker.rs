@@ -730,10 +730,30 @@ impl Tracker {
             stride: 2 * grid.stride,
             ..grid
         };
+        // Points of the last estimate's frame (live, the landmark stage a frame behind) are
+        // carried to this frame by each start's own motion from that estimate, as they are
+        // judged and then for the fit: left where they were found, they would hold a turning
+        // head back a frame. (Older points are used as they are.)
+        let carried = hints
+            .landmarks
+            .is_some_and(|l| Some(l.seq) == self.prev_seq && Some(l.seq) != hints.seq)
+            && !self.fitter.features.targets().is_empty();
+        if carried {
+            model.shape_of(p1, &mut self.shape);
+        }
+        let mut at = p1.pose;
+        let mut carry_to = |fitter: &mut Fitter, shape: &[Vec3], to: &crate::model::Pose| {
+            if carried {
+                fitter.features.carry(model, shape, &at, to, &self.cam);
+                at = *to;
+            }
+        };
         let prev_wins = self.prev2.is_none() || {
+            carry_to(&mut self.fitter, &self.shape, &s.pred.pose);
             let e_pred = self
                 .fitter
                 .energy(model, &self.cam, rgb, &s.pred, &set, &coarse, &opts)?;
+            carry_to(&mut self.fitter, &self.shape, &s.anchor.pose);
             let e_prev = self
                 .fitter
                 .energy(model, &self.cam, rgb, &s.anchor, &set, &coarse, &opts)?;
@@ -745,17 +765,17 @@ impl Tracker {
             s.work.clone_from(&s.pred);
             predict(p1, self.prev2.as_ref(), 0.5 * k, &mut s.anchor);
         }
-        // A start that this frame's points place far off (a turn faster than the prediction
-        // knew, a low frame rate, the first frames after an acquisition, whose velocity is not
-        // known yet): its pose alone is moved to the points, and the fit starts there if that
-        // explains the frame better (a hand over the mouth moves points, not the face). The
-        // temporal prior then counts from there. Points of an earlier frame (live, the
-        // landmark stage a frame behind) would pull the pose back: not those.
+        carry_to(&mut self.fitter, &self.shape, &s.work.pose);
+        // A start that this frame's points (or the last frame's, carried) place far off (a
+        // turn faster than the prediction knew, a low frame rate, the first frames after an
+        // acquisition, whose velocity is not known yet): its pose alone is moved to the
+        // points, and the fit starts there if that explains the frame better (a hand over the
+        // mouth moves points, not the face). The temporal prior then counts from there.
         let mut snapped = false;
         let fresh = hints
             .landmarks
             .is_some_and(|l| Some(l.seq) == hints.seq && opts.features.weight > 0.0);
-        if fresh && !self.fitter.features.targets().is_empty() {
+        if (fresh || carried) && !self.fitter.features.targets().is_empty() {
             model.shape_of(&s.work, &mut self.shape);
             let features = &self.fitter.features;
             let rms_px = features.rms_px(model, &self.shape, &s.work, &self.cam);
