@@ -369,9 +369,12 @@ pub const DETECTOR_YAW_DEG: f32 = 30.0;
 pub const PERSON_STEPS: usize = 3;
 /// A tracked frame's start whose points lie further than this from the frame's detected ones
 /// (rms, over the face's size, as [`Confidence::disagreement`]) has its pose moved to them
-/// before the fit: over the disagreement at which the confidence reaches 0.5, half way between
-/// [`CONFIDENT_DISAGREEMENT`] and [`NO_DISAGREEMENT_CONFIDENCE`].
-pub const SNAP_DISAGREEMENT: f32 = 0.5 * (CONFIDENT_DISAGREEMENT + NO_DISAGREEMENT_CONFIDENCE);
+/// before the fit: where the confidence's points part falls to 0, a start the points do not
+/// take for the face at all. (From half as far, halfway to [`CONFIDENT_DISAGREEMENT`], the
+/// move also caught starts at 30 fps that the fit reaches by itself, and there it held fast
+/// turns back more than the fit alone: `dev_hard`'s frames turning over 4 degrees a median 4.1
+/// degrees off, the worst 11, against 3.5 and 7.)
+pub const SNAP_DISAGREEMENT: f32 = NO_DISAGREEMENT_CONFIDENCE;
 /// Steps of that move at most.
 pub const SNAP_STEPS: usize = 10;
 /// A residual this many times the acquisition's also calls for a fresh acquisition.
