@@ -192,13 +192,19 @@ fn energy_is_zero_on_its_points_and_grows_off_them() {
     assert!(e1 > 0.0 && e2 > e1, "{e1} {e2}");
 }
 
-#[test]
-fn a_pose_far_from_its_points_is_moved_onto_them_and_one_on_them_stays() {
+/// The embedded model, a 640x480 camera, [`state`] and its shape.
+fn scene() -> (FaceModel, Camera, FaceParams, Vec<Vec3>) {
     let model = facetrack::model::embedded().unwrap();
     let cam = Camera::new(640, 480, Some(600.0));
     let p = state(&model);
     let mut shape = Vec::new();
     model.shape_of(&p, &mut shape);
+    (model, cam, p, shape)
+}
+
+#[test]
+fn a_pose_far_from_its_points_is_moved_onto_them_and_one_on_them_stays() {
+    let (model, cam, p, shape) = scene();
     let mut term = FeatureTerm::new();
     term.set_targets(targets(&model, &cam, &p, 0.0));
     // A start 15 degrees and 2 cm off, as a fast turn between two frames leaves it.
@@ -242,11 +248,7 @@ fn a_pose_far_from_its_points_is_moved_onto_them_and_one_on_them_stays() {
 
 #[test]
 fn points_carried_by_a_motion_land_where_their_surface_points_move() {
-    let model = facetrack::model::embedded().unwrap();
-    let cam = Camera::new(640, 480, Some(600.0));
-    let p = state(&model);
-    let mut shape = Vec::new();
-    model.shape_of(&p, &mut shape);
+    let (model, cam, p, shape) = scene();
     let mut term = FeatureTerm::new();
     // Points found 3 px off their surface points (a fit that was off by that much), on a frame
     // where the face was at `p`; the face has since turned 8 degrees and moved 1 cm.

@@ -737,11 +737,15 @@ impl Tracker {
         // carried to this frame by each start's own motion from that estimate, as they are
         // judged and then for the fit: left where they were found, they would hold a turning
         // head back a frame. (Older points are used as they are.)
-        let carried = hints
+        let points_of = hints
             .landmarks
-            .is_some_and(|l| Some(l.seq) == self.prev_seq && Some(l.seq) != hints.seq)
-            && !self.fitter.features.targets().is_empty();
-        if carried {
+            .filter(|_| !self.fitter.features.targets().is_empty())
+            .map(|l| l.seq);
+        let fresh = points_of.is_some_and(|seq| Some(seq) == hints.seq);
+        let carried = !fresh && points_of.is_some_and(|seq| Some(seq) == self.prev_seq);
+        // Every start differs from the last estimate in its pose alone: one shape serves the
+        // carry and the check of the start below.
+        if fresh || carried {
             model.shape_of(p1, &mut self.shape);
         }
         let mut at = p1.pose;
@@ -775,11 +779,7 @@ impl Tracker {
         // points, and the fit starts there if that explains the frame better (a hand over the
         // mouth moves points, not the face). The temporal prior then counts from there.
         let mut snapped = false;
-        let fresh = hints
-            .landmarks
-            .is_some_and(|l| Some(l.seq) == hints.seq && opts.features.weight > 0.0);
-        if (fresh || carried) && !self.fitter.features.targets().is_empty() {
-            model.shape_of(&s.work, &mut self.shape);
+        if fresh || carried {
             let features = &self.fitter.features;
             let rms_px = features.rms_px(model, &self.shape, &s.work, &self.cam);
             let scale = face_scale_px(model, &self.shape, &s.work.pose, &self.cam).max(1.0);
