@@ -634,6 +634,85 @@ fn the_gaze_search_reads_the_gaze_from_the_eyes() {
     );
 }
 
+/// The tracker's local gaze step ([`GazeSearch::step`]), each frame of a pose clip started at
+/// the truth but for a gaze off by 5 degrees in yaw and pitch: three steps (three frames'
+/// worth) bring it within 1.5 degrees, and started at the truth it stays within one degree.
+#[test]
+fn the_gaze_step_walks_to_the_eyes_gaze_and_stays_there() {
+    use facetrack::fit::gaze::GazeSearch;
+    use facetrack::fit::solve::{FitOptions, Fitter};
+    let m = model::embedded().unwrap();
+    let cfg = SynthConfig {
+        preset: Preset::Pose,
+        frames: 90,
+        seed: 313,
+        width: 640,
+        height: 480,
+        focal_px: 640.0,
+        noise: 0.0,
+        jpeg_quality: 90,
+    };
+    let cam = Camera::new(cfg.width, cfg.height, Some(cfg.focal_px));
+    let mut fitter = Fitter::new(&m, &cam);
+    let mut search = GazeSearch::new();
+    let opts = FitOptions::default();
+    let step = facetrack::pipeline::GAZE_STEP_DEG;
+    let (mut walked, mut stayed, mut start) = (Vec::new(), Vec::new(), Vec::new());
+    generate(&m, &cfg, |rgb, rec| {
+        let Some(truth) = rec.params(&m) else {
+            return Ok(());
+        };
+        if rec.frame % 6 != 0 || truth.pose.euler().yaw.abs() > 30.0 {
+            return Ok(());
+        }
+        let err = |p: &FaceParams| {
+            (0..2)
+                .map(|a| (p.gaze_deg[0][a] - truth.gaze_deg[0][a]).abs())
+                .fold(0.0f32, f32::max)
+        };
+        let mut p = truth.clone();
+        p.gaze_deg = truth.gaze_deg.map(|g| [g[0] + 5.0, g[1] - 5.0]);
+        m.set_lids_from_gaze(&p.gaze_deg, &mut p.expression);
+        start.push(err(&p));
+        for _ in 0..3 {
+            search
+                .step(&mut fitter, &m, &cam, rgb, &mut p, &opts, step, 0.0)
+                .unwrap();
+        }
+        walked.push(err(&p));
+        let mut p = truth.clone();
+        search
+            .step(&mut fitter, &m, &cam, rgb, &mut p, &opts, step, 0.0)
+            .unwrap();
+        stayed.push(err(&p));
+        Ok(())
+    })
+    .unwrap();
+    let (size, _, _) = common::stats(&mut start);
+    let (walk, _, walk_max) = common::stats(&mut walked);
+    let (_, _, stay_max) = common::stats(&mut stayed);
+    println!(
+        "{} frames: gaze error after three steps from {size:.1} deg off: median {walk:.2}, max \
+         {walk_max:.2}; a step from the truth: max {stay_max:.2}",
+        walked.len()
+    );
+    assert!(walked.len() >= 8, "too few frames: {}", walked.len());
+    assert!(
+        walk < 1.5,
+        "median gaze error after three steps: {walk} deg"
+    );
+    assert!(
+        stay_max < 1.0,
+        "moved away from the truth by {stay_max} deg"
+    );
+    // A wrong-sized image is an error, not a panic.
+    let mut p = FaceParams::neutral(0, 0, 0, 50.0);
+    let err = search
+        .step(&mut fitter, &m, &cam, &[0u8; 12], &mut p, &opts, step, 0.0)
+        .unwrap_err();
+    assert!(err.to_string().contains("expected 921600"), "{err}");
+}
+
 /// On real frames (`../shared/recordings/single_face`), where the fitted irises sit in their eyes
 /// against where MediaPipe's refined iris centres (mesh points 468 and 473) sit in MediaPipe's
 /// (a reference, not the truth), through `fit`'s path (the front-end's points, then the

@@ -18,8 +18,15 @@
 //! following the candidates, the search reads the pitch several degrees off (up to 12 on a
 //! synthetic clip), and the lid weights with it. Once a gaze is chosen the lids follow it in
 //! full, as the model says.
+//!
+//! [`GazeSearch::step`] is the tracker's version for a frame that starts near the last one's
+//! gaze (`TrackConfig::gaze_step_deg`): six renders of the window at every other pixel
+//! ([`STEP_STRIDE`]), about 1 ms at 640x480, moving the gaze up to a step a frame, with the
+//! solver's gaze prior added to the window's cost (scaled to its pixels), so that eyes the model
+//! does not explain (lids that move while the eyeball does not) are not searched to the range's
+//! edge.
 
-use super::solve::{FitOptions, Fitter, observed};
+use super::solve::{FitOptions, Fitter, gaze_prior, observed};
 use crate::model::{FaceModel, FaceParams};
 use crate::render::{Camera, NO_TRIANGLE, RenderError};
 use glam::{Vec2, Vec3};
@@ -33,6 +40,8 @@ pub const YAW_STEP_DEG: f32 = 6.0;
 pub const PITCH_STEP_DEG: f32 = 5.0;
 /// Finer passes (3x3 around the best so far) after the two lines.
 pub const FINE_PASSES: usize = 2;
+/// [`GazeSearch::step`] looks at every this many pixels of the window, across and down.
+pub const STEP_STRIDE: u32 = 2;
 /// iBUG landmarks of the two eyes (36-41: the subject's right eye; 42-47: the left).
 const EYE_LANDMARKS: std::ops::Range<usize> = 36..48;
 
@@ -61,50 +70,16 @@ impl GazeSearch {
         p: &mut FaceParams,
         opts: &FitOptions,
     ) -> Result<bool, RenderError> {
-        let expected = 3 * cam.n_pixels();
-        if image.len() != expected {
-            return Err(RenderError::ImageSize {
-                width: cam.width,
-                height: cam.height,
-                expected,
-                got: image.len(),
-            });
-        }
-        let Some(window) = self.eye_window(model, cam, p) else {
+        let Some(win_cam) = self.observe(model, cam, image, p, 1)? else {
             return Ok(false);
         };
-        let (x0, y0, w, h) = window;
-        let win_cam = cam.window(x0, y0, 1, w, h);
-        self.obs.clear();
-        for y in y0..y0 + h {
-            for x in x0..x0 + w {
-                self.obs.push(observed(image, (y * cam.width + x) as usize));
-            }
-        }
         let mut cand = self.candidate.take().unwrap_or_else(|| p.clone());
         cand.clone_from(p);
         let current = p.gaze_deg;
         let obs = &self.obs;
-        let mut cost_of =
-            |gaze: [[f32; 2]; 2], cand: &mut FaceParams| -> Result<f32, RenderError> {
-                cand.gaze_deg = gaze;
-                // The lids follow the candidate's yaw but keep the current pitch's shapes.
-                let lids = [0, 1].map(|e| [gaze[e][0], current[e][1]]);
-                model.set_lids_from_gaze(&lids, &mut cand.expression);
-                let t = fitter.render_full(model, &win_cam, cand)?;
-                let c_out = opts.uncovered_cost();
-                Ok(obs
-                    .iter()
-                    .enumerate()
-                    .map(|(i, o)| {
-                        if t.tri_id[i] == NO_TRIANGLE {
-                            c_out
-                        } else {
-                            opts.pixel_cost(t.color[i] - *o)
-                        }
-                    })
-                    .sum())
-            };
+        let mut cost_of = |gaze: [[f32; 2]; 2], cand: &mut FaceParams| {
+            window_cost(fitter, model, &win_cam, obs, opts, cand, gaze, current)
+        };
         // The current state, with its own (possibly unequal) eyes, is the bar to beat.
         let base = cost_of(current, &mut cand)?;
         // Yaw along a line at the current pitch, then pitch at the best yaw, then finer 3x3
@@ -161,6 +136,130 @@ impl GazeSearch {
         }
     }
 
+    /// One local step of the gaze of `p` (both eyes alike), for a tracked frame that starts
+    /// near the last frame's gaze: the window's cost (at [`STEP_STRIDE`]) at `step_deg` either
+    /// side of the current gaze in yaw and in pitch, then at the minimum of the parabola through
+    /// each axis's three costs (at most `step_deg` away) on both axes together. `p` takes the
+    /// lowest of those if it beats the current gaze. To each cost is added `prior_weight` times
+    /// [`gaze_prior`]: the caller's scale of the solver's prior to the window's pixels. Six
+    /// renders of the window; returns whether the gaze changed.
+    #[allow(clippy::too_many_arguments)]
+    pub fn step(
+        &mut self,
+        fitter: &mut Fitter,
+        model: &FaceModel,
+        cam: &Camera,
+        image: &[u8],
+        p: &mut FaceParams,
+        opts: &FitOptions,
+        step_deg: f32,
+        prior_weight: f32,
+    ) -> Result<bool, RenderError> {
+        let Some(win_cam) = self.observe(model, cam, image, p, STEP_STRIDE)? else {
+            return Ok(false);
+        };
+        let mut cand = self.candidate.take().unwrap_or_else(|| p.clone());
+        cand.clone_from(p);
+        let current = p.gaze_deg;
+        let obs = &self.obs;
+        // The current state, with its own (possibly unequal) eyes, is the bar to beat.
+        let base = window_cost(
+            fitter, model, &win_cam, obs, opts, &mut cand, current, current,
+        )? + prior_weight * gaze_prior(&current);
+        let mut cost_of = |g: [f32; 2], cand: &mut FaceParams| {
+            let g = [
+                g[0].clamp(-SEARCH_YAW_DEG, SEARCH_YAW_DEG),
+                g[1].clamp(-SEARCH_PITCH_DEG, SEARCH_PITCH_DEG),
+            ];
+            window_cost(fitter, model, &win_cam, obs, opts, cand, [g, g], current)
+                .map(|c| (c + prior_weight * gaze_prior(&[g, g]), g))
+        };
+        let centre = [0, 1].map(|a| 0.5 * (current[0][a] + current[1][a]));
+        let mut best = (base, None);
+        let mut offset = [0.0f32; 2];
+        for (a, offset) in offset.iter_mut().enumerate() {
+            let at = |sign: f32| {
+                let mut g = centre;
+                g[a] += sign * step_deg;
+                g
+            };
+            let (lo, g_lo) = cost_of(at(-1.0), &mut cand)?;
+            let (hi, g_hi) = cost_of(at(1.0), &mut cand)?;
+            for (c, g) in [(lo, g_lo), (hi, g_hi)] {
+                if c < best.0 {
+                    best = (c, Some(g));
+                }
+            }
+            let curvature = lo - 2.0 * base + hi;
+            *offset = if curvature > 0.0 {
+                (0.5 * step_deg * (lo - hi) / curvature).clamp(-step_deg, step_deg)
+            } else if lo.min(hi) < base {
+                if lo < hi { -step_deg } else { step_deg }
+            } else {
+                0.0
+            };
+        }
+        if offset != [0.0, 0.0] {
+            let (c, g) = cost_of([centre[0] + offset[0], centre[1] + offset[1]], &mut cand)?;
+            if c < best.0 {
+                best = (c, Some(g));
+            }
+        }
+        self.candidate = Some(cand);
+        match best.1 {
+            Some(g) => {
+                p.gaze_deg = [g, g];
+                model.set_lids_from_gaze(&p.gaze_deg, &mut p.expression);
+                Ok(true)
+            }
+            None => Ok(false),
+        }
+    }
+
+    /// Room for [`GazeSearch::step`] on frames of `cam` with `model`'s faces up to about the
+    /// image's width (its window at [`STEP_STRIDE`]) and for `template`'s parameters, so that
+    /// the tracker's steps allocate nothing.
+    pub fn reserve(&mut self, model: &FaceModel, cam: &Camera, template: &FaceParams) {
+        self.shape.reserve(model.n_vertices());
+        let n = (cam.n_pixels() / (4 * STEP_STRIDE * STEP_STRIDE) as usize).max(1);
+        self.obs.reserve(n);
+        self.candidate.get_or_insert_with(|| template.clone());
+    }
+
+    /// The observed colours of the eye window of `p` on `image` (RGB8, the size of `cam`), every
+    /// `stride`-th pixel across and down, into `self.obs`; the window's camera (its pixels those
+    /// samples), or `None` when the eyes are not in the image.
+    fn observe(
+        &mut self,
+        model: &FaceModel,
+        cam: &Camera,
+        image: &[u8],
+        p: &FaceParams,
+        stride: u32,
+    ) -> Result<Option<Camera>, RenderError> {
+        let expected = 3 * cam.n_pixels();
+        if image.len() != expected {
+            return Err(RenderError::ImageSize {
+                width: cam.width,
+                height: cam.height,
+                expected,
+                got: image.len(),
+            });
+        }
+        let Some((x0, y0, w, h)) = self.eye_window(model, cam, p) else {
+            return Ok(None);
+        };
+        let (nx, ny) = (w.div_ceil(stride), h.div_ceil(stride));
+        self.obs.clear();
+        for j in 0..ny {
+            for i in 0..nx {
+                let (x, y) = (x0 + i * stride, y0 + j * stride);
+                self.obs.push(observed(image, (y * cam.width + x) as usize));
+            }
+        }
+        Ok(Some(cam.window(x0, y0, stride, nx, ny)))
+    }
+
     /// The window over both eyes (x, y, width, height; inside the image): the box of the 12 eye
     /// landmarks grown sideways by 0.3 and up and down by 0.5 eye widths (an eye taken as a
     /// third of the box's width), so that it holds the lids.
@@ -188,4 +287,36 @@ impl GazeSearch {
         let y1 = ((hi.y + 0.5 * eye).ceil().max(0.0) as u32).min(cam.height);
         (x1 > x0 && y1 > y0).then(|| (x0, y0, x1 - x0, y1 - y0))
     }
+}
+
+/// The cost over the eye window of `cand` at `gaze`: the solver's per-pixel cost without its cap,
+/// `c_out` for a pixel the model does not cover. The lids follow the candidate's yaw but keep
+/// the pitch of `current` (see the module's text).
+#[allow(clippy::too_many_arguments)]
+fn window_cost(
+    fitter: &mut Fitter,
+    model: &FaceModel,
+    win_cam: &Camera,
+    obs: &[Vec3],
+    opts: &FitOptions,
+    cand: &mut FaceParams,
+    gaze: [[f32; 2]; 2],
+    current: [[f32; 2]; 2],
+) -> Result<f32, RenderError> {
+    cand.gaze_deg = gaze;
+    let lids = [0, 1].map(|e| [gaze[e][0], current[e][1]]);
+    model.set_lids_from_gaze(&lids, &mut cand.expression);
+    let t = fitter.render_full(model, win_cam, cand)?;
+    let c_out = opts.uncovered_cost();
+    Ok(obs
+        .iter()
+        .enumerate()
+        .map(|(i, o)| {
+            if t.tri_id[i] == NO_TRIANGLE {
+                c_out
+            } else {
+                opts.pixel_cost(t.color[i] - *o)
+            }
+        })
+        .sum())
 }

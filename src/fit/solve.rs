@@ -261,7 +261,8 @@ impl Grid {
         )
     }
 
-    fn count(&self) -> usize {
+    /// The grid's points, covered by the face or not (the data term's normaliser).
+    pub fn count(&self) -> usize {
         let (nx, ny) = self.dims();
         (nx * ny) as usize
     }
@@ -574,15 +575,9 @@ impl Fitter {
             }
         }
         if !layout.gaze.is_empty() {
-            e += p
-                .gaze_deg
-                .iter()
-                .flatten()
-                .map(|g| (g / GAZE_SD_DEG).powi(2))
-                .sum::<f32>();
-            e += (0..2)
-                .map(|a| ((p.gaze_deg[0][a] - p.gaze_deg[1][a]) / VERGENCE_SD_DEG).powi(2))
-                .sum::<f32>();
+            let [angles, vergence] = gaze_prior_parts(&p.gaze_deg);
+            e += angles;
+            e += vergence;
         }
         if !layout.colour.is_empty() {
             e += colour_prior(&p.light);
@@ -1085,6 +1080,27 @@ impl Fitter {
 
 /// Standard deviation of the gaze prior (each angle), degrees.
 pub const GAZE_SD_DEG: f32 = 15.0;
+
+/// The gaze's prior term (before the division by [`FitOptions::prior_pixels`]): both eyes'
+/// angles over [`GAZE_SD_DEG`] and their difference over [`VERGENCE_SD_DEG`], squared.
+pub fn gaze_prior(gaze_deg: &crate::model::Gaze) -> f32 {
+    let [angles, vergence] = gaze_prior_parts(gaze_deg);
+    angles + vergence
+}
+
+/// [`gaze_prior`]'s two sums: the angles', the vergence's.
+fn gaze_prior_parts(gaze_deg: &crate::model::Gaze) -> [f32; 2] {
+    [
+        gaze_deg
+            .iter()
+            .flatten()
+            .map(|g| (g / GAZE_SD_DEG).powi(2))
+            .sum::<f32>(),
+        (0..2)
+            .map(|a| ((gaze_deg[0][a] - gaze_deg[1][a]) / VERGENCE_SD_DEG).powi(2))
+            .sum::<f32>(),
+    ]
+}
 
 /// Standard deviation of the vergence prior, degrees: the difference between the two eyes' yaw
 /// (and pitch). The eyes turn together; looking at something 50 cm away they converge by about
