@@ -174,6 +174,13 @@ struct TrackArgs {
     /// alone (an ablation; the light, texture and gaze are not fitted).
     #[arg(long)]
     no_photometric: bool,
+    /// Read the gaze from the eyes on every tracked frame (a local search over the eye
+    /// pixels, about 1 ms a frame at 640x480) instead of leaving it to the solver's steps,
+    /// which follow the lids: better gaze and eye points on the project's renders and real
+    /// clips, worse rotation on faces whose lids move while their eyeballs do not. Off by
+    /// default.
+    #[arg(long)]
+    gaze_search: bool,
 }
 
 #[derive(clap::Args)]
@@ -387,6 +394,10 @@ enum EvalCommand {
         /// Override the tracking expression prior.
         #[arg(long)]
         expression_prior: Option<f32>,
+        /// The gaze by a local search over the eyes, at most this many degrees a frame
+        /// (`TrackConfig::gaze_step_deg`; 0, the default: by the solver's steps).
+        #[arg(long)]
+        gaze_step_deg: Option<f32>,
         /// Let expressions turn the normals in the refinement's Jacobian.
         #[arg(long)]
         expression_normals: bool,
@@ -507,6 +518,9 @@ enum EvalCommand {
         /// alone (an ablation; the light, texture and gaze are not fitted).
         #[arg(long)]
         no_photometric: bool,
+        /// As for `track`: the gaze read from the eyes.
+        #[arg(long)]
+        gaze_search: bool,
     },
 }
 
@@ -1045,6 +1059,7 @@ fn cmd_eval(c: EvalCommand, quiet: bool) -> Result<(), Exit> {
             identity,
             texture,
             expression_prior,
+            gaze_step_deg,
             expression_normals,
             expression_linear,
             settle_iterations,
@@ -1079,6 +1094,7 @@ fn cmd_eval(c: EvalCommand, quiet: bool) -> Result<(), Exit> {
             tc.samples = samples.unwrap_or(tc.samples);
             tc.identity = identity.unwrap_or(tc.identity);
             tc.expression_prior = expression_prior.unwrap_or(tc.expression_prior);
+            tc.gaze_step_deg = gaze_step_deg.unwrap_or(tc.gaze_step_deg);
             tc.expression_normals |= expression_normals;
             tc.expression_linear = expression_linear.unwrap_or(tc.expression_linear);
             tc.settle_iterations = settle_iterations.unwrap_or(tc.settle_iterations);
@@ -1142,6 +1158,7 @@ fn cmd_eval(c: EvalCommand, quiet: bool) -> Result<(), Exit> {
             peer,
             realtime,
             no_photometric,
+            gaze_search,
         } => {
             use facetrack::eval::{read_peer, score_against_peer};
             let peer_frames = read_peer(&peer).map_err(|e| Exit(1, e))?;
@@ -1155,7 +1172,7 @@ fn cmd_eval(c: EvalCommand, quiet: bool) -> Result<(), Exit> {
             run_pipeline(
                 (Some(&input), 0),
                 (30.0, 1.0),
-                (None, true, !no_photometric),
+                (None, true, !no_photometric, gaze_search),
                 feed,
                 &bar,
                 |r| {
@@ -1283,7 +1300,7 @@ fn cmd_eval(c: EvalCommand, quiet: bool) -> Result<(), Exit> {
 fn run_pipeline<S>(
     (input, start_frame): (Option<&str>, u64),
     (budget_ms, playback_rate): (f32, f32),
-    (focal_px, fast_placement, photometric): (Option<f32>, bool, bool),
+    (focal_px, fast_placement, photometric, gaze_search): (Option<f32>, bool, bool, bool),
     feed: facetrack::pipeline::Feed,
     bar: &Bar,
     sink: S,
@@ -1296,6 +1313,11 @@ where
         playback_rate,
         fast_placement,
         photometric,
+        gaze_step_deg: if gaze_search {
+            facetrack::pipeline::GAZE_STEP_DEG
+        } else {
+            0.0
+        },
         ..facetrack::pipeline::TrackConfig::from_budget(budget_ms)
     };
     cfg.validate()?;
@@ -1422,7 +1444,7 @@ fn cmd_track(a: &TrackArgs, quiet: bool) -> Result<(), Exit> {
         (a.input.as_deref(), a.start_frame),
         (a.budget_ms, a.rate),
         // Offline and realtime replay are never placed (`fast_placement` is for --fast).
-        (a.focal_px, true, !a.no_photometric),
+        (a.focal_px, true, !a.no_photometric, a.gaze_search),
         feed,
         &bar,
         |r| {
@@ -1484,7 +1506,7 @@ fn run(cli: Cli) -> Result<(), Exit> {
             let s = run_pipeline(
                 (a.input.as_deref(), 0),
                 (a.budget_ms, a.rate),
-                (a.focal_px, !a.unplaced, true),
+                (a.focal_px, !a.unplaced, true, false),
                 feed,
                 &Bar::new(true, "frame"),
                 |_| Ok(()),

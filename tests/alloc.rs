@@ -80,17 +80,30 @@ fn allocations() -> u64 {
 
 #[test]
 fn a_warm_live_tracker_step_allocates_nothing() {
+    // The live tracker's settings at the 12 ms budget.
+    warm_live_steps_allocate_nothing(&TrackConfig::from_budget(12.0));
+}
+
+#[test]
+fn a_warm_live_tracker_step_with_the_gaze_search_allocates_nothing() {
+    warm_live_steps_allocate_nothing(&TrackConfig {
+        gaze_step_deg: facetrack::pipeline::GAZE_STEP_DEG,
+        ..TrackConfig::from_budget(12.0)
+    });
+}
+
+/// Steps a live tracker with `cfg` over the shipped pose clip and counts each warm step's
+/// allocations; each step gets a second, so that what it does does not depend on the
+/// machine's load.
+fn warm_live_steps_allocate_nothing(cfg: &TrackConfig) {
     let m = model::embedded().unwrap();
     let db = Database::embedded(&m).unwrap();
-    // The live tracker's settings at the 12 ms budget; each step gets a second, so
-    // that what it does does not depend on the machine's load.
-    let cfg = TrackConfig::from_budget(12.0);
     let common::LiveStart {
         mut source,
         mut frame,
         mut tracker,
         ..
-    } = common::live_start_on_the_pose_clip(&m, &db, &cfg);
+    } = common::live_start_on_the_pose_clip(&m, &db, cfg);
     tracker.reserve_aaaam(&db);
     // As the refinement stage steps it: into one reused step, with the lookup stage's AAAAM
     // (the one nearest the last estimate) for the coarse update.

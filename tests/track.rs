@@ -236,6 +236,44 @@ fn track_the_shipped_pose_clip_from_the_command_line() {
     let _ = std::fs::remove_file(out_path);
 }
 
+/// `track --gaze-search` reads the gaze from the eyes: on the shipped pose clip (eyes turning
+/// up to 15 degrees) the median gaze error is under 4.5 degrees (6.4 with the gaze left to the
+/// solver's steps), and the head's rotation stays as accurate as the clip's other test asks.
+#[test]
+fn track_reads_the_gaze_from_the_eyes_with_the_gaze_search() {
+    let _serial = beside_others();
+    let out_path = tmp("pose-gaze.jsonl");
+    let clip = recording("synth_pose_s7001.mjpeg.avi");
+    let out = facetrack(&[
+        "track",
+        &clip,
+        "--gaze-search",
+        "--out",
+        out_path.to_str().unwrap(),
+        "--budget-ms",
+        "1000",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let records = read_records(&out_path);
+    let truth = read_records(Path::new(&recording("synth_pose_s7001.gt.jsonl")));
+    let s = score_track(&records, &truth);
+    report("synth_pose_s7001 --gaze-search", &s);
+    assert!(
+        s.tracked * 100 >= s.frames * 98,
+        "{} of {}",
+        s.tracked,
+        s.frames
+    );
+    let gaze = median(s.gaze_err_deg.clone());
+    assert!(gaze < 4.5, "median gaze error {gaze} deg");
+    assert!(median(s.rotation_err_deg.clone()) < 3.0);
+    let _ = std::fs::remove_file(out_path);
+}
+
 #[test]
 fn the_still_clip_is_tracked_steadily() {
     let _serial = beside_others();

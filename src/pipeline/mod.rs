@@ -287,7 +287,21 @@ pub struct TrackConfig {
     /// confidence leaves the residual out.
     /// Default: `true`.
     pub photometric: bool,
+    /// Opt in: the tracked frames' gaze by a local search over every other pixel of the eyes
+    /// ([`crate::fit::gaze::GazeSearch::step`], at most this many degrees a frame), and in the
+    /// offline person frames by the single-image fit's search; the solver's steps then leave
+    /// the gaze alone (it barely sees the irises, and moves the gaze to fit the lids, which
+    /// follow it). On the project's own renders that halves the gaze error, and on real clips
+    /// the eye points sit nearer MediaPipe's; on the independent renders, whose eyeballs do
+    /// not turn while their lids move, it costs rotation (docs/measurements.md, "The gaze
+    /// from the eyes"). About 1 ms a frame at 640x480. 0: the gaze from the solver's steps.
+    /// Default: `0`.
+    pub gaze_step_deg: f32,
 }
+
+/// The gaze's step a frame that `track --gaze-search` sets ([`TrackConfig::gaze_step_deg`]):
+/// a turn of the eyes of 90 degrees a second at 30 fps.
+pub const GAZE_STEP_DEG: f32 = 3.0;
 
 impl Default for TrackConfig {
     fn default() -> Self {
@@ -360,6 +374,7 @@ impl TrackConfig {
             feature_sigma_px: 2.0,
             feature_noise_yaw_deg: crate::fit::features::POINT_NOISE_YAW_DEG,
             photometric: true,
+            gaze_step_deg: 0.0,
         }
     }
 
@@ -412,6 +427,13 @@ impl TrackConfig {
                 "feature_noise_yaw_deg",
                 self.feature_noise_yaw_deg,
                 "a positive number of degrees (infinite: the same weight at every yaw)",
+            );
+        }
+        if !(self.gaze_step_deg.is_finite() && self.gaze_step_deg >= 0.0) {
+            return err(
+                "gaze_step_deg",
+                self.gaze_step_deg,
+                "0 (off) or a positive number of degrees",
             );
         }
         if self.samples < 50 {
@@ -495,7 +517,7 @@ mod tests {
         assert_eq!(TrackConfig::default().validate(), Ok(()));
         assert_eq!(TrackConfig::from_budget(12.0).validate(), Ok(()));
         type Spoil = fn(&mut TrackConfig);
-        let bad: [(&str, Spoil); 8] = [
+        let bad: [(&str, Spoil); 10] = [
             ("budget_ms", |c| c.budget_ms = 0.0),
             ("feature_weight", |c| {
                 c.photometric = false;
@@ -511,6 +533,8 @@ mod tests {
                 c.feature_noise_yaw_deg = f32::NAN
             }),
             ("focal_px", |c| c.focal_px = Some(-5.0)),
+            ("gaze_step_deg", |c| c.gaze_step_deg = -1.0),
+            ("gaze_step_deg", |c| c.gaze_step_deg = f32::INFINITY),
         ];
         for (name, spoil) in bad {
             let mut c = TrackConfig::default();

@@ -31,6 +31,7 @@ pub use crate::fit::confidence::{
 };
 use crate::fit::detect::{Detector, FaceBox};
 use crate::fit::features::{FeatureOptions, weight_at_yaw};
+use crate::fit::gaze::{GazeSearch, STEP_STRIDE};
 use crate::fit::image::{FitError, confidence, valid_residual};
 use crate::fit::params::ParamSet;
 use crate::fit::person::{Keyframe, fit_person};
@@ -286,6 +287,8 @@ pub struct Tracker {
     /// [`TrackConfig::expression_scale`] of the model.
     expression_scale: Option<(usize, f32)>,
     scratch: Scratch,
+    /// The gaze's search over the eyes ([`TrackConfig::gaze_step_deg`]).
+    gaze: GazeSearch,
 }
 
 /// A state acquired beyond this |yaw| (degrees) is re-acquired once the face turns within
@@ -427,6 +430,11 @@ impl Tracker {
             generation: 0,
             lent: false,
             expression_scale: cfg.expression_scale(model),
+            gaze: {
+                let mut g = GazeSearch::new();
+                g.reserve(model, cam, &model.neutral_params(50.0));
+                g
+            },
             scratch: Scratch::new(model),
         })
     }
@@ -674,22 +682,28 @@ impl Tracker {
         // Identity and texture steps (about 12 ms each) do not fit a live frame's budget: with
         // acquisition on its own thread they come from its settling alone.
         let person_frame = self.acquirer.is_some() && self.tracked < self.cfg.person_frames;
+        // With the gaze searched over the eyes, the solver's steps leave it alone.
+        let searched_gaze = self.cfg.gaze_step_deg > 0.0 && self.cfg.photometric;
+        let tracking = ParamSet {
+            gaze: !searched_gaze,
+            ..ParamSet::tracking()
+        };
         let set = if person_frame {
             ParamSet {
                 identity: self.cfg.identity,
                 texture: self.cfg.texture,
                 colour: true,
-                ..ParamSet::tracking()
+                ..tracking
             }
         } else if self.tracked < self.cfg.person_frames {
             // Live, the first frames settle the camera's colour response (the acquisition
             // there leaves it out to save a frame's wait); then it is held.
             ParamSet {
                 colour: true,
-                ..ParamSet::tracking()
+                ..tracking
             }
         } else {
-            ParamSet::tracking()
+            tracking
         };
         let mut opts = FitOptions {
             samples: self.cfg.samples,
@@ -872,6 +886,28 @@ impl Tracker {
         }
         if let Some((anchor, _)) = opts.temporal.take() {
             s.anchor = anchor;
+        }
+        // The gaze from the eyes: the single-image fit's whole search on the person frames
+        // (offline, unhurried), a local step on the others while the frame's time lasts. The
+        // step's prior is the solver's, scaled from the grid's points to the window's.
+        if searched_gaze {
+            if person_frame {
+                self.gaze
+                    .run(&mut self.fitter, model, &self.cam, rgb, &mut s.work, &opts)?;
+            } else if Instant::now() < deadline {
+                let per_point = (grid.stride as f32 / STEP_STRIDE as f32).powi(2);
+                let prior_weight = grid.count() as f32 * per_point / opts.prior_pixels;
+                self.gaze.step(
+                    &mut self.fitter,
+                    model,
+                    &self.cam,
+                    rgb,
+                    &mut s.work,
+                    &opts,
+                    self.cfg.gaze_step_deg,
+                    prior_weight,
+                )?;
+            }
         }
         step.timings_ms.push(("refine", ms(t0)));
         step.over_budget = r.first_step_done.is_none_or(|t| t > deadline);
