@@ -287,14 +287,13 @@ pub struct TrackConfig {
     /// confidence leaves the residual out.
     /// Default: `true`.
     pub photometric: bool,
-    /// Opt in: the tracked frames' gaze by a local search over every other pixel of the eyes
-    /// ([`crate::fit::gaze::GazeSearch::step`], at most this many degrees a frame), and in the
-    /// offline person frames by the single-image fit's search; the solver's steps then leave
-    /// the gaze alone (it barely sees the irises, and moves the gaze to fit the lids, which
-    /// follow it). On the project's own renders that halves the gaze error, and on real clips
-    /// the eye points sit nearer MediaPipe's; on the independent renders, whose eyeballs do
-    /// not turn while their lids move, it costs rotation (docs/measurements.md, "The gaze
-    /// from the eyes"). About 1 ms a frame at 640x480. 0: the gaze from the solver's steps.
+    /// Opt in: each tracked frame's gaze by a local search over every other pixel of the eyes
+    /// after its fit ([`crate::fit::gaze::GazeSearch::step`], at most this many degrees a
+    /// frame); the solver's steps then leave the gaze alone (they barely see the irises, and
+    /// move the gaze to fit the lids, which follow it). On the project's own renders that
+    /// halves the gaze error, and on real clips the eye points sit nearer MediaPipe's; it
+    /// costs about 1 ms a frame at 640x480 (docs/measurements.md, "The gaze from the eyes
+    /// while tracking"). 0: the gaze from the solver's steps.
     /// Default: `0`.
     pub gaze_step_deg: f32,
 }

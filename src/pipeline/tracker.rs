@@ -887,27 +887,22 @@ impl Tracker {
         if let Some((anchor, _)) = opts.temporal.take() {
             s.anchor = anchor;
         }
-        // The gaze from the eyes: the single-image fit's whole search on the person frames
-        // (offline, unhurried), a local step on the others while the frame's time lasts. The
-        // step's prior is the solver's, scaled from the grid's points to the window's.
-        if searched_gaze {
-            if person_frame {
-                self.gaze
-                    .run(&mut self.fitter, model, &self.cam, rgb, &mut s.work, &opts)?;
-            } else if Instant::now() < deadline {
-                let per_point = (grid.stride as f32 / STEP_STRIDE as f32).powi(2);
-                let prior_weight = grid.count() as f32 * per_point / opts.prior_pixels;
-                self.gaze.step(
-                    &mut self.fitter,
-                    model,
-                    &self.cam,
-                    rgb,
-                    &mut s.work,
-                    &opts,
-                    self.cfg.gaze_step_deg,
-                    prior_weight,
-                )?;
-            }
+        // The gaze from the eyes: a local step while the frame's time lasts (the offline
+        // person frames take it whatever the clock says, as their fits do). The step's prior is
+        // the solver's, scaled from the grid's points to the window's.
+        if searched_gaze && (person_frame || Instant::now() < deadline) {
+            let per_point = (grid.stride as f32 / STEP_STRIDE as f32).powi(2);
+            let prior_weight = grid.count() as f32 * per_point / opts.prior_pixels;
+            self.gaze.step(
+                &mut self.fitter,
+                model,
+                &self.cam,
+                rgb,
+                &mut s.work,
+                &opts,
+                self.cfg.gaze_step_deg,
+                prior_weight,
+            )?;
         }
         step.timings_ms.push(("refine", ms(t0)));
         step.over_budget = r.first_step_done.is_none_or(|t| t > deadline);
