@@ -560,13 +560,18 @@ fn a_scaled_expression_pull_changes_that_expression_alone() {
     }
 }
 
-/// The gaze search, started at 0 with the rest of the state at the truth, reads the gaze from
-/// the eyes (frames of a pose clip whose gaze moves up to 15-20 degrees); the window's cost
-/// never rises, so started at the truth it stays there.
-#[test]
-fn the_gaze_search_reads_the_gaze_from_the_eyes() {
-    use facetrack::fit::gaze::GazeSearch;
-    use facetrack::fit::solve::{FitOptions, Fitter};
+/// What the gaze search's tests share: a pose clip whose gaze moves up to 15-20 degrees, its
+/// camera, a fitter and a search.
+struct GazeClip {
+    m: model::FaceModel,
+    cfg: SynthConfig,
+    cam: Camera,
+    fitter: facetrack::fit::solve::Fitter,
+    search: facetrack::fit::gaze::GazeSearch,
+    opts: facetrack::fit::solve::FitOptions,
+}
+
+fn gaze_clip() -> GazeClip {
     let m = model::embedded().unwrap();
     let cfg = SynthConfig {
         preset: Preset::Pose,
@@ -579,9 +584,29 @@ fn the_gaze_search_reads_the_gaze_from_the_eyes() {
         jpeg_quality: 90,
     };
     let cam = Camera::new(cfg.width, cfg.height, Some(cfg.focal_px));
-    let mut fitter = Fitter::new(&m, &cam);
-    let mut search = GazeSearch::new();
-    let opts = FitOptions::default();
+    GazeClip {
+        fitter: facetrack::fit::solve::Fitter::new(&m, &cam),
+        search: facetrack::fit::gaze::GazeSearch::new(),
+        opts: facetrack::fit::solve::FitOptions::default(),
+        m,
+        cfg,
+        cam,
+    }
+}
+
+/// The gaze search, started at 0 with the rest of the state at the truth, reads the gaze from
+/// the eyes (frames of a pose clip whose gaze moves up to 15-20 degrees); the window's cost
+/// never rises, so started at the truth it stays there.
+#[test]
+fn the_gaze_search_reads_the_gaze_from_the_eyes() {
+    let GazeClip {
+        m,
+        cfg,
+        cam,
+        mut fitter,
+        mut search,
+        opts,
+    } = gaze_clip();
     let (mut from_zero, mut from_truth, mut truth_size) = (Vec::new(), Vec::new(), Vec::new());
     generate(&m, &cfg, |rgb, rec| {
         let Some(truth) = rec.params(&m) else {
@@ -639,23 +664,14 @@ fn the_gaze_search_reads_the_gaze_from_the_eyes() {
 /// worth) bring it within 1.5 degrees, and started at the truth it stays within one degree.
 #[test]
 fn the_gaze_step_walks_to_the_eyes_gaze_and_stays_there() {
-    use facetrack::fit::gaze::GazeSearch;
-    use facetrack::fit::solve::{FitOptions, Fitter};
-    let m = model::embedded().unwrap();
-    let cfg = SynthConfig {
-        preset: Preset::Pose,
-        frames: 90,
-        seed: 313,
-        width: 640,
-        height: 480,
-        focal_px: 640.0,
-        noise: 0.0,
-        jpeg_quality: 90,
-    };
-    let cam = Camera::new(cfg.width, cfg.height, Some(cfg.focal_px));
-    let mut fitter = Fitter::new(&m, &cam);
-    let mut search = GazeSearch::new();
-    let opts = FitOptions::default();
+    let GazeClip {
+        m,
+        cfg,
+        cam,
+        mut fitter,
+        mut search,
+        opts,
+    } = gaze_clip();
     let step = facetrack::pipeline::GAZE_STEP_DEG;
     let (mut walked, mut stayed, mut start) = (Vec::new(), Vec::new(), Vec::new());
     generate(&m, &cfg, |rgb, rec| {

@@ -137,19 +137,24 @@ fn report(name: &str, s: &TrackScore) {
     );
 }
 
-#[test]
-fn track_the_shipped_pose_clip_from_the_command_line() {
-    let _serial = beside_others();
-    let out_path = tmp("pose.jsonl");
-    let out = facetrack(&[
-        "track",
-        &recording("synth_pose_s7001.mjpeg.avi"),
+/// `facetrack track` on the shipped pose clip with `extra` flags, into `name` in the temporary
+/// folder: the records and the clip's truth.
+fn track_shipped_pose_clip(
+    name: &str,
+    extra: &[&str],
+) -> (PathBuf, Vec<FrameRecord>, Vec<FrameRecord>) {
+    let out_path = tmp(name);
+    let clip = recording("synth_pose_s7001.mjpeg.avi");
+    let mut args = vec!["track", &clip];
+    args.extend_from_slice(extra);
+    args.extend_from_slice(&[
         "--out",
         out_path.to_str().unwrap(),
         // Generous, so that a loaded test machine does not change the numbers checked.
         "--budget-ms",
         "1000",
     ]);
+    let out = facetrack(&args);
     assert!(
         out.status.success(),
         "{}",
@@ -157,6 +162,13 @@ fn track_the_shipped_pose_clip_from_the_command_line() {
     );
     let records = read_records(&out_path);
     let truth = read_records(Path::new(&recording("synth_pose_s7001.gt.jsonl")));
+    (out_path, records, truth)
+}
+
+#[test]
+fn track_the_shipped_pose_clip_from_the_command_line() {
+    let _serial = beside_others();
+    let (out_path, records, truth) = track_shipped_pose_clip("pose.jsonl", &[]);
     // Offline replay: one record per stored picture, in order.
     assert_eq!(records.len(), truth.len());
     for (k, r) in records.iter().enumerate() {
@@ -242,24 +254,7 @@ fn track_the_shipped_pose_clip_from_the_command_line() {
 #[test]
 fn track_reads_the_gaze_from_the_eyes_with_the_gaze_search() {
     let _serial = beside_others();
-    let out_path = tmp("pose-gaze.jsonl");
-    let clip = recording("synth_pose_s7001.mjpeg.avi");
-    let out = facetrack(&[
-        "track",
-        &clip,
-        "--gaze-search",
-        "--out",
-        out_path.to_str().unwrap(),
-        "--budget-ms",
-        "1000",
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let records = read_records(&out_path);
-    let truth = read_records(Path::new(&recording("synth_pose_s7001.gt.jsonl")));
+    let (out_path, records, truth) = track_shipped_pose_clip("pose-gaze.jsonl", &["--gaze-search"]);
     let s = score_track(&records, &truth);
     report("synth_pose_s7001 --gaze-search", &s);
     assert!(

@@ -70,11 +70,9 @@ impl GazeSearch {
         p: &mut FaceParams,
         opts: &FitOptions,
     ) -> Result<bool, RenderError> {
-        let Some(win_cam) = self.observe(model, cam, image, p, 1)? else {
+        let Some((win_cam, mut cand)) = self.begin(model, cam, image, p, 1)? else {
             return Ok(false);
         };
-        let mut cand = self.candidate.take().unwrap_or_else(|| p.clone());
-        cand.clone_from(p);
         let current = p.gaze_deg;
         let obs = &self.obs;
         let mut cost_of = |gaze: [[f32; 2]; 2], cand: &mut FaceParams| {
@@ -155,11 +153,9 @@ impl GazeSearch {
         step_deg: f32,
         prior_weight: f32,
     ) -> Result<bool, RenderError> {
-        let Some(win_cam) = self.observe(model, cam, image, p, STEP_STRIDE)? else {
+        let Some((win_cam, mut cand)) = self.begin(model, cam, image, p, STEP_STRIDE)? else {
             return Ok(false);
         };
-        let mut cand = self.candidate.take().unwrap_or_else(|| p.clone());
-        cand.clone_from(p);
         let current = p.gaze_deg;
         let obs = &self.obs;
         // The current state, with its own (possibly unequal) eyes, is the bar to beat.
@@ -224,6 +220,25 @@ impl GazeSearch {
         let n = (cam.n_pixels() / (4 * STEP_STRIDE * STEP_STRIDE) as usize).max(1);
         self.obs.reserve(n);
         self.candidate.get_or_insert_with(|| template.clone());
+    }
+
+    /// What a search starts with: the window observed at `stride` ([`GazeSearch::observe`]) and
+    /// a candidate state, a copy of `p` in the reused buffer (handed back in
+    /// `self.candidate` when the search ends).
+    fn begin(
+        &mut self,
+        model: &FaceModel,
+        cam: &Camera,
+        image: &[u8],
+        p: &FaceParams,
+        stride: u32,
+    ) -> Result<Option<(Camera, FaceParams)>, RenderError> {
+        let Some(win_cam) = self.observe(model, cam, image, p, stride)? else {
+            return Ok(None);
+        };
+        let mut cand = self.candidate.take().unwrap_or_else(|| p.clone());
+        cand.clone_from(p);
+        Ok(Some((win_cam, cand)))
     }
 
     /// The observed colours of the eye window of `p` on `image` (RGB8, the size of `cam`), every
