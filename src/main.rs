@@ -175,10 +175,9 @@ struct TrackArgs {
     #[arg(long)]
     no_photometric: bool,
     /// Read the gaze from the eyes on every tracked frame (a local search over the eye
-    /// pixels, about 1 ms a frame at 640x480) instead of leaving it to the solver's steps,
-    /// which follow the lids: better gaze and eye points on the project's renders and real
-    /// clips, worse rotation on faces whose lids move while their eyeballs do not. Off by
-    /// default.
+    /// pixels) instead of leaving it to the solver's steps, which follow the lids: better gaze
+    /// and eye points on the project's renders and real clips. Off by default: it adds about
+    /// 1 ms to every frame's latency at 640x480.
     #[arg(long)]
     gaze_search: bool,
 }

@@ -212,9 +212,9 @@ impl GazeSearch {
         }
     }
 
-    /// Room for [`GazeSearch::step`] on frames of `cam` with `model`'s faces up to about the
-    /// image's width (its window at [`STEP_STRIDE`]) and for `template`'s parameters, so that
-    /// the tracker's steps allocate nothing.
+    /// Room for [`GazeSearch::step`] on frames of `cam` (eye windows up to a quarter of the
+    /// image, sampled at [`STEP_STRIDE`]) and for `template`'s parameters, so that the
+    /// tracker's steps allocate nothing.
     pub fn reserve(&mut self, model: &FaceModel, cam: &Camera, template: &FaceParams) {
         self.shape.reserve(model.n_vertices());
         let n = (cam.n_pixels() / (4 * STEP_STRIDE * STEP_STRIDE) as usize).max(1);
