@@ -594,6 +594,28 @@ fn gaze_clip() -> GazeClip {
     }
 }
 
+/// Calls `f` on the frames of the gaze clip that its tests score (every 6th, |yaw| <= 30 deg),
+/// with each frame's truth.
+fn for_gaze_frames(m: &model::FaceModel, cfg: &SynthConfig, mut f: impl FnMut(&[u8], &FaceParams)) {
+    generate(m, cfg, |rgb, rec| {
+        if let Some(truth) = rec.params(m)
+            && rec.frame % 6 == 0
+            && truth.pose.euler().yaw.abs() <= 30.0
+        {
+            f(rgb, &truth);
+        }
+        Ok(())
+    })
+    .unwrap();
+}
+
+/// The larger of the first eye's yaw and pitch errors against `truth`, degrees.
+fn gaze_err(p: &FaceParams, truth: &FaceParams) -> f32 {
+    (0..2)
+        .map(|a| (p.gaze_deg[0][a] - truth.gaze_deg[0][a]).abs())
+        .fold(0.0f32, f32::max)
+}
+
 /// The gaze search, started at 0 with the rest of the state at the truth, reads the gaze from
 /// the eyes (frames of a pose clip whose gaze moves up to 15-20 degrees); the window's cost
 /// never rises, so started at the truth it stays there.
@@ -608,18 +630,8 @@ fn the_gaze_search_reads_the_gaze_from_the_eyes() {
         opts,
     } = gaze_clip();
     let (mut from_zero, mut from_truth, mut truth_size) = (Vec::new(), Vec::new(), Vec::new());
-    generate(&m, &cfg, |rgb, rec| {
-        let Some(truth) = rec.params(&m) else {
-            return Ok(());
-        };
-        if rec.frame % 6 != 0 || truth.pose.euler().yaw.abs() > 30.0 {
-            return Ok(());
-        }
-        let err = |p: &FaceParams| {
-            (0..2)
-                .map(|a| (p.gaze_deg[0][a] - truth.gaze_deg[0][a]).abs())
-                .fold(0.0f32, f32::max)
-        };
+    for_gaze_frames(&m, &cfg, |rgb, truth| {
+        let err = |p: &FaceParams| gaze_err(p, truth);
         let mut p = truth.clone();
         p.gaze_deg = [[0.0; 2]; 2];
         m.set_lids_from_gaze(&p.gaze_deg, &mut p.expression);
@@ -633,9 +645,7 @@ fn the_gaze_search_reads_the_gaze_from_the_eyes() {
             .run(&mut fitter, &m, &cam, rgb, &mut p, &opts)
             .unwrap();
         from_truth.push(err(&p));
-        Ok(())
-    })
-    .unwrap();
+    });
     let (size, _, _) = common::stats(&mut truth_size);
     let (zero, _, zero_max) = common::stats(&mut from_zero);
     let (_, _, truth_max) = common::stats(&mut from_truth);
@@ -674,18 +684,8 @@ fn the_gaze_step_walks_to_the_eyes_gaze_and_stays_there() {
     } = gaze_clip();
     let step = facetrack::pipeline::GAZE_STEP_DEG;
     let (mut walked, mut stayed, mut start) = (Vec::new(), Vec::new(), Vec::new());
-    generate(&m, &cfg, |rgb, rec| {
-        let Some(truth) = rec.params(&m) else {
-            return Ok(());
-        };
-        if rec.frame % 6 != 0 || truth.pose.euler().yaw.abs() > 30.0 {
-            return Ok(());
-        }
-        let err = |p: &FaceParams| {
-            (0..2)
-                .map(|a| (p.gaze_deg[0][a] - truth.gaze_deg[0][a]).abs())
-                .fold(0.0f32, f32::max)
-        };
+    for_gaze_frames(&m, &cfg, |rgb, truth| {
+        let err = |p: &FaceParams| gaze_err(p, truth);
         let mut p = truth.clone();
         p.gaze_deg = truth.gaze_deg.map(|g| [g[0] + 5.0, g[1] - 5.0]);
         m.set_lids_from_gaze(&p.gaze_deg, &mut p.expression);
@@ -701,9 +701,7 @@ fn the_gaze_step_walks_to_the_eyes_gaze_and_stays_there() {
             .step(&mut fitter, &m, &cam, rgb, &mut p, &opts, step, 0.0)
             .unwrap();
         stayed.push(err(&p));
-        Ok(())
-    })
-    .unwrap();
+    });
     let (size, _, _) = common::stats(&mut start);
     let (walk, _, walk_max) = common::stats(&mut walked);
     let (_, _, stay_max) = common::stats(&mut stayed);
