@@ -2,10 +2,11 @@
 //! texture held) at 640x480: render, residual, Jacobian, normal equations, solve, and the render
 //! and energy of the candidate step. And one iteration of the single-image fit's last phase
 //! (everything free: 50 identity and 20 texture modes, normal derivatives of the shape modes, the
-//! fitter's 1500 samples). Inputs from a fixed seed.
+//! fitter's 1500 samples). And one gaze step of the tracker. Inputs from a fixed seed.
 #[path = "../tests/common/mod.rs"]
 mod common;
 use criterion::{Criterion, criterion_group, criterion_main};
+use facetrack::fit::gaze::GazeSearch;
 use facetrack::fit::params::ParamSet;
 use facetrack::fit::solve::{FitOptions, Fitter};
 use facetrack::model::{self, FaceParams};
@@ -56,6 +57,24 @@ fn bench(c: &mut Criterion) {
         &all,
         &opts_all,
     );
+
+    gaze_step(c, &mut fitter, &frame, &opts);
+}
+
+/// One tracker gaze step ([`GazeSearch::step`], 3 deg, the solver's prior at unit weight) from
+/// the frame's start: six renders of the eye window at every other pixel.
+fn gaze_step(c: &mut Criterion, fitter: &mut Fitter, f: &Frame, opts: &FitOptions) {
+    let mut search = GazeSearch::new();
+    search.reserve(f.m, f.cam, f.start);
+    let mut p = f.start.clone();
+    c.bench_function("fit/gaze_step_640x480", |b| {
+        b.iter(|| {
+            p.clone_from(f.start);
+            search
+                .step(fitter, f.m, f.cam, f.rgb, &mut p, opts, 3.0, 1.0)
+                .expect("render")
+        })
+    });
 }
 
 /// The frame both benches fit, and the start they fit it from.

@@ -6,10 +6,11 @@ use facetrack::fit::gram::{Offload, offload_pair};
 use facetrack::fit::image::{CoarseHelper, CoarseTask, CoarseWork, ImageFitConfig, ImageFitter};
 use facetrack::fit::params::ParamSet;
 use facetrack::fit::pyramid::Phase;
+use facetrack::fit::solve::{Fitter, MeshPart};
 use facetrack::model::{self, FaceParams, Pose, rotation_angle_deg};
 use facetrack::output::record::FrameRecord;
 use facetrack::pipeline::photo::PhotoFitter;
-use facetrack::render::Camera;
+use facetrack::render::{Camera, NO_TRIANGLE};
 use facetrack::synth::{Preset, Rng, SynthConfig, generate};
 use glam::{Vec2, Vec3};
 use std::path::PathBuf;
@@ -558,6 +559,71 @@ fn a_scaled_expression_pull_changes_that_expression_alone() {
             h1[i * n + i] - h0[i * n + i]
         );
     }
+}
+
+/// A part of the mesh (`MeshPart::choose`: the triangles near a window over the eyes, with
+/// their neighbours) renders that window exactly as the whole mesh does, colour and depth, on a
+/// turned head whose nose comes near the far eye; and it is well under the whole mesh.
+#[test]
+fn a_part_of_the_mesh_renders_its_window_as_the_whole_mesh() {
+    let m = model::embedded().unwrap();
+    let cam = Camera::new(640, 480, None);
+    let mut p = m.neutral_params(50.0);
+    p.pose = Pose::from_euler(
+        model::Euler {
+            yaw: 35.0,
+            pitch: -10.0,
+            roll: 5.0,
+        },
+        Vec3::new(1.0, -1.0, 48.0),
+    );
+    p.gaze_deg = [[8.0, -5.0], [8.0, -5.0]];
+    let mut shape = Vec::new();
+    m.shape_of(&p, &mut shape);
+    let projected: Vec<Vec2> = shape
+        .iter()
+        .map(|&v| cam.project(p.pose.apply(v)))
+        .collect();
+    let eyes: Vec<Vec2> = m.landmarks[36..48]
+        .iter()
+        .map(|l| cam.project(p.pose.apply(m.surface_point(l, &shape))))
+        .collect();
+    let lo = eyes.iter().fold(Vec2::MAX, |a, &b| a.min(b)) - Vec2::splat(10.0);
+    let hi = eyes.iter().fold(Vec2::MIN, |a, &b| a.max(b)) + Vec2::splat(10.0);
+    let (x0, y0) = (lo.x as u32, lo.y as u32);
+    let (w, h) = ((hi.x - lo.x) as u32, (hi.y - lo.y) as u32);
+    let win = cam.window(x0, y0, 1, w, h);
+    let mut part = MeshPart::default();
+    part.reserve(&m);
+    part.choose(&m, |t| {
+        let q = t.map(|v| projected[usize::from(v)]);
+        let (a, b) = (q[0].min(q[1]).min(q[2]), q[0].max(q[1]).max(q[2]));
+        a.x <= hi.x && b.x >= lo.x && a.y <= hi.y && b.y >= lo.y
+    });
+    assert!(
+        !part.is_empty() && part.len() < m.triangles.len() * 3 / 4,
+        "{} of {} triangles",
+        part.len(),
+        m.triangles.len()
+    );
+    let mut fitter = Fitter::new(&m, &win);
+    let whole = fitter.render_full(&m, &win, &p).unwrap().clone();
+    let some = fitter.render_full_part(&m, &win, &p, &part).unwrap();
+    let mut covered = 0;
+    for i in 0..whole.len() {
+        let hit = whole.tri_id[i] != NO_TRIANGLE;
+        assert_eq!(hit, some.tri_id[i] != NO_TRIANGLE, "coverage of pixel {i}");
+        if hit {
+            covered += 1;
+            assert_eq!(whole.color[i], some.color[i], "colour of pixel {i}");
+            assert_eq!(whole.depth[i], some.depth[i], "depth of pixel {i}");
+        }
+    }
+    assert!(
+        covered > whole.len() / 2,
+        "{covered} of {} covered",
+        whole.len()
+    );
 }
 
 /// What the gaze search's tests share: a pose clip whose gaze moves up to 15-20 degrees, its

@@ -21,12 +21,13 @@
 //!
 //! [`GazeSearch::step`] is the tracker's version for a frame that starts near the last one's
 //! gaze (`TrackConfig::gaze_step_deg`): six renders of the window at every other pixel
-//! ([`STEP_STRIDE`]), about 1 ms at 640x480, moving the gaze up to a step a frame, with the
-//! solver's gaze prior added to the window's cost (scaled to its pixels), so that eyes the model
-//! does not explain (lids that move while the eyeball does not) are not searched to the range's
-//! edge.
+//! ([`STEP_STRIDE`]) drawing only the triangles near the window, about 0.9 ms at 640x480
+//! (`cargo bench --features bench --bench fit -- gaze_step`), moving the gaze up to a step a
+//! frame, with the solver's gaze prior added to the window's cost (scaled to its pixels), so
+//! that eyes the model does not explain (lids that move while the eyeball does not) are not
+//! searched to the range's edge.
 
-use super::solve::{FitOptions, Fitter, gaze_prior, observed};
+use super::solve::{FitOptions, Fitter, MeshPart, gaze_prior, observed};
 use crate::model::{FaceModel, FaceParams};
 use crate::render::{Camera, NO_TRIANGLE, RenderError};
 use glam::{Vec2, Vec3};
@@ -51,6 +52,13 @@ pub struct GazeSearch {
     shape: Vec<Vec3>,
     obs: Vec<Vec3>,
     candidate: Option<FaceParams>,
+    /// The last eye window (x, y, width, height, image pixels) and an eye's width in pixels.
+    window: (u32, u32, u32, u32),
+    eye_px: f32,
+    /// The vertices of the searched state projected into the image, and the triangles that
+    /// [`GazeSearch::step`] draws.
+    projected: Vec<Vec2>,
+    part: MeshPart,
 }
 
 impl GazeSearch {
@@ -76,7 +84,9 @@ impl GazeSearch {
         let current = p.gaze_deg;
         let obs = &self.obs;
         let mut cost_of = |gaze: [[f32; 2]; 2], cand: &mut FaceParams| {
-            window_cost(fitter, model, &win_cam, obs, opts, cand, gaze, current)
+            window_cost(
+                fitter, model, &win_cam, obs, None, opts, cand, gaze, current,
+            )
         };
         // The current state, with its own (possibly unequal) eyes, is the bar to beat.
         let base = cost_of(current, &mut cand)?;
@@ -156,19 +166,30 @@ impl GazeSearch {
         let Some((win_cam, mut cand)) = self.begin(model, cam, image, p, STEP_STRIDE)? else {
             return Ok(false);
         };
+        self.choose_part(model, cam, p);
         let current = p.gaze_deg;
-        let obs = &self.obs;
+        let (obs, part) = (&self.obs, Some(&self.part));
         // The current state, with its own (possibly unequal) eyes, is the bar to beat.
         let base = window_cost(
-            fitter, model, &win_cam, obs, opts, &mut cand, current, current,
+            fitter, model, &win_cam, obs, part, opts, &mut cand, current, current,
         )? + prior_weight * gaze_prior(&current);
         let mut cost_of = |g: [f32; 2], cand: &mut FaceParams| {
             let g = [
                 g[0].clamp(-SEARCH_YAW_DEG, SEARCH_YAW_DEG),
                 g[1].clamp(-SEARCH_PITCH_DEG, SEARCH_PITCH_DEG),
             ];
-            window_cost(fitter, model, &win_cam, obs, opts, cand, [g, g], current)
-                .map(|c| (c + prior_weight * gaze_prior(&[g, g]), g))
+            window_cost(
+                fitter,
+                model,
+                &win_cam,
+                obs,
+                part,
+                opts,
+                cand,
+                [g, g],
+                current,
+            )
+            .map(|c| (c + prior_weight * gaze_prior(&[g, g]), g))
         };
         let centre = [0, 1].map(|a| 0.5 * (current[0][a] + current[1][a]));
         let mut best = (base, None);
@@ -217,6 +238,8 @@ impl GazeSearch {
     /// tracker's steps allocate nothing.
     pub fn reserve(&mut self, model: &FaceModel, cam: &Camera, template: &FaceParams) {
         self.shape.reserve(model.n_vertices());
+        self.projected.reserve(model.n_vertices());
+        self.part.reserve(model);
         let n = (cam.n_pixels() / (4 * STEP_STRIDE * STEP_STRIDE) as usize).max(1);
         self.obs.reserve(n);
         self.candidate.get_or_insert_with(|| template.clone());
@@ -300,19 +323,50 @@ impl GazeSearch {
         let y0 = (lo.y - 0.5 * eye).max(0.0) as u32;
         let x1 = ((hi.x + 0.3 * eye).ceil().max(0.0) as u32).min(cam.width);
         let y1 = ((hi.y + 0.5 * eye).ceil().max(0.0) as u32).min(cam.height);
-        (x1 > x0 && y1 > y0).then(|| (x0, y0, x1 - x0, y1 - y0))
+        let window = (x1 > x0 && y1 > y0).then(|| (x0, y0, x1 - x0, y1 - y0))?;
+        (self.window, self.eye_px) = (window, eye);
+        Some(window)
+    }
+
+    /// The triangles a step draws ([`MeshPart::choose`]): those of the state `p` whose
+    /// projection's box comes within half an eye's width of the last window (or that reach
+    /// behind the camera), and their neighbours. A step's candidates move the eyes and lids by
+    /// a pixel or so, so every triangle that covers a window pixel in any of them is one of
+    /// these, with all the triangles its vertex normals are made of: the window renders as the
+    /// whole mesh's render would, for a fraction of the triangles. Needs `self.shape` to be
+    /// the shape of `p` (as [`GazeSearch::eye_window`] leaves it).
+    fn choose_part(&mut self, model: &FaceModel, cam: &Camera, p: &FaceParams) {
+        let (x0, y0, w, h) = self.window;
+        let margin = 0.5 * self.eye_px;
+        let lo = Vec2::new(x0 as f32 - margin, y0 as f32 - margin);
+        let hi = Vec2::new((x0 + w) as f32 + margin, (y0 + h) as f32 + margin);
+        self.projected.clear();
+        self.projected.extend(self.shape.iter().map(|&v| {
+            let c = p.pose.apply(v);
+            if c.z > 0.0 { cam.project(c) } else { Vec2::NAN }
+        }));
+        let projected = &self.projected;
+        self.part.choose(model, |t| {
+            let q = t.map(|v| projected[usize::from(v)]);
+            if !q.iter().all(|q| q.is_finite()) {
+                return true;
+            }
+            let (a, b) = (q[0].min(q[1]).min(q[2]), q[0].max(q[1]).max(q[2]));
+            a.x <= hi.x && b.x >= lo.x && a.y <= hi.y && b.y >= lo.y
+        });
     }
 }
 
 /// The cost over the eye window of `cand` at `gaze`: the solver's per-pixel cost without its cap,
 /// `c_out` for a pixel the model does not cover. The lids follow the candidate's yaw but keep
-/// the pitch of `current` (see the module's text).
+/// the pitch of `current` (see the module's text). With `part`, only its triangles are drawn.
 #[allow(clippy::too_many_arguments)]
 fn window_cost(
     fitter: &mut Fitter,
     model: &FaceModel,
     win_cam: &Camera,
     obs: &[Vec3],
+    part: Option<&MeshPart>,
     opts: &FitOptions,
     cand: &mut FaceParams,
     gaze: [[f32; 2]; 2],
@@ -321,7 +375,10 @@ fn window_cost(
     cand.gaze_deg = gaze;
     let lids = [0, 1].map(|e| [gaze[e][0], current[e][1]]);
     model.set_lids_from_gaze(&lids, &mut cand.expression);
-    let t = fitter.render_full(model, win_cam, cand)?;
+    let t = match part {
+        Some(part) => fitter.render_full_part(model, win_cam, cand, part)?,
+        None => fitter.render_full(model, win_cam, cand)?,
+    };
     let c_out = opts.uncovered_cost();
     Ok(obs
         .iter()

@@ -31,7 +31,7 @@ use super::features::{FeatureOptions, FeatureTerm};
 use super::gram::Gram;
 use super::jacobian::{Frame, JacobianScratch, pixel_jacobian};
 use super::params::{Layout, ParamSet, apply_step};
-use crate::model::{FaceModel, FaceParams, Texture};
+use crate::model::{FaceModel, FaceParams, Material, Texture};
 use crate::render::{Camera, MeshRef, NO_TRIANGLE, RenderError, Renderer, Target};
 use glam::Vec3;
 use std::time::Instant;
@@ -385,7 +385,25 @@ impl Fitter {
         if (self.full.width, self.full.height) != (cam.width, cam.height) {
             self.full.resize(cam.width, cam.height);
         }
-        self.draw(model, p, *cam, true)?;
+        self.draw(model, p, *cam, true, None)?;
+        Ok(&self.full)
+    }
+
+    /// [`Fitter::render_full`] of only the triangles of `part` (a subset of the model's, in
+    /// its order). Wherever the subset holds every triangle that covers a pixel and every
+    /// triangle beside those (sharing a vertex), that pixel comes out exactly as the whole
+    /// mesh's render has it, but its triangle id, which counts the subset's triangles.
+    pub fn render_full_part(
+        &mut self,
+        model: &FaceModel,
+        cam: &Camera,
+        p: &FaceParams,
+        part: &MeshPart,
+    ) -> Result<&Target, RenderError> {
+        if (self.full.width, self.full.height) != (cam.width, cam.height) {
+            self.full.resize(cam.width, cam.height);
+        }
+        self.draw(model, p, *cam, true, Some(part))?;
         Ok(&self.full)
     }
 
@@ -503,19 +521,20 @@ impl Fitter {
 
     /// Renders `p` at the grid points (after [`Fitter::bind`]).
     fn render(&mut self, model: &FaceModel, p: &FaceParams) -> Result<(), RenderError> {
-        self.draw(model, p, self.grid_cam, false)
+        self.draw(model, p, self.grid_cam, false, None)
     }
 
     /// Renders `p` through `cam` into `full` (`true`) or `target`: its texture instance and the
     /// identity part of its shape are made again only when their weights changed (held while
     /// tracking); the shape is otherwise the same sums in the same order as
-    /// [`FaceModel::shape_of`].
+    /// [`FaceModel::shape_of`]. With `part`, only its triangles are drawn.
     fn draw(
         &mut self,
         model: &FaceModel,
         p: &FaceParams,
         cam: Camera,
         full: bool,
+        part: Option<&MeshPart>,
     ) -> Result<(), RenderError> {
         if stale(&mut self.texture_weights, &p.texture) {
             model.texture_instance(&p.texture, &mut self.texture);
@@ -526,8 +545,13 @@ impl Fitter {
         } else {
             &mut self.target
         };
+        let mut mesh = MeshRef::of(model, &self.shape);
+        if let Some(part) = part {
+            mesh.triangles = &part.triangles;
+            mesh.tri_material = &part.materials;
+        }
         self.renderer.render(
-            &MeshRef::of(model, &self.shape),
+            &mesh,
             &self.texture,
             &cam,
             &p.pose,
@@ -1189,4 +1213,55 @@ pub fn huber(r: f32, delta: f32) -> f32 {
 pub fn huber_weight(r: f32, delta: f32) -> f32 {
     let a = r.abs();
     if a <= delta { 1.0 } else { delta / a }
+}
+
+/// A subset of a model's triangles (with their materials), in the model's order: what
+/// [`Fitter::render_full_part`] draws. Its buffers are reused from one subset to the next.
+#[derive(Default)]
+pub struct MeshPart {
+    triangles: Vec<[u16; 3]>,
+    materials: Vec<Material>,
+    marked: Vec<bool>,
+}
+
+impl MeshPart {
+    /// Room for all of `model`'s triangles, so that choosing a subset allocates nothing.
+    pub fn reserve(&mut self, model: &FaceModel) {
+        let n = model.triangles.len();
+        self.triangles.reserve(n);
+        self.materials.reserve(n);
+        self.marked.reserve(model.n_vertices());
+    }
+
+    /// The triangles of `model` that `keep` chooses, and every triangle that shares a vertex
+    /// with one of those, in the model's order.
+    pub fn choose(&mut self, model: &FaceModel, mut keep: impl FnMut(&[u16; 3]) -> bool) {
+        self.marked.clear();
+        self.marked.resize(model.n_vertices(), false);
+        for t in &model.triangles {
+            if keep(t) {
+                for &v in t {
+                    self.marked[usize::from(v)] = true;
+                }
+            }
+        }
+        self.triangles.clear();
+        self.materials.clear();
+        for (t, m) in model.triangles.iter().zip(&model.tri_material) {
+            if t.iter().any(|&v| self.marked[usize::from(v)]) {
+                self.triangles.push(*t);
+                self.materials.push(*m);
+            }
+        }
+    }
+
+    /// The number of triangles chosen.
+    pub fn len(&self) -> usize {
+        self.triangles.len()
+    }
+
+    /// Whether none is.
+    pub fn is_empty(&self) -> bool {
+        self.triangles.is_empty()
+    }
 }
