@@ -177,7 +177,8 @@ struct TrackArgs {
     /// Read the gaze from the eyes on every tracked frame (a local search over the eye
     /// pixels) instead of leaving it to the solver's steps, which follow the lids: better gaze
     /// and eye points on the project's renders and real clips. Off by default: it adds about
-    /// 1 ms to every frame's latency at 640x480.
+    /// 0.9 ms to every frame's latency at 640x480, and live it makes the pose on a fast,
+    /// expressive independent render worse.
     #[arg(long)]
     gaze_search: bool,
 }

@@ -292,8 +292,9 @@ pub struct TrackConfig {
     /// frame); the solver's steps then leave the gaze alone (they barely see the irises, and
     /// move the gaze to fit the lids, which follow it). On the project's own renders that
     /// halves the gaze error, and on real clips the eye points sit nearer MediaPipe's; it
-    /// costs about 1 ms a frame at 640x480 (docs/measurements.md, "The gaze from the eyes
-    /// while tracking"). 0: the gaze from the solver's steps.
+    /// costs about 0.9 ms a frame at 640x480, and live it makes the pose on the fast
+    /// independent render worse (docs/measurements.md, "The gaze from the eyes while
+    /// tracking"). 0: the gaze from the solver's steps.
     /// Default: `0`.
     pub gaze_step_deg: f32,
 }
