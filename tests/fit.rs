@@ -76,6 +76,84 @@ fn fit_a_shipped_frame_and_report_the_schema() {
     std::fs::remove_file(&overlay).ok();
 }
 
+/// A picture turned a quarter or half a turn (a photo whose orientation was not applied) is
+/// fitted as well as the upright one: frame 0 of the shipped pose clip turned by 90 and 180
+/// degrees, scored against its truth turned the same way (about the principal point, the
+/// focal length kept). Turned half a turn, the detector takes the mouth's side for the eyes'
+/// side and the fit ended on an upright face over the eyes.
+#[test]
+fn fit_a_shipped_frame_turned_a_quarter_and_half_a_turn() {
+    let mut source = facetrack::capture::open(&common::recording("synth_pose_s7001.mjpeg.avi"))
+        .expect("open the clip");
+    let mut frame = facetrack::capture::Frame::empty();
+    assert!(source.read(&mut frame).unwrap());
+    let (w, h) = (source.info().width, source.info().height);
+    let upright = image::RgbImage::from_raw(w, h, frame.rgb.clone()).unwrap();
+    let gt = common::recording("synth_pose_s7001.gt.jsonl");
+    let truth: FrameRecord =
+        serde_json::from_str(std::fs::read_to_string(gt).unwrap().lines().next().unwrap()).unwrap();
+    let focal = w.to_string();
+    for quarters in [1u32, 2] {
+        let (img, angle) = match quarters {
+            1 => (
+                image::imageops::rotate90(&upright),
+                std::f32::consts::FRAC_PI_2,
+            ),
+            _ => (image::imageops::rotate180(&upright), std::f32::consts::PI),
+        };
+        let path = tmp(&format!("turned{quarters}.png"));
+        img.save(&path).unwrap();
+        let out = facetrack(&[
+            "fit",
+            path.to_str().unwrap(),
+            "--focal-px",
+            &focal,
+            "--json",
+        ]);
+        assert!(
+            out.status.success(),
+            "{quarters} quarters: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let rec: FrameRecord = serde_json::from_slice(&out.stdout).expect("one JSON record");
+        // The camera turned by `angle` about its axis (clockwise on screen, as +z turns x
+        // toward y), through the principal point: the image's centre.
+        let turn = glam::Mat3::from_rotation_z(angle);
+        let r_true = glam::Mat3::from_cols_array_2d(&truth.pose.as_ref().unwrap().r).transpose();
+        let r_fit = glam::Mat3::from_cols_array_2d(&rec.pose.as_ref().unwrap().r).transpose();
+        let rot = rotation_angle_deg(r_fit, turn * r_true);
+        let (c_old, c_new) = (
+            Vec2::new(w as f32 - 1.0, h as f32 - 1.0) * 0.5,
+            Vec2::new(img.width() as f32 - 1.0, img.height() as f32 - 1.0) * 0.5,
+        );
+        let (a, b) = (
+            rec.landmarks68_px.unwrap(),
+            truth.landmarks68_px.as_ref().unwrap(),
+        );
+        let vis = truth.landmarks68_visible.as_ref().unwrap();
+        let errs: Vec<f32> = (17..68)
+            .filter(|&k| vis[k])
+            .map(|k| {
+                let moved = glam::Mat2::from_angle(angle) * (Vec2::from(b[k]) - c_old) + c_new;
+                (Vec2::from(a[k]) - moved).length()
+            })
+            .collect();
+        let lm = errs.iter().sum::<f32>() / errs.len() as f32;
+        let confidence = rec.fit.as_ref().unwrap().confidence;
+        println!(
+            "turned {quarters} quarters: rotation error {rot:.2} deg, landmark error {lm:.2} px, confidence {confidence:.2}"
+        );
+        // The upright frame's own bounds (`fit_a_shipped_frame_and_report_the_schema`).
+        assert!(rot < 5.0, "{quarters} quarters: rotation error {rot} deg");
+        assert!(lm < 3.0, "{quarters} quarters: landmark error {lm} px");
+        assert!(
+            confidence > 0.5,
+            "{quarters} quarters: confidence {confidence}"
+        );
+        std::fs::remove_file(&path).ok();
+    }
+}
+
 #[test]
 fn fit_says_no_face_with_exit_code_2_and_names_unreadable_files() {
     let noise = tmp("noise.png");

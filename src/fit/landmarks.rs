@@ -103,6 +103,33 @@ pub fn initial_pose(
     params.pose.t_cm = c_cam - params.pose.rotation * c3;
 }
 
+/// The angle (radians, clockwise on screen) by which `targets` are turned in the image from
+/// `params`' projections of their surface points: the 2D least-squares rotation between the
+/// two sets about their centroids.
+pub fn in_plane_angle(
+    model: &FaceModel,
+    cam: &Camera,
+    targets: &[LandmarkTarget],
+    params: &FaceParams,
+) -> f32 {
+    let mut shape = Vec::new();
+    model.shape_of(params, &mut shape);
+    let projected: Vec<Vec2> = targets
+        .iter()
+        .map(|t| cam.project(params.pose.apply(model.surface_point(&t.point, &shape))))
+        .collect();
+    let n = targets.len().max(1) as f32;
+    let ca = projected.iter().copied().sum::<Vec2>() / n;
+    let cb = targets.iter().map(|t| t.px).sum::<Vec2>() / n;
+    let (mut sin, mut cos) = (0.0f32, 0.0f32);
+    for (a, t) in projected.iter().zip(targets) {
+        let (a, b) = (*a - ca, t.px - cb);
+        sin += a.perp_dot(b);
+        cos += a.dot(b);
+    }
+    sin.atan2(cos)
+}
+
 fn skew(v: Vec3) -> Mat3 {
     Mat3::from_cols(
         Vec3::new(0.0, v.z, -v.y),
@@ -111,10 +138,16 @@ fn skew(v: Vec3) -> Mat3 {
     )
 }
 
-/// A fit's start from detected points alone: the mean face at [`initial_pose`], then its pose
-/// and the default number of leading identity modes fitted to the points with noise scale
-/// `sigma_px` ([`fit_landmarks`]). The start of the tracker's acquisition from the landmarks and
-/// of the single-image fit from points.
+/// A fit's start from detected points alone: the mean face at [`initial_pose`], turned in the
+/// image plane by the points' own angle where that passes a quarter turn
+/// ([`in_plane_angle`]), then its pose and the default number of leading identity modes
+/// fitted to the points with noise scale `sigma_px` ([`fit_landmarks`]). The start of the
+/// tracker's acquisition from the landmarks and of the single-image fit from points.
+///
+/// From the frontal start the fit finds faces turned in the image plane by up to 135 degrees
+/// (a London photo turned by 45, 90 and 135), but not an upside-down one: there it ends on
+/// an upright face over the eyes. Under a quarter turn the frontal start is kept, so that the
+/// fits of upright faces do not change.
 pub fn start_from_points(
     model: &FaceModel,
     cam: &Camera,
@@ -123,6 +156,10 @@ pub fn start_from_points(
 ) -> LandmarkFit {
     let mut start = model.neutral_params(50.0);
     initial_pose(model, cam, targets, &mut start);
+    let angle = in_plane_angle(model, cam, targets, &start);
+    if angle.abs() > std::f32::consts::FRAC_PI_2 {
+        start.pose = start.pose.turned(Vec3::Z * angle);
+    }
     fit_landmarks(
         model,
         cam,

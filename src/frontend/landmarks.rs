@@ -121,6 +121,7 @@ impl LandmarkModel {
         Ok(FaceMesh {
             points,
             presence: sigmoid(logit),
+            presence_logit: logit,
             roi: *roi,
         })
     }

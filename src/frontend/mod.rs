@@ -325,6 +325,9 @@ pub struct FaceMesh {
     /// Face presence, the sigmoid of the model's logit, in (0, 1): low when the region holds no
     /// face (MediaPipe drops a tracked face below 0.5).
     pub presence: f32,
+    /// The model's logit behind [`FaceMesh::presence`], to compare meshes whose presence
+    /// rounds to 1 in f32 (a logit over about 17).
+    pub presence_logit: f32,
     /// The region the model looked at.
     pub roi: Roi,
 }
@@ -561,20 +564,43 @@ impl Frontend {
     /// 20-40 degrees off the eyes' line, and the mesh of a crop turned that far is turned with
     /// it, though less. (A region that agrees is kept: the mesh from the detection's region
     /// fits the model better than one from the mesh's tighter region.)
+    ///
+    /// The detection's region is also looked at turned half a turn, and settled the same way:
+    /// on a face turned more than about 120 degrees the detector can take the mouth's side for
+    /// the eyes' side, and its region then shows the face upside down, where the mesh still
+    /// finds a face, less surely. The turned one's mesh is kept where it settles more than a
+    /// quarter turn from the other's and the model is surer of it (a higher presence logit);
+    /// on an upright face it settles back onto the first or stays far less sure.
     pub fn landmarks_settled(
         &mut self,
         frame: &Frame,
         d: &Detection,
     ) -> Result<FaceMesh, FrontendError> {
-        let mut mesh = self.landmarks_for(frame, d)?;
-        let turn = |m: &FaceMesh, r: &Roi| {
-            let t = (r.rotation - m.roi.rotation).rem_euclid(std::f32::consts::TAU);
-            t.min(std::f32::consts::TAU - t)
+        let roi = Roi::from_detection(d, self.cfg.crop_scale);
+        let mesh = self.settle(frame, roi)?;
+        let turned = Roi {
+            rotation: roi.rotation + std::f32::consts::PI,
+            ..roi
         };
+        let other = self.settle(frame, turned)?;
+        let apart = turn_between(mesh.roi.rotation, other.roi.rotation);
+        Ok(
+            if apart > std::f32::consts::FRAC_PI_2 && other.presence_logit > mesh.presence_logit {
+                other
+            } else {
+                mesh
+            },
+        )
+    }
+
+    /// The mesh of `roi`, then again from each mesh's own region while that turns (see
+    /// [`Frontend::landmarks_settled`]).
+    fn settle(&mut self, frame: &Frame, roi: Roi) -> Result<FaceMesh, FrontendError> {
+        let mut mesh = self.landmarks(frame, &roi)?;
         let mut limit = UNSETTLED_TURN_RAD;
         for _ in 0..SETTLE_PASSES {
             let roi = Roi::from_mesh(&mesh, self.cfg.crop_scale);
-            if turn(&mesh, &roi) < limit {
+            if turn_between(mesh.roi.rotation, roi.rotation) < limit {
                 break;
             }
             mesh = self.landmarks(frame, &roi)?;
@@ -582,6 +608,12 @@ impl Frontend {
         }
         Ok(mesh)
     }
+}
+
+/// The angle between two rotations (radians), in [0, pi].
+fn turn_between(a: f32, b: f32) -> f32 {
+    let t = (b - a).rem_euclid(std::f32::consts::TAU);
+    t.min(std::f32::consts::TAU - t)
 }
 
 /// The side of the square that [`Frontend::detect_any_size`] looks at again around a face
