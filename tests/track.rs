@@ -269,6 +269,64 @@ fn track_reads_the_gaze_from_the_eyes_with_the_gaze_search() {
     let _ = std::fs::remove_file(out_path);
 }
 
+/// A camera turned upside down: the shipped pose clip with every picture turned half a turn
+/// is tracked as well as the upright clip's test asks, against its truth turned the same way
+/// (about the principal point, the image's centre). The detector takes such a face's mouth
+/// for its eyes; before the landmark stage looked at the region turned back, this clip was
+/// tracked with a pose 150-180 degrees off.
+#[test]
+fn track_an_upside_down_clip() {
+    let _serial = beside_others();
+    let clip = PathBuf::from(recording("synth_pose_s7001.mjpeg.avi"));
+    let turned = tmp("upside-down.avi");
+    recode(&clip, &turned, |f| {
+        let rgb: Vec<u8> = f.rgb.chunks_exact(3).rev().flatten().copied().collect();
+        f.rgb = rgb;
+    });
+    let out_path = tmp("upside-down.jsonl");
+    let out = facetrack(&[
+        "track",
+        turned.to_str().unwrap(),
+        "--out",
+        out_path.to_str().unwrap(),
+        "--budget-ms",
+        "1000",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let records = read_records(&out_path);
+    let truth = read_records(Path::new(&recording("synth_pose_s7001.gt.jsonl")));
+    let half_turn = glam::Mat3::from_rotation_z(std::f32::consts::PI);
+    let rotation =
+        |r: &FrameRecord| glam::Mat3::from_cols_array_2d(&r.pose.as_ref().unwrap().r).transpose();
+    let mut errs: Vec<f32> = records
+        .iter()
+        .filter(|r| state(r) == "tracking")
+        .map(|r| {
+            let t = &truth[r.frame as usize];
+            model::rotation_angle_deg(rotation(r), half_turn * rotation(t))
+        })
+        .collect();
+    assert!(
+        errs.len() * 100 >= truth.len() * 98,
+        "{} of {} tracked",
+        errs.len(),
+        truth.len()
+    );
+    errs.sort_by(f32::total_cmp);
+    let median = errs[errs.len() / 2];
+    println!(
+        "upside down: {} tracked, median rotation error {median:.2} deg",
+        errs.len()
+    );
+    assert!(median < 3.0, "median rotation error {median} deg");
+    let _ = std::fs::remove_file(turned);
+    let _ = std::fs::remove_file(out_path);
+}
+
 #[test]
 fn the_still_clip_is_tracked_steadily() {
     let _serial = beside_others();

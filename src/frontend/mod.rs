@@ -578,6 +578,35 @@ impl Frontend {
     ) -> Result<FaceMesh, FrontendError> {
         let roi = Roi::from_detection(d, self.cfg.crop_scale);
         let mesh = self.settle(frame, roi)?;
+        self.or_turned(frame, roi, mesh)
+    }
+
+    /// [`Frontend::landmarks_for`], or the mesh of its region turned half a turn where that
+    /// one shows the face the right way up (as in [`Frontend::landmarks_settled`]): the
+    /// tracker's start from a detection, whose region the tracking then settles frame by
+    /// frame.
+    pub fn landmarks_either_way(
+        &mut self,
+        frame: &Frame,
+        d: &Detection,
+    ) -> Result<FaceMesh, FrontendError> {
+        let mesh = self.landmarks_for(frame, d)?;
+        let roi = mesh.roi;
+        self.or_turned(frame, roi, mesh)
+    }
+
+    /// `mesh` (the mesh of `roi`), or the settled mesh of `roi` turned half a turn where that
+    /// settles more than a quarter turn from `mesh`'s region with a higher presence logit.
+    /// A mesh of at least [`SURE_LOGIT`] is kept without looking.
+    fn or_turned(
+        &mut self,
+        frame: &Frame,
+        roi: Roi,
+        mesh: FaceMesh,
+    ) -> Result<FaceMesh, FrontendError> {
+        if mesh.presence_logit >= SURE_LOGIT {
+            return Ok(mesh);
+        }
         let turned = Roi {
             rotation: roi.rotation + std::f32::consts::PI,
             ..roi
@@ -615,6 +644,13 @@ fn turn_between(a: f32, b: f32) -> f32 {
     let t = (b - a).rem_euclid(std::f32::consts::TAU);
     t.min(std::f32::consts::TAU - t)
 }
+
+/// A landmark mesh whose presence logit reaches this is taken to show its face the right way
+/// up, and the region turned half a turn is not looked at (it costs the tracker's start a
+/// frame): upright faces scored 26-31 on the shared clips, renders and London photos tried,
+/// upside-down crops of faces 9-14, regions without a face under 7. Below it the two regions
+/// are compared, so the value only decides when the second look is spared.
+pub const SURE_LOGIT: f32 = 20.0;
 
 /// The side of the square that [`Frontend::detect_any_size`] looks at again around a face
 /// found by the full-range detector, over the face box's larger side.

@@ -118,7 +118,7 @@ impl LandmarkFinder {
             self.frontend.detect_small(frame, &mut self.detections)?;
         }
         let mesh = match self.detections.first() {
-            Some(d) => Some(self.frontend.landmarks_for(frame, d)?),
+            Some(d) => Some(self.frontend.landmarks_either_way(frame, d)?),
             None => None,
         };
         match mesh.filter(|m| m.presence >= self.min_presence) {
