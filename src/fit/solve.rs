@@ -382,11 +382,7 @@ impl Fitter {
         cam: &Camera,
         p: &FaceParams,
     ) -> Result<&Target, RenderError> {
-        if (self.full.width, self.full.height) != (cam.width, cam.height) {
-            self.full.resize(cam.width, cam.height);
-        }
-        self.draw(model, p, *cam, true, None)?;
-        Ok(&self.full)
+        self.draw_full(model, cam, p, None)
     }
 
     /// [`Fitter::render_full`] of only the triangles of `part` (a subset of the model's, in
@@ -400,10 +396,21 @@ impl Fitter {
         p: &FaceParams,
         part: &MeshPart,
     ) -> Result<&Target, RenderError> {
+        self.draw_full(model, cam, p, Some(part))
+    }
+
+    /// What both full-size renders share: the target sized to `cam`, then the draw.
+    fn draw_full(
+        &mut self,
+        model: &FaceModel,
+        cam: &Camera,
+        p: &FaceParams,
+        part: Option<&MeshPart>,
+    ) -> Result<&Target, RenderError> {
         if (self.full.width, self.full.height) != (cam.width, cam.height) {
             self.full.resize(cam.width, cam.height);
         }
-        self.draw(model, p, *cam, true, Some(part))?;
+        self.draw(model, p, *cam, true, part)?;
         Ok(&self.full)
     }
 
