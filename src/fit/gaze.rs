@@ -52,9 +52,6 @@ pub struct GazeSearch {
     shape: Vec<Vec3>,
     obs: Vec<Vec3>,
     candidate: Option<FaceParams>,
-    /// The last eye window (x, y, width, height, image pixels) and an eye's width in pixels.
-    window: (u32, u32, u32, u32),
-    eye_px: f32,
     /// The vertices of the searched state projected into the image, and the triangles that
     /// [`GazeSearch::step`] draws.
     projected: Vec<Vec2>,
@@ -78,7 +75,7 @@ impl GazeSearch {
         p: &mut FaceParams,
         opts: &FitOptions,
     ) -> Result<bool, RenderError> {
-        let Some((win_cam, mut cand)) = self.begin(model, cam, image, p, 1)? else {
+        let Some((win_cam, mut cand, _)) = self.begin(model, cam, image, p, 1)? else {
             return Ok(false);
         };
         let current = p.gaze_deg;
@@ -163,10 +160,11 @@ impl GazeSearch {
         step_deg: f32,
         prior_weight: f32,
     ) -> Result<bool, RenderError> {
-        let Some((win_cam, mut cand)) = self.begin(model, cam, image, p, STEP_STRIDE)? else {
+        let Some((win_cam, mut cand, window)) = self.begin(model, cam, image, p, STEP_STRIDE)?
+        else {
             return Ok(false);
         };
-        self.choose_part(model, cam, p);
+        self.choose_part(model, cam, p, &window);
         let current = p.gaze_deg;
         let (obs, part) = (&self.obs, Some(&self.part));
         // The current state, with its own (possibly unequal) eyes, is the bar to beat.
@@ -245,9 +243,9 @@ impl GazeSearch {
         self.candidate.get_or_insert_with(|| template.clone());
     }
 
-    /// What a search starts with: the window observed at `stride` ([`GazeSearch::observe`]) and
+    /// What a search starts with: the window observed at `stride` ([`GazeSearch::observe`]),
     /// a candidate state, a copy of `p` in the reused buffer (handed back in
-    /// `self.candidate` when the search ends).
+    /// `self.candidate` when the search ends), and the window itself.
     fn begin(
         &mut self,
         model: &FaceModel,
@@ -255,18 +253,18 @@ impl GazeSearch {
         image: &[u8],
         p: &FaceParams,
         stride: u32,
-    ) -> Result<Option<(Camera, FaceParams)>, RenderError> {
-        let Some(win_cam) = self.observe(model, cam, image, p, stride)? else {
+    ) -> Result<Option<(Camera, FaceParams, EyeWindow)>, RenderError> {
+        let Some((win_cam, window)) = self.observe(model, cam, image, p, stride)? else {
             return Ok(None);
         };
         let mut cand = self.candidate.take().unwrap_or_else(|| p.clone());
         cand.clone_from(p);
-        Ok(Some((win_cam, cand)))
+        Ok(Some((win_cam, cand, window)))
     }
 
     /// The observed colours of the eye window of `p` on `image` (RGB8, the size of `cam`), every
     /// `stride`-th pixel across and down, into `self.obs`; the window's camera (its pixels those
-    /// samples), or `None` when the eyes are not in the image.
+    /// samples) and the window, or `None` when the eyes are not in the image.
     fn observe(
         &mut self,
         model: &FaceModel,
@@ -274,7 +272,7 @@ impl GazeSearch {
         image: &[u8],
         p: &FaceParams,
         stride: u32,
-    ) -> Result<Option<Camera>, RenderError> {
+    ) -> Result<Option<(Camera, EyeWindow)>, RenderError> {
         let expected = 3 * cam.n_pixels();
         if image.len() != expected {
             return Err(RenderError::ImageSize {
@@ -284,9 +282,10 @@ impl GazeSearch {
                 got: image.len(),
             });
         }
-        let Some((x0, y0, w, h)) = self.eye_window(model, cam, p) else {
+        let Some(window) = self.eye_window(model, cam, p) else {
             return Ok(None);
         };
+        let EyeWindow { x0, y0, w, h, .. } = window;
         let (nx, ny) = (w.div_ceil(stride), h.div_ceil(stride));
         self.obs.clear();
         for j in 0..ny {
@@ -295,18 +294,13 @@ impl GazeSearch {
                 self.obs.push(observed(image, (y * cam.width + x) as usize));
             }
         }
-        Ok(Some(cam.window(x0, y0, stride, nx, ny)))
+        Ok(Some((cam.window(x0, y0, stride, nx, ny), window)))
     }
 
-    /// The window over both eyes (x, y, width, height; inside the image): the box of the 12 eye
-    /// landmarks grown sideways by 0.3 and up and down by 0.5 eye widths (an eye taken as a
-    /// third of the box's width), so that it holds the lids.
-    fn eye_window(
-        &mut self,
-        model: &FaceModel,
-        cam: &Camera,
-        p: &FaceParams,
-    ) -> Option<(u32, u32, u32, u32)> {
+    /// The window over both eyes (inside the image): the box of the 12 eye landmarks grown
+    /// sideways by 0.3 and up and down by 0.5 eye widths (an eye taken as a third of the box's
+    /// width), so that it holds the lids.
+    fn eye_window(&mut self, model: &FaceModel, cam: &Camera, p: &FaceParams) -> Option<EyeWindow> {
         model.shape_of(p, &mut self.shape);
         let (mut lo, mut hi) = (Vec2::splat(f32::MAX), Vec2::splat(f32::MIN));
         for l in model.landmarks.get(EYE_LANDMARKS)? {
@@ -323,21 +317,31 @@ impl GazeSearch {
         let y0 = (lo.y - 0.5 * eye).max(0.0) as u32;
         let x1 = ((hi.x + 0.3 * eye).ceil().max(0.0) as u32).min(cam.width);
         let y1 = ((hi.y + 0.5 * eye).ceil().max(0.0) as u32).min(cam.height);
-        let window = (x1 > x0 && y1 > y0).then(|| (x0, y0, x1 - x0, y1 - y0))?;
-        (self.window, self.eye_px) = (window, eye);
-        Some(window)
+        (x1 > x0 && y1 > y0).then(|| EyeWindow {
+            x0,
+            y0,
+            w: x1 - x0,
+            h: y1 - y0,
+            eye_px: eye,
+        })
     }
 
     /// The triangles a step draws ([`MeshPart::choose`]): those of the state `p` whose
-    /// projection's box comes within half an eye's width of the last window (or that reach
+    /// projection's box comes within half an eye's width of `window` (or that reach
     /// behind the camera), and their neighbours. A step's candidates move the eyes and lids by
     /// a pixel or so, so every triangle that covers a window pixel in any of them is one of
     /// these, with all the triangles its vertex normals are made of: the window renders as the
     /// whole mesh's render would, for a fraction of the triangles. Needs `self.shape` to be
     /// the shape of `p` (as [`GazeSearch::eye_window`] leaves it).
-    fn choose_part(&mut self, model: &FaceModel, cam: &Camera, p: &FaceParams) {
-        let (x0, y0, w, h) = self.window;
-        let margin = 0.5 * self.eye_px;
+    fn choose_part(&mut self, model: &FaceModel, cam: &Camera, p: &FaceParams, window: &EyeWindow) {
+        let EyeWindow {
+            x0,
+            y0,
+            w,
+            h,
+            eye_px,
+        } = *window;
+        let margin = 0.5 * eye_px;
         let lo = Vec2::new(x0 as f32 - margin, y0 as f32 - margin);
         let hi = Vec2::new((x0 + w) as f32 + margin, (y0 + h) as f32 + margin);
         self.projected.clear();
@@ -355,6 +359,17 @@ impl GazeSearch {
             a.x <= hi.x && b.x >= lo.x && a.y <= hi.y && b.y >= lo.y
         });
     }
+}
+
+/// A window over both eyes ([`GazeSearch::eye_window`]): its corner, width and height in image
+/// pixels, and an eye's width in pixels.
+#[derive(Clone, Copy)]
+struct EyeWindow {
+    x0: u32,
+    y0: u32,
+    w: u32,
+    h: u32,
+    eye_px: f32,
 }
 
 /// The cost over the eye window of `cand` at `gaze`: the solver's per-pixel cost without its cap,
